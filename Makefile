@@ -1,0 +1,59 @@
+# vdiff: `make help` lists the targets. Every target that needs the environment depends on
+# `install`, so `make train` and `make test` work on a fresh clone with nothing before them.
+
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+VDIFF := $(VENV)/bin/vdiff
+STAMP := $(VENV)/.installed
+
+# Training choices (see conf/): make train PARAM=v MAZE=umaze BUDGET=cpu ETA=0.5 SEED=0
+MAZE ?= umaze
+BUDGET ?= cpu
+VARIANT ?= vd
+PARAM ?=
+ETA ?=
+SEED ?= 0
+ARGS ?=
+TRAIN_ARGS := maze=$(MAZE) budget=$(BUDGET) variant=$(VARIANT) seed=$(SEED) \
+	$(if $(PARAM),param=$(PARAM)) $(if $(ETA),diffusion.eta=$(ETA)) $(ARGS)
+
+.DEFAULT_GOAL := help
+.PHONY: help install train data refscores test test-all lint bench tensorboard clean
+
+help: ## List the targets
+	@awk 'BEGIN {FS = ":.*## "} /^[a-zA-Z_-]+:.*## / {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}' $(MAKEFILE_LIST)
+	@echo "  Variables: MAZE=$(MAZE) BUDGET=$(BUDGET) VARIANT=$(VARIANT) PARAM=$(PARAM) ETA=$(ETA) SEED=$(SEED) ARGS='key=value ...'"
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+install: $(STAMP) ## Create .venv and install vdiff with its pinned dependencies
+
+train: install ## Train a planner (default: U-Maze, v-prediction, cpu budget); makes the dataset if missing
+	$(VDIFF) train $(TRAIN_ARGS)
+
+data: install ## Generate the Maze2D dataset of MAZE (D4RL's procedure, 1M/2M/4M steps)
+	$(VDIFF) data generate maze2d-$(MAZE)-v1
+
+refscores: install ## Measure random / expert / oracle returns of MAZE (100 episodes)
+	$(VDIFF) refscores $(MAZE)
+
+test: install ## Run the test suite (fast; CI runs exactly this)
+	$(PY) -m pytest -q
+
+lint: install ## Ruff over the package, tests and scripts
+	$(VENV)/bin/ruff check vdiff tests benchmarks sweeps
+
+bench: install ## Speed benchmarks (data generation, model step, planning); not tests
+	$(PY) benchmarks/run_all.py
+
+tensorboard: install ## Serve the TensorBoard logs of runs/ on port 6006
+	$(VENV)/bin/tensorboard --logdir runs --port 6006 --bind_all
+
+clean: ## Remove caches (keeps .venv, data/ and runs/)
+	rm -rf .pytest_cache .ruff_cache
+	find . -name __pycache__ -prune -exec rm -rf {} +

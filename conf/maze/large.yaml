@@ -1,0 +1,1 @@
+maze: {name: large, horizon: 384}

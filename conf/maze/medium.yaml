@@ -1,0 +1,1 @@
+maze: {name: medium, horizon: 256}

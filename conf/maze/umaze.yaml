@@ -1,0 +1,1 @@
+maze: {name: umaze, horizon: 128}

@@ -1,0 +1,4 @@
+# Network output: eps.
+param: eps
+diffusion:
+  parameterization: eps

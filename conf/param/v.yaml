@@ -1,0 +1,4 @@
+# Network output: v.
+param: v
+diffusion:
+  parameterization: v

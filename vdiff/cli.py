@@ -1,0 +1,155 @@
+"""``vdiff``: the command line. Each subcommand is a thin shell over a library function.
+
+    vdiff train [key=value ...]            train a planner (conf/ + overrides)
+    vdiff config [key=value ...]           print the resolved config of a run
+    vdiff data generate ENV [--steps N]    generate a Maze2D dataset (D4RL's procedure)
+    vdiff eval CHECKPOINT [--episodes N]   evaluate a trained planner in the environment
+    vdiff refscores MAZE                   random / expert / oracle reference returns
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Sequence
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from vdiff.config import load_config
+
+    cfg = load_config(args.overrides)  # fails here, in one line, before any work
+    from vdiff.training.train import train
+
+    metrics = train(cfg)
+    print(json.dumps({k: v for k, v in metrics.items() if k != "eval"}, indent=2))
+    if "eval" in metrics:
+        _print_eval(metrics["eval"])
+    return 0
+
+
+def _cmd_config(args: argparse.Namespace) -> int:
+    from vdiff.config import config_to_yaml, load_config
+
+    cfg = load_config(args.overrides)
+    print(f"# run folder: {cfg.run_dir}/{cfg.run_name}")
+    print(config_to_yaml(cfg), end="")
+    return 0
+
+
+def _cmd_data_generate(args: argparse.Namespace) -> int:
+    from vdiff.data.generate import generate_dataset
+
+    path = generate_dataset(args.env, steps=args.steps, seed=args.seed, out=args.out,
+                            progress=not args.quiet)
+    print(path)
+    return 0
+
+
+def _print_eval(report: dict) -> None:
+    print(f"{report['env_id']} ({report['task']} task, {report['episodes']} episodes, "
+          f"{report['planner']}): return {report['return_mean']:.1f} +- {report['return_se']:.1f}, "
+          f"normalized score {report['score_mean']:.3f} +- {report['score_se']:.3f}, "
+          f"success {100 * report['success_rate']:.0f}%, wall {report['wall_seconds']:.1f} s")
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from vdiff.config.schema import EvalConfig
+    from vdiff.training.evaluate import evaluate_checkpoint
+
+    eval_cfg = EvalConfig(sampling_steps=args.sampling_steps, sampler=args.sampler)
+    report = evaluate_checkpoint(args.checkpoint, episodes=args.episodes, seed=args.seed,
+                                 task=args.task, progress=not args.json, eval_cfg=eval_cfg)
+    data = report.to_json()
+    if args.out:
+        with open(args.out, "w") as fh:
+            json.dump(data, fh, indent=2)
+    if args.json:
+        print(json.dumps({k: v for k, v in data.items() if k != "config"}))
+    else:
+        _print_eval(data)
+    return 0
+
+
+def _cmd_refscores(args: argparse.Namespace) -> int:
+    from vdiff.envs.refscores import format_table, measure_reference_scores
+
+    results = [measure_reference_scores(m, episodes=args.episodes, seed=args.seed,
+                                        progress=not args.json) for m in args.mazes]
+    print(json.dumps(results, indent=2) if args.json else format_table(results))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="vdiff", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("train", help="train a planner: vdiff train maze=umaze param=v budget=cpu")
+    p.add_argument("overrides", nargs="*", help="key=value (groups: variant, maze, param, budget)")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("config", help="print the resolved config of a run")
+    p.add_argument("overrides", nargs="*")
+    p.set_defaults(func=_cmd_config)
+
+    p = sub.add_parser("data", help="datasets")
+    dsub = p.add_subparsers(dest="data_command", required=True)
+    g = dsub.add_parser("generate", help="generate a Maze2D dataset with D4RL's procedure")
+    g.add_argument("env", help="maze2d-umaze-v1 | maze2d-medium-v1 | maze2d-large-v1 (or umaze ...)")
+    g.add_argument("--steps", type=int, default=None, help="default: 1M / 2M / 4M as D4RL")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--out", default=None, help="default: data/<env>.hdf5")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+    g.set_defaults(func=_cmd_data_generate)
+
+    p = sub.add_parser("eval", help="evaluate a checkpoint in the environment")
+    p.add_argument("checkpoint")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0, help="seed of the episodes' starts and goals")
+    p.add_argument("--task", choices=("single", "multi"), default="single")
+    p.add_argument("--sampling-steps", type=int, default=None,
+                   help="denoising steps (default: the model's T)")
+    p.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddpm")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--out", default=None, help="also write the full JSON result here")
+    p.set_defaults(func=_cmd_eval)
+
+    p = sub.add_parser("refscores", help="random / expert / oracle reference returns")
+    p.add_argument("mazes", nargs="+", help="umaze | medium | large (or env ids)")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_refscores)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(levelname)s %(name)s: %(message)s")
+    from vdiff.config.schema import ConfigError
+
+    expected: tuple[type[BaseException], ...] = (ConfigError, FileNotFoundError, ValueError)
+    try:
+        from vdiff.data.io import DatasetError
+
+        expected += (DatasetError,)
+    except ImportError:  # pragma: no cover - data package always present once installed
+        pass
+    try:
+        return args.func(args)
+    except expected as err:
+        if args.verbose:
+            raise
+        print(f"vdiff: error: {err}  (-v shows the traceback)", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("vdiff: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

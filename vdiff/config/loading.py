@@ -1,0 +1,113 @@
+"""Compose ``conf/`` into a validated :class:`RunConfig`.
+
+``conf/config.yaml`` holds the base values and the default choice of each group
+(``variant``, ``maze``, ``param``, ``budget``). A run is the merge, in this order, of the
+schema, the base, the chosen group files and the ``key=value`` overrides; ``maze=medium``
+picks a group file, ``train.lr=1e-3`` sets a value. No Hydra: plain OmegaConf.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from vdiff.config.schema import ConfigError, RunConfig
+
+GROUPS = ("variant", "maze", "param", "budget")  # merge order: later groups override earlier
+
+
+def conf_dir() -> Path:
+    """The folder of YAML configs: ``$VDIFF_CONF_DIR`` or the repository's ``conf/``."""
+    env = os.environ.get("VDIFF_CONF_DIR")
+    path = Path(env) if env else Path(__file__).resolve().parents[2] / "conf"
+    if not (path / "config.yaml").is_file():
+        raise ConfigError(f"conf dir: no config.yaml in {path} (set VDIFF_CONF_DIR)")
+    return path
+
+
+def group_options(group: str, root: Path | None = None) -> list[str]:
+    root = root or conf_dir()
+    return sorted(p.stem for p in (root / group).glob("*.yaml"))
+
+
+def _one_line(err: OmegaConfBaseException) -> str:
+    key = getattr(err, "full_key", None) or getattr(err, "key", None) or "config"
+    msg = str(err).splitlines()[0]
+    return f"{key}: {msg}"
+
+
+def _parse_overrides(overrides: Iterable[str]) -> tuple[dict[str, str], list[str]]:
+    choices: dict[str, str] = {}
+    dotted: list[str] = []
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"{item}: an override must look like key=value")
+        key, value = item.split("=", 1)
+        key = key.strip()
+        if not key:
+            raise ConfigError(f"{item}: empty key")
+        if key in GROUPS:
+            choices[key] = value.strip()
+        else:
+            dotted.append(f"{key}={value}")
+    return choices, dotted
+
+
+def compose(overrides: Iterable[str] = (), root: Path | None = None) -> DictConfig:
+    """Merge schema, base, groups and overrides; raises ConfigError (one line) on any problem."""
+    root = root or conf_dir()
+    choices, dotted = _parse_overrides(overrides)
+    try:
+        schema = OmegaConf.structured(RunConfig)
+        base = OmegaConf.load(root / "config.yaml")
+        defaults = dict(base.pop("defaults", {}))
+        unknown = set(choices) - set(GROUPS)
+        if unknown:
+            raise ConfigError(f"{sorted(unknown)[0]}: not a config group {GROUPS}")
+        layers = [schema, base]
+        for group in GROUPS:
+            option = choices.get(group, defaults.get(group))
+            if option is None:
+                continue
+            path = root / group / f"{option}.yaml"
+            if not path.is_file():
+                raise ConfigError(
+                    f"{group}: unknown option {option!r}, choose from {group_options(group, root)}"
+                )
+            layers.append(OmegaConf.load(path))
+        layers.append(OmegaConf.from_dotlist(dotted))
+        return OmegaConf.merge(*layers)
+    except OmegaConfBaseException as err:
+        raise ConfigError(_one_line(err)) from None
+
+
+def to_run_config(cfg: DictConfig | Mapping[str, Any]) -> RunConfig:
+    """Resolve interpolations, build the dataclasses and validate ranges."""
+    try:
+        if not isinstance(cfg, DictConfig):
+            cfg = OmegaConf.merge(OmegaConf.structured(RunConfig), OmegaConf.create(dict(cfg)))
+        obj = OmegaConf.to_object(cfg)
+    except OmegaConfBaseException as err:
+        raise ConfigError(_one_line(err)) from None
+    if not isinstance(obj, RunConfig):  # pragma: no cover - the schema guarantees it
+        raise ConfigError(f"config: expected a RunConfig, got {type(obj).__name__}")
+    return obj.validate()
+
+
+def load_config(overrides: Iterable[str] = (), root: Path | None = None) -> RunConfig:
+    """The validated config of a run: ``load_config(["maze=medium", "train.lr=1e-3"])``."""
+    return to_run_config(compose(overrides, root))
+
+
+def config_to_dict(cfg: RunConfig) -> dict[str, Any]:
+    """Plain, resolved containers (safe for ``torch.load(weights_only=True)`` and YAML)."""
+    return OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)  # type: ignore[return-value]
+
+
+def config_to_yaml(cfg: RunConfig) -> str:
+    return OmegaConf.to_yaml(OmegaConf.structured(cfg))

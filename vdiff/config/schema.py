@@ -1,0 +1,185 @@
+"""Typed configuration of a vdiff run.
+
+The YAML files in ``conf/`` are data; these dataclasses are their schema. OmegaConf merges
+the files and the command-line overrides into the schema (so a misspelt key or a value of
+the wrong type fails at merge time), and :func:`RunConfig.validate` checks ranges. Both
+failures surface as one :class:`ConfigError` line naming the key, before any work starts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+PARAMETERIZATIONS = ("eps", "x0", "v")
+MAZE_NAMES = ("umaze", "medium", "large")
+
+
+class ConfigError(ValueError):
+    """A configuration problem, reported as one line that names the offending key."""
+
+
+def _check(ok: bool, key: str, message: str, value: Any) -> None:
+    if not ok:
+        raise ConfigError(f"{key}: {message}, got {value!r}")
+
+
+@dataclass
+class MazeConfig:
+    name: str = "umaze"
+    horizon: int = 128
+    task: str = "single"  # single: D4RL's fixed goal; multi: a random goal cell per episode
+
+
+@dataclass
+class VariantConfig:
+    """A named recipe of the paper's table (diffuser: x0 with T 64/256/256; vd: v with T halved)."""
+
+    name: str = "vd"
+    # Diffusion steps T per maze; ``diffusion.n_timesteps`` interpolates the current maze's entry.
+    n_timesteps: dict[str, int] = field(
+        default_factory=lambda: {"umaze": 32, "medium": 128, "large": 128}
+    )
+
+
+@dataclass
+class DiffusionConfig:
+    parameterization: str = "v"
+    n_timesteps: int = 32
+    eta: float = 0.0  # posterior variance interpolation (the paper's / Diffuser's v_posterior)
+    clip_denoised: bool = True
+    loss_type: str = "l2"
+    action_weight: float = 1.0
+    discount: float = 1.0
+    vlb_term: bool = False
+    timestep_weighting: str = "none"
+
+
+@dataclass
+class ModelConfig:
+    dim: int = 32
+    dim_mults: list[int] = field(default_factory=lambda: [1, 4, 8])
+
+
+@dataclass
+class DataConfig:
+    path: str | None = None  # None: the generated default for the maze (made if missing)
+    generate_steps: int | None = None  # steps of the generated default; None: D4RL's 1M/2M/4M
+    normalizer: str = "limits"
+    val_fraction: float = 0.02
+    num_workers: int = 0
+    seed: int = 0  # seed of the generated dataset
+
+
+@dataclass
+class TrainConfig:
+    batch_size: int = 32
+    lr: float = 2e-4
+    weight_decay: float = 0.0
+    warmup_steps: int = 0
+    max_steps: int = 10_000
+    grad_clip: float | None = 1.0
+    ema_decay: float = 0.995
+    ema_every: int = 10
+    ema_start: int = 2000
+    ckpt_every: int = 1000
+    log_every: int = 50
+    val_every: int = 1000
+    val_batches: int = 8
+    accelerator: str = "auto"
+    devices: Any = "auto"
+    strategy: str = "auto"
+    precision: str = "32-true"
+    num_threads: int | None = None  # torch intra-op threads on CPU; None: torch's default
+    progress: bool = True
+
+
+@dataclass
+class EvalConfig:
+    enabled: bool = True  # evaluate during training (at every validation)
+    episodes: int = 20  # episodes per evaluation during training
+    final_episodes: int = 100  # episodes of the evaluation written at the end of training
+    sampling_steps: int | None = None  # None: sample with all n_timesteps
+    sampler: str = "ddpm"
+    seed: int = 0
+    figure: bool = True
+
+
+@dataclass
+class BudgetConfig:
+    name: str = "cpu"
+
+
+@dataclass
+class RunConfig:
+    maze: MazeConfig = field(default_factory=MazeConfig)
+    variant: VariantConfig = field(default_factory=VariantConfig)
+    param: str = "v"  # the name of the chosen param group (mirrors diffusion.parameterization)
+    budget: BudgetConfig = field(default_factory=BudgetConfig)
+    diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    seed: int = 0
+    resume: bool = False
+    run_dir: str = "runs"
+
+    def validate(self) -> RunConfig:
+        """Range checks that types alone cannot express; raises ConfigError naming the key."""
+        m, d, t, e = self.maze, self.diffusion, self.train, self.eval
+        _check(m.name in MAZE_NAMES, "maze.name", f"must be one of {MAZE_NAMES}", m.name)
+        _check(m.task in ("single", "multi"), "maze.task", "must be 'single' or 'multi'", m.task)
+        _check(m.horizon >= 2, "maze.horizon", "must be >= 2", m.horizon)
+        down = 2 ** (len(self.model.dim_mults) - 1)
+        _check(
+            m.horizon % down == 0,
+            "maze.horizon",
+            f"must be divisible by {down} (the U-Net downsamples {len(self.model.dim_mults) - 1} times)",
+            m.horizon,
+        )
+        _check(d.parameterization in PARAMETERIZATIONS, "diffusion.parameterization",
+               f"must be one of {PARAMETERIZATIONS}", d.parameterization)
+        _check(d.n_timesteps >= 1, "diffusion.n_timesteps", "must be >= 1", d.n_timesteps)
+        _check(0.0 <= d.eta <= 1.0, "diffusion.eta", "must be in [0, 1]", d.eta)
+        _check(d.loss_type in ("l1", "l2"), "diffusion.loss_type", "must be 'l1' or 'l2'", d.loss_type)
+        _check(d.action_weight >= 0, "diffusion.action_weight", "must be >= 0", d.action_weight)
+        _check(0 < d.discount <= 1, "diffusion.discount", "must be in (0, 1]", d.discount)
+        _check(self.model.dim >= 8 and self.model.dim % 8 == 0, "model.dim",
+               "must be a positive multiple of 8 (GroupNorm uses 8 groups)", self.model.dim)
+        _check(len(self.model.dim_mults) >= 1 and all(x >= 1 for x in self.model.dim_mults),
+               "model.dim_mults", "must be a non-empty list of positive integers", self.model.dim_mults)
+        _check(self.data.normalizer in ("limits", "gaussian"), "data.normalizer",
+               "must be 'limits' or 'gaussian'", self.data.normalizer)
+        _check(0 < self.data.val_fraction < 1, "data.val_fraction", "must be in (0, 1)",
+               self.data.val_fraction)
+        _check(self.data.num_workers >= 0, "data.num_workers", "must be >= 0", self.data.num_workers)
+        _check(self.data.generate_steps is None or self.data.generate_steps >= 1000,
+               "data.generate_steps", "must be >= 1000", self.data.generate_steps)
+        _check(t.batch_size >= 1, "train.batch_size", "must be >= 1", t.batch_size)
+        _check(t.lr > 0, "train.lr", "must be > 0", t.lr)
+        _check(t.weight_decay >= 0, "train.weight_decay", "must be >= 0", t.weight_decay)
+        _check(t.warmup_steps >= 0, "train.warmup_steps", "must be >= 0", t.warmup_steps)
+        _check(t.max_steps >= 1, "train.max_steps", "must be >= 1", t.max_steps)
+        _check(t.grad_clip is None or t.grad_clip > 0, "train.grad_clip", "must be > 0 or null",
+               t.grad_clip)
+        _check(0 <= t.ema_decay < 1, "train.ema_decay", "must be in [0, 1)", t.ema_decay)
+        for key in ("ema_every", "ckpt_every", "log_every", "val_every", "val_batches"):
+            _check(getattr(t, key) >= 1, f"train.{key}", "must be >= 1", getattr(t, key))
+        _check(t.ema_start >= 0, "train.ema_start", "must be >= 0", t.ema_start)
+        _check(t.num_threads is None or t.num_threads >= 1, "train.num_threads", "must be >= 1",
+               t.num_threads)
+        _check(e.episodes >= 1, "eval.episodes", "must be >= 1", e.episodes)
+        _check(e.final_episodes >= 0, "eval.final_episodes", "must be >= 0", e.final_episodes)
+        _check(e.sampler in ("ddpm", "ddim"), "eval.sampler", "must be 'ddpm' or 'ddim'", e.sampler)
+        _check(e.sampling_steps is None or 1 <= e.sampling_steps <= d.n_timesteps,
+               "eval.sampling_steps", f"must be in [1, diffusion.n_timesteps={d.n_timesteps}]",
+               e.sampling_steps)
+        return self
+
+    @property
+    def run_name(self) -> str:
+        """The run's folder under ``run_dir``: ``<maze>/<variant>-<param>-eta<eta>-<budget>/seed<k>``."""
+        d = self.diffusion
+        tag = f"{self.variant.name}-{d.parameterization}-T{d.n_timesteps}-eta{d.eta:g}-{self.budget.name}"
+        return f"{self.maze.name}/{tag}/seed{self.seed}"

@@ -1,0 +1,1 @@
+"""Lightning wiring: the system, callbacks, checkpoints and the ``train(cfg)`` entry point."""

@@ -1,0 +1,42 @@
+"""Callbacks: closed-loop evaluation of the planner during training."""
+
+from __future__ import annotations
+
+import lightning as L
+from lightning.pytorch.utilities import rank_zero_only
+
+from vdiff.config.schema import EvalConfig
+
+
+class PlanningEvalCallback(L.Callback):
+    """At the end of each validation, plan and act in the real environment and log
+    eval/score, eval/success and eval/return, plus a figure of the plans on the maze.
+
+    Validation runs with the EMA weights swapped in by ``EMAWeightAveraging``; this callback
+    must come *before* it in the trainer's callback list so that its ``on_validation_epoch_end``
+    runs while those weights are still in place.
+    """
+
+    def __init__(self, cfg: EvalConfig, maze: str, task: str = "single") -> None:
+        self.cfg, self.maze, self.task = cfg, maze, task
+        self.last: dict | None = None
+
+    @rank_zero_only
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.sanity_checking or not self.cfg.enabled:
+            return
+        from vdiff.training.evaluate import evaluate_system  # env imports stay out of startup
+
+        result = evaluate_system(pl_module, episodes=self.cfg.episodes, seed=self.cfg.seed,
+                                 task=self.task, progress=False, eval_cfg=self.cfg,
+                                 keep_paths=self.cfg.figure)
+        summary = result.summary
+        metrics = {f"eval/{k}": float(summary[k]) for k in
+                   ("score_mean", "score_se", "success_rate", "return_mean")}
+        metrics["eval/score"] = metrics.pop("eval/score_mean")
+        pl_module.log_dict(metrics, rank_zero_only=True)
+        self.last = {"step": trainer.global_step, **summary}
+        if self.cfg.figure and trainer.logger is not None and hasattr(trainer.logger, "experiment"):
+            fig = result.figure(title=f"step {trainer.global_step}: score {metrics['eval/score']:.2f}")
+            if fig is not None:
+                trainer.logger.experiment.add_figure("eval/plans", fig, trainer.global_step)

@@ -1,0 +1,57 @@
+"""Checkpoints that are written atomically and can never run code when loaded.
+
+Lightning writes the checkpoint dict; :class:`AtomicCheckpointIO` puts it in place with a
+rename, so a run killed mid-write leaves the previous checkpoint intact, and loads with
+``torch.load(weights_only=True)``, so only tensors and plain containers are accepted.
+Everything vdiff stores in a checkpoint (resolved config, commit, normalizer statistics)
+is therefore plain data.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import torch
+from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """Write to ``<name>.tmp`` in the same folder, then ``os.replace`` it into place."""
+
+    def save_checkpoint(self, checkpoint: dict[str, Any], path, storage_options=None) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        super().save_checkpoint(checkpoint, tmp, storage_options)
+        os.replace(tmp, path)
+
+    def load_checkpoint(self, path, map_location=None, weights_only=None) -> dict[str, Any]:
+        return load_checkpoint_dict(path, map_location=map_location)
+
+
+def load_checkpoint_dict(path, map_location="cpu") -> dict[str, Any]:
+    """``torch.load(weights_only=True)``: a checkpoint is data, never code."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such checkpoint")
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as err:  # unpickling errors of every kind: name the file
+        raise ValueError(f"{path}: not a loadable vdiff checkpoint ({err.__class__.__name__}: "
+                         f"{str(err).splitlines()[0] if str(err) else ''})") from None
+
+
+def git_commit(cwd: Path | None = None) -> str:
+    """The commit of the working tree (``+dirty`` when it has uncommitted changes), or 'unknown'."""
+    cwd = cwd or Path(__file__).resolve().parents[2]
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True,
+                             text=True, check=True, timeout=5).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=cwd,
+                               capture_output=True, text=True, check=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return sha + ("+dirty" if dirty else "")

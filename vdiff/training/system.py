@@ -1,0 +1,124 @@
+"""The Lightning system: Diffuser's temporal U-Net trained with the diffusion loss.
+
+Models (``vdiff.models``) and the diffusion math (``vdiff.diffusion``) are plain torch; this
+module only wires them to Lightning: the optimizer and warm-up, logging, the conditioning
+of each training window on its own first and last state (Diffuser's GoalDataset), and the
+checkpoint metadata. The EMA of the weights is Lightning's ``EMAWeightAveraging`` callback
+(see ``vdiff.training.train``), which also puts the EMA weights in every checkpoint's
+``state_dict``, so whatever loads a checkpoint plans with the EMA weights.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import torch
+from torch import nn
+
+from vdiff import __version__
+from vdiff.config import RunConfig, config_to_dict, to_run_config
+from vdiff.diffusion import Conditioning, GaussianDiffusion, loss_weights
+from vdiff.models import TemporalUnet
+from vdiff.training.checkpoint import git_commit
+
+
+class NonFiniteLossError(RuntimeError):
+    """The loss became NaN or infinite; the run stops and keeps its last good checkpoint."""
+
+
+def build_diffusion(cfg: RunConfig) -> GaussianDiffusion:
+    d = cfg.diffusion
+    return GaussianDiffusion(
+        n_timesteps=d.n_timesteps,
+        parameterization=d.parameterization,
+        eta=d.eta,
+        clip_denoised=d.clip_denoised,
+        loss_type=d.loss_type,
+        vlb_term=d.vlb_term,
+        timestep_weighting=d.timestep_weighting,
+    )
+
+
+def build_model(cfg: RunConfig, transition_dim: int) -> TemporalUnet:
+    model = TemporalUnet(transition_dim, dim=cfg.model.dim, dim_mults=tuple(cfg.model.dim_mults))
+    model.check_horizon(cfg.maze.horizon)
+    return model
+
+
+class DiffuserSystem(L.LightningModule):
+    """Model + diffusion + normalizer; ``config`` is the resolved run config as plain data."""
+
+    def __init__(self, config: dict[str, Any], action_dim: int, obs_dim: int,
+                 normalizer: nn.Module) -> None:
+        super().__init__()
+        # Plain containers only: checkpoints must load with torch.load(weights_only=True).
+        self.save_hyperparameters({"config": config, "action_dim": action_dim, "obs_dim": obs_dim})
+        self.cfg = to_run_config(config)
+        self.action_dim, self.obs_dim = action_dim, obs_dim
+        self.transition_dim = action_dim + obs_dim
+        self.horizon = self.cfg.maze.horizon
+        self.model = build_model(self.cfg, self.transition_dim)
+        self.diffusion = build_diffusion(self.cfg)
+        self.normalizer = normalizer
+        d = self.cfg.diffusion
+        self.register_buffer(
+            "loss_weights",
+            loss_weights(self.horizon, action_dim, obs_dim, discount=d.discount,
+                         action_weight=d.action_weight),
+            persistent=False,
+        )
+
+    @classmethod
+    def from_run_config(cls, cfg: RunConfig, action_dim: int, obs_dim: int,
+                        normalizer: nn.Module) -> DiffuserSystem:
+        return cls(config_to_dict(cfg), action_dim, obs_dim, normalizer)
+
+    # ----------------------------------------------------------------- training
+    def conditioning(self, x: torch.Tensor) -> Conditioning:
+        """Each window is conditioned on its own first and last state: {0: s_0, H-1: s_{H-1}}."""
+        a = self.action_dim
+        return Conditioning.from_states(
+            {0: x[:, 0, a:], self.horizon - 1: x[:, -1, a:]},
+            horizon=self.horizon, action_dim=a, obs_dim=self.obs_dim,
+        )
+
+    def _loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        x = batch["x"]  # [B, H, D], normalized [action, state] rows
+        return self.diffusion.loss(self.model, x, self.conditioning(x), self.loss_weights)
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        loss, info = self._loss(batch)
+        if not torch.isfinite(loss):
+            raise NonFiniteLossError(
+                f"non-finite training loss ({loss.item()}) at step {self.global_step}; "
+                "the last good checkpoint is kept (resume=true continues from it)"
+            )
+        bs = batch["x"].shape[0]
+        self.log("train/loss", loss, prog_bar=True, batch_size=bs)
+        for key in ("a0_loss", "vlb"):
+            if key in info:
+                self.log(f"train/{key}", info[key], batch_size=bs)
+        return loss
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        loss, _ = self._loss(batch)
+        self.log("val/loss", loss, prog_bar=True, batch_size=batch["x"].shape[0])
+
+    def configure_optimizers(self):
+        t = self.cfg.train
+        opt = torch.optim.AdamW(self.model.parameters(), lr=t.lr, weight_decay=t.weight_decay)
+        warmup = max(t.warmup_steps, 1)
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda step: min(1.0, (step + 1) / warmup))
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+    # --------------------------------------------------------------- checkpoints
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["vdiff"] = {
+            "version": __version__,
+            "commit": git_commit(),
+            "config": self.hparams["config"],
+            "action_dim": self.action_dim,
+            "obs_dim": self.obs_dim,
+            "normalizer": self.cfg.data.normalizer,
+        }

@@ -1,0 +1,110 @@
+"""``train(cfg) -> metrics``: the one entry point the CLI, the Makefile and sweeps call."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import EMAWeightAveraging, LearningRateMonitor, ModelCheckpoint
+from lightning.pytorch.loggers import TensorBoardLogger
+
+from vdiff.config import RunConfig, config_to_yaml
+from vdiff.data.datamodule import Maze2DDataModule
+from vdiff.data.io import ensure_dataset
+from vdiff.training.callbacks import PlanningEvalCallback
+from vdiff.training.checkpoint import AtomicCheckpointIO, git_commit
+from vdiff.training.system import DiffuserSystem
+
+log = logging.getLogger("vdiff.train")
+
+
+class RunExistsError(RuntimeError):
+    """A run folder with a checkpoint exists and ``resume`` was not asked for."""
+
+
+def run_dir(cfg: RunConfig) -> Path:
+    return Path(cfg.run_dir) / cfg.run_name
+
+
+def dataset_path(cfg: RunConfig) -> Path:
+    """The configured dataset, or the generated default for the maze (made if missing)."""
+    if cfg.data.path:
+        return Path(cfg.data.path)
+    return ensure_dataset(cfg.maze.name, steps=cfg.data.generate_steps, seed=cfg.data.seed)
+
+
+def _ema_callback(cfg: RunConfig) -> EMAWeightAveraging:
+    t = cfg.train
+    # Diffuser: EMA 0.995 updated every 10 steps from step 2000 (before that the average is
+    # reset to the weights, which AveragedModel does on its first update).
+    return EMAWeightAveraging(decay=t.ema_decay, update_every_n_steps=t.ema_every,
+                              update_starting_at_step=t.ema_start)
+
+
+def train(cfg: RunConfig) -> dict[str, Any]:
+    """Train (or resume) the run described by ``cfg``; returns the final metrics."""
+    out = run_dir(cfg)
+    ckpt_dir = out / "checkpoints"
+    last = ckpt_dir / "last.ckpt"
+    if last.exists() and not cfg.resume:
+        raise RunExistsError(f"{out} already has a checkpoint: pass resume=true to continue it, "
+                             "or choose another seed= or run_dir=")
+    if cfg.train.num_threads:
+        torch.set_num_threads(cfg.train.num_threads)
+    L.seed_everything(cfg.seed, workers=True, verbose=False)
+
+    data = Maze2DDataModule(
+        path=dataset_path(cfg), horizon=cfg.maze.horizon, normalizer=cfg.data.normalizer,
+        batch_size=cfg.train.batch_size, val_fraction=cfg.data.val_fraction, seed=cfg.seed,
+        num_workers=cfg.data.num_workers,
+    )
+    data.setup("fit")
+    system = DiffuserSystem.from_run_config(cfg, data.action_dim, data.obs_dim, data.normalizer)
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(config_to_yaml(cfg))
+    t = cfg.train
+    checkpointing = ModelCheckpoint(dirpath=ckpt_dir, filename="step{step:08d}",
+                                    auto_insert_metric_name=False, every_n_train_steps=t.ckpt_every,
+                                    save_top_k=1, monitor=None, save_last=True)
+    callbacks: list[L.Callback] = [
+        # Before the EMA callback: it must see the EMA weights swapped in for validation.
+        PlanningEvalCallback(cfg.eval, cfg.maze.name, cfg.maze.task),
+        _ema_callback(cfg),
+        checkpointing,
+        LearningRateMonitor(logging_interval="step"),
+    ]
+    trainer = L.Trainer(
+        accelerator=t.accelerator, devices=t.devices, strategy=t.strategy, precision=t.precision,
+        max_steps=t.max_steps, val_check_interval=t.val_every, check_val_every_n_epoch=None,
+        limit_val_batches=t.val_batches, num_sanity_val_steps=0,
+        gradient_clip_val=t.grad_clip, log_every_n_steps=t.log_every,
+        logger=TensorBoardLogger(save_dir=str(out), name="tensorboard", version=""),
+        callbacks=callbacks, plugins=[AtomicCheckpointIO()],
+        enable_progress_bar=t.progress, enable_model_summary=False, default_root_dir=str(out),
+    )
+    ckpt_path = str(last) if cfg.resume and last.exists() else None
+    if cfg.resume and ckpt_path is None:
+        log.info("resume=true but %s has no checkpoint: starting a new run", out)
+    start = time.perf_counter()
+    trainer.fit(system, datamodule=data, ckpt_path=ckpt_path)
+    train_seconds = time.perf_counter() - start
+    trainer.save_checkpoint(last)  # the final step, whatever ckpt_every was
+
+    metrics: dict[str, Any] = {
+        "run_dir": str(out), "checkpoint": str(last), "global_step": trainer.global_step,
+        "train_seconds": round(train_seconds, 1), "commit": git_commit(), "seed": cfg.seed,
+    }
+    if cfg.eval.final_episodes > 0 and trainer.is_global_zero:
+        from vdiff.training.evaluate import evaluate_checkpoint
+
+        result = evaluate_checkpoint(last, episodes=cfg.eval.final_episodes, seed=cfg.eval.seed,
+                                     task=cfg.maze.task, progress=t.progress)
+        metrics["eval"] = result.to_json()
+        (out / "eval.json").write_text(json.dumps(metrics["eval"], indent=2))
+    return metrics
