@@ -1,0 +1,164 @@
+"""``Maze2DDataModule``: horizon-H windows of normalized ``[action, state]`` rows.
+
+``setup()`` loads the stream once, cuts it into episodes (``segmentation``, see
+``vdiff.data.windows``), splits the *episodes* into train / validation under ``seed``, fits
+the normalizer on the training episodes' rows, and normalizes the whole stream once into a
+flat float32 ``[N, D]`` array. A batch is then one fancy-index gather of ``[B, H]`` rows.
+
+Batches are ``{"x": [B, H, D]}``; the trainer conditions on the window's own first and last
+states (Diffuser's GoalDataset: {0: first state, H-1: last state}).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+from torch.utils.data import DataLoader
+
+from vdiff.data.io import load_dataset
+from vdiff.data.normalizers import Normalizer, build_normalizer
+from vdiff.data.windows import (
+    FixedBatchSampler,
+    RandomBatchSampler,
+    WindowDataset,
+    episode_bounds,
+    normalize_rows,
+    segment_ends,
+    transition_rows,
+    window_index,
+)
+
+log = logging.getLogger("vdiff.data")
+
+
+def split_episodes(bounds: np.ndarray, horizon: int, val_fraction: float,
+                   seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Episode ids ``(train, val)``, disjoint and sorted, deterministic under ``seed``.
+
+    Validation episodes are drawn among those long enough to hold a window (so validation is
+    never empty when it can be avoided); everything else trains.
+    """
+    if not 0.0 <= val_fraction < 1.0:
+        raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
+    lengths = bounds[:, 1] - bounds[:, 0]
+    usable = np.flatnonzero(lengths >= horizon)
+    n_val = int(round(val_fraction * len(usable)))
+    if val_fraction > 0 and len(usable) >= 2:
+        n_val = min(max(n_val, 1), len(usable) - 1)
+    val = np.sort(np.random.default_rng(seed).permutation(usable)[:n_val])
+    train = np.setdiff1d(np.arange(len(bounds)), val)
+    return train, val
+
+
+def _rows_of(bounds: np.ndarray, episodes: np.ndarray) -> np.ndarray:
+    """Row indices of the given episodes (for fitting the normalizer on training data)."""
+    if len(episodes) == 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.concatenate([np.arange(*bounds[e]) for e in episodes])
+
+
+class Maze2DDataModule(L.LightningDataModule):
+    """Windows of a Maze2D stream for Lightning.
+
+    Args:
+        path: dataset file (ours, D4RL's) or Minari dataset id / folder.
+        horizon: window length H.
+        normalizer: "limits" (Diffuser's default, [-1, 1] per dimension) or "gaussian".
+        batch_size: windows per batch.
+        val_fraction: fraction of the (window-holding) episodes held out for validation.
+        seed: split and sampling seed.
+        num_workers: DataLoader workers (0: gather in the main process, usually fastest here).
+        segmentation: "fixed_goal" (Diffuser's Maze2D default), "timeouts" or "none".
+        maze: maze name, needed for "fixed_goal" when it cannot be read from the file.
+        batches_per_epoch: training batches per "epoch" (training runs by steps; None: one
+            pass worth, ``ceil(train windows / batch_size)``).
+    """
+
+    def __init__(self, path: str | Path, horizon: int, normalizer: str = "limits", batch_size: int = 32,
+                 val_fraction: float = 0.05, seed: int = 0, num_workers: int = 0,
+                 segmentation: str = "fixed_goal", maze: str | None = None,
+                 batches_per_epoch: int | None = None) -> None:
+        super().__init__()
+        self.path, self.horizon, self.normalizer_kind = path, int(horizon), normalizer
+        self.batch_size, self.val_fraction, self.seed = int(batch_size), float(val_fraction), int(seed)
+        self.num_workers, self.segmentation, self.maze = int(num_workers), segmentation, maze
+        self.batches_per_epoch = batches_per_epoch
+        self.normalizer: Normalizer | None = None
+        self.train_set: WindowDataset | None = None
+        self.val_set: WindowDataset | None = None
+
+    # ------------------------------------------------------------------ setup
+
+    def _goal_xy(self) -> tuple[float, float] | None:
+        if self.segmentation != "fixed_goal":
+            return None
+        from vdiff.data.io import infer_maze
+        from vdiff.envs.maps import cell_center, get_maze
+
+        maze = self.maze or infer_maze(self.path)
+        if maze is None:
+            raise ValueError(f"{self.path}: cannot tell the maze for segmentation='fixed_goal'; pass maze=")
+        return cell_center(*get_maze(maze).goal_cell)
+
+    def setup(self, stage: str | None = None) -> None:
+        """Build everything once; later calls (Lightning calls it per stage) are no-ops."""
+        if self.train_set is not None:
+            return
+        data = load_dataset(self.path, maze=self.maze)
+        ends = segment_ends(data, self.segmentation, self._goal_xy())
+        self.bounds = episode_bounds(ends)
+        self.train_episodes, self.val_episodes = split_episodes(self.bounds, self.horizon,
+                                                                self.val_fraction, self.seed)
+        rows = transition_rows(data["observations"], data["actions"])  # [N, D] float64
+        self.action_dim, self.obs_dim = data["actions"].shape[1], data["observations"].shape[1]
+        self.normalizer = build_normalizer(self.normalizer_kind, rows[_rows_of(self.bounds, self.train_episodes)])
+        flat = normalize_rows(rows, self.normalizer)  # [N, D] float32, shared by both splits
+        del rows
+        self.train_set = WindowDataset(flat, window_index(self.bounds[self.train_episodes], self.horizon)[:, 0],
+                                       self.horizon)
+        self.val_set = WindowDataset(flat, window_index(self.bounds[self.val_episodes], self.horizon)[:, 0],
+                                     self.horizon)
+        if len(self.train_set) == 0:
+            raise ValueError(f"{self.path}: no episode is at least {self.horizon} steps long under "
+                             f"segmentation={self.segmentation!r}; use a shorter horizon or another segmentation")
+        log.info("%s: %d steps, %d episodes (%s), %d train / %d val windows of H=%d",
+                 self.path, len(flat), len(self.bounds), self.segmentation, len(self.train_set),
+                 len(self.val_set), self.horizon)
+
+    @property
+    def transition_dim(self) -> int:
+        return self.action_dim + self.obs_dim
+
+    # ------------------------------------------------------------------ loaders
+
+    def _loader(self, dataset: WindowDataset, sampler: Any) -> DataLoader:
+        # batch_size=None: the sampler yields whole index batches and the dataset gathers
+        # them with one fancy index, so there is no per-item collation.
+        return DataLoader(dataset, batch_size=None, sampler=sampler, num_workers=self.num_workers,
+                          persistent_workers=self.num_workers > 0)
+
+    def train_dataloader(self) -> DataLoader:
+        if self.train_set is None:
+            self.setup("fit")
+        n_batches = self.batches_per_epoch or -(-len(self.train_set) // self.batch_size)
+        return self._loader(self.train_set, RandomBatchSampler(len(self.train_set), self.batch_size,
+                                                               n_batches, self.seed))
+
+    def val_dataloader(self) -> DataLoader | list:
+        if self.val_set is None:
+            self.setup("fit")
+        if len(self.val_set) == 0:
+            return []
+        return self._loader(self.val_set, FixedBatchSampler(len(self.val_set), self.batch_size, self.seed))
+
+    # ------------------------------------------------------------------ checkpoints
+
+    def state_dict(self) -> dict[str, Any]:
+        """Saved in Lightning checkpoints: enough to rebuild the normalizer without data."""
+        if self.normalizer is None:
+            return {}
+        return {"normalizer_kind": self.normalizer_kind, "normalizer": self.normalizer.state_dict()}
