@@ -55,6 +55,11 @@ def ddim_scheduler(kind="eps", clip=False, steps=10):
     return s
 
 
+def model(x, t):
+    """A smooth, t-dependent stand-in for a denoiser (only its determinism matters)."""
+    return 0.5 * torch.sin(x) - 0.002 * t.view(-1, 1, 1)
+
+
 def close(a, b, tol=TOL, rtol=0.0):
     torch.testing.assert_close(
         torch.as_tensor(a).double(), torch.as_tensor(b).double(), rtol=rtol, atol=tol
@@ -146,7 +151,6 @@ def test_strided_ddpm_run_matches_ddpm_scheduler_with_fewer_steps(kind):
         GaussianDiffusion(T, kind, clip_denoised=False, dtype=F64),
     )
     s.set_timesteps(20)
-    model = lambda x, t: 0.3 * torch.tanh(x) + 0.01 * t.view(-1, 1, 1)  # noqa: E731
     g = torch.Generator().manual_seed(4)
     x = torch.randn(2, 8, 3, generator=g, dtype=torch.float64)
     ref = x
@@ -166,7 +170,6 @@ def test_strided_ddpm_run_matches_ddpm_scheduler_with_fewer_steps(kind):
 def test_full_ddpm_run_matches_ddpm_scheduler(kind):
     """Same seed, same draws: x_T, then one z per step t > 0 (no noise at t = 0)."""
     s, d = ddpm_scheduler(kind, "fixed_small", clip=True), GaussianDiffusion(T, kind, dtype=F64)
-    model = lambda x, t: 0.5 * torch.sin(x) - 0.002 * t.view(-1, 1, 1)  # noqa: E731
     g = torch.Generator().manual_seed(5)
     ref = torch.randn(2, 8, 3, generator=g, dtype=torch.float64)
     for t in range(T - 1, -1, -1):
@@ -199,7 +202,6 @@ def test_ddim_step_matches_ddim_scheduler(kind, clip, eta):
 def test_deterministic_ddim_run_matches_ddim_scheduler(kind):
     s = ddim_scheduler(kind, clip=True, steps=10)
     d = GaussianDiffusion(T, kind, dtype=F64)
-    model = lambda x, t: 0.5 * torch.sin(x) - 0.002 * t.view(-1, 1, 1)  # noqa: E731
     x = torch.randn(2, 8, 3, generator=torch.Generator().manual_seed(7), dtype=torch.float64)
     ref = x
     for t in s.timesteps:

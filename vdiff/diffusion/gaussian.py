@@ -308,16 +308,18 @@ class GaussianDiffusion(nn.Module):
             x = plan.sqrt_abar[0] * x_init.to(device) + plan.sqrt_1m_abar[0] * x
         x = x if cond is None else cond.apply(x)
         chain = [x] if return_chain else None
-        for i in range(len(plan.c_x0)):
-            t = plan.timesteps[i].expand(shape[0])  # [B], a view: no copy, no sync
-            x0 = self.kind.to_x0(x, model(x, t), plan.sqrt_abar[i], plan.sqrt_1m_abar[i])
+        t_all = plan.timesteps.view(-1, 1).expand(-1, shape[0]).unbind(0)  # S views [B], no copies
+        for i, t in enumerate(t_all):
+            out = model(x, t).to(dtype)  # the sampler state keeps its dtype under autocast
+            x0 = self.kind.to_x0(x, out, plan.sqrt_abar[i], plan.sqrt_1m_abar[i])
             if self.clip_denoised:
                 x0 = x0.clamp(-1.0, 1.0)
-            x = plan.c_x0[i] * x0 + plan.c_xt[i] * x
+            # x_s = c_x0 x0_hat + c_xt x_t (+ std z); in place on fresh tensors only
+            x_next = (x0 * plan.c_x0[i]).add_(x, alpha=plan.c_xt[i])
             if plan.noisy[i]:
                 noise = torch.randn(shape, generator=generator, device=device, dtype=dtype)
-                x = x + plan.std[i] * noise
-            x = x if cond is None else cond.apply(x)
+                x_next.add_(noise, alpha=plan.std[i])
+            x = x_next if cond is None else cond.apply(x_next)
             if chain is not None:
                 chain.append(x)
         return (x, torch.stack(chain, 1)) if chain is not None else x
