@@ -178,9 +178,11 @@ def test_generator_makes_runs_reproducible_and_inference_mode_works():
     with torch.inference_mode():
         e = d.sample(shrink, None, (2, H, D), generator=torch.Generator().manual_seed(0))
     assert torch.equal(a, e) and a.dtype == torch.float32 and not a.requires_grad
-    # a plan cached under inference mode still serves outside it, with autograd on
-    w = torch.ones(1, requires_grad=True)
-    d.sample(lambda x, t: w * x, None, (2, H, D), generator=torch.Generator().manual_seed(0))
+    # a plan first built under inference mode holds normal tensors, usable outside it
+    fresh = GaussianDiffusion(32, "v")
+    with torch.inference_mode():
+        fresh.sample(shrink, None, (2, H, D), steps=4)
+    assert not fresh.sampling_plan(fresh.sampling_timesteps(4)).timesteps.is_inference()
 
 
 def test_sampling_plans_reduce_to_the_posterior_and_to_each_other():
