@@ -72,8 +72,10 @@ def _corrupt(path: Path, fn) -> None:
         (lambda f: (f.__delitem__("rewards"), f.create_dataset("rewards", data=np.zeros(599, np.float32))),
          r"'rewards' has shape \[599\], expected \[600\]"),
         (lambda f: f["observations"].__setitem__((5, 1), np.float32(0.125)), "content hash mismatch"),
+        (lambda f: f.attrs.__delitem__(HASH_ATTR), "has no 'content_sha256' attribute"),
     ],
-    ids=["missing-timeouts", "missing-goal", "wrong-action-dim", "wrong-length", "tampered-value"],
+    ids=["missing-timeouts", "missing-goal", "wrong-action-dim", "wrong-length", "tampered-value",
+         "hash-removed"],
 )
 def test_damaged_file_is_rejected(tmp_path: Path, layout: dict, damage, message: str) -> None:
     path = _write(tmp_path, layout)

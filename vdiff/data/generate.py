@@ -90,21 +90,23 @@ def rollout_stream(maze: str, steps: int, seed: int = 0, progress: bool = False)
     since_goal = 0
     bar = tqdm(total=steps, desc=f"generating {spec.env_id}", unit="step", unit_scale=True,
                disable=not progress, smoothing=0.1)
-    for t in range(steps):
-        act, solved = controller.get_action(obs[:2], obs[2:], goal)
-        act = np.clip(act + noise[t], -1.0, 1.0)
-        # D4RL: a goal that is not reached within max_episode_steps is replaced too.
-        done = solved or since_goal >= spec.max_episode_steps
-        observations[t], actions[t], goals[t] = obs, act, goal
-        timeouts[t], reached[t] = done, solved
-        obs = env.sim_step(act)
-        since_goal += 1
-        if done:
-            goal = draw_goal()
-            since_goal = 0
-        if progress and (t + 1) % _PROGRESS_EVERY == 0:
-            bar.update(_PROGRESS_EVERY)
-    bar.update(steps - bar.n)
+    max_steps = spec.max_episode_steps
+    for chunk in range(0, steps, _PROGRESS_EVERY):
+        # Plain Python floats per step: numpy calls on 2-vectors cost more than the physics.
+        chunk_noise = noise[chunk:chunk + _PROGRESS_EVERY].tolist()
+        for t, (n0, n1) in enumerate(chunk_noise, start=chunk):
+            act, solved = controller.get_action(obs[:2], obs[2:], goal)
+            act = (min(max(act[0] + n0, -1.0), 1.0), min(max(act[1] + n1, -1.0), 1.0))
+            # D4RL: a goal that is not reached within max_episode_steps is replaced too.
+            done = solved or since_goal >= max_steps
+            observations[t], actions[t], goals[t] = obs, act, goal
+            timeouts[t], reached[t] = done, solved
+            obs = env.sim_step(act)
+            since_goal += 1
+            if done:
+                goal = draw_goal()
+                since_goal = 0
+        bar.update(len(chunk_noise))
     bar.close()
     env.close()
     return {"observations": observations, "actions": actions, "goals": goals, "timeouts": timeouts,

@@ -184,6 +184,8 @@ def read_attrs(path: str | Path) -> dict[str, Any]:
 def _load_d4rl_layout(path: Path, f: h5py.File) -> dict[str, np.ndarray]:
     """Ours (hash checked) or D4RL's maze2d file (same layout, no hash)."""
     ours = HASH_ATTR in f.attrs
+    if "vdiff_version" in f.attrs and not ours:
+        raise DatasetError(path, f"written by vdiff but has no {HASH_ATTR!r} attribute: it was altered")
     keys = list(LAYOUT) if ours else [*D4RL_REQUIRED, *[k for k in LAYOUT if k not in D4RL_REQUIRED and k in f]]
     raw = {key: _read(f, path, key) for key in keys}
     n = raw["observations"].shape[0] if raw["observations"].ndim else 0
