@@ -1,0 +1,220 @@
+"""Reference returns of Maze2D: random, D4RL's expert procedure, the honest expert, the oracle.
+
+All policies play the same episodes (`evaluate` with one seed):
+
+- `random`: uniform actions, D4RL's `generate_ref_min_score.py` (its ref_min);
+- `expert_reused`: D4RL's `maze2d_controller.py` (its ref_max): *one* waypoint controller
+  for all episodes in sequence. With the fixed goal its target never changes, so it never
+  replans and heads for the goal from where the last episode left its waypoints: about
+  half the episodes fail. This is the check that the port is faithful;
+- `expert_fresh`: the same controller made afresh for every episode (the honest expert);
+- `oracle`: the best of a family of full-speed controllers per episode (`envs.oracle`), a
+  return a controller can reach, and `upper_bound`, a return none can beat.
+
+Run: `python -m vdiff.envs.refscores umaze medium large` (or `vdiff refscores MAZE`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vdiff.envs.maps import MAZES, get_maze
+from vdiff.envs.oracle import oracle_returns, return_upper_bound
+from vdiff.envs.policies import ExpertPolicy, RandomPolicy
+
+POLICIES = ("random", "expert_reused", "expert_fresh", "oracle", "upper_bound")
+LABELS = {
+    "random": "random",
+    "expert_reused": "expert, reused controller (D4RL's procedure)",
+    "expert_fresh": "expert, fresh controller",
+    "oracle": "oracle",
+    "upper_bound": "upper bound",
+}
+
+
+def measure_reference_scores(
+    maze: str,
+    episodes: int = 100,
+    seed: int = 0,
+    progress: bool = True,
+    policies: tuple[str, ...] = POLICIES,
+) -> dict[str, Any]:
+    """Measure the reference returns of `maze` over `episodes` episodes (JSON-ready dict).
+
+    `policies` picks a subset of `POLICIES`; the oracle and the bound need `expert_fresh`'s
+    episodes, which are then run as well.
+    """
+    unknown = set(policies) - set(POLICIES)
+    if unknown:
+        raise ValueError(f"unknown policies {sorted(unknown)}; choose from {POLICIES}")
+    # evaluation builds on envs; imported here so that envs never needs it at import time.
+    from vdiff.evaluation.runner import evaluate
+
+    spec = get_maze(maze)
+    out: dict[str, Any] = {
+        "maze": spec.name,
+        "env_id": spec.env_id,
+        "episodes": episodes,
+        "seed": seed,
+        "max_episode_steps": spec.max_episode_steps,
+        "d4rl": {"ref_min": spec.ref_min, "ref_max": spec.ref_max},
+        "policies": {},
+    }
+    runs = {
+        "random": (RandomPolicy(seed), None),
+        # One env: one controller plays every episode in turn, as D4RL's script.
+        "expert_reused": (ExpertPolicy(spec, fresh_per_episode=False, seed=seed), 1),
+        "expert_fresh": (ExpertPolicy(spec, fresh_per_episode=True, seed=seed), None),
+    }
+    wanted = set(policies)
+    if wanted & {"oracle", "upper_bound"}:
+        wanted.add("expert_fresh")
+    fresh = None
+    for name, (policy, num_envs) in runs.items():
+        if name not in wanted:
+            continue
+        result = evaluate(
+            policy,
+            spec.name,
+            episodes,
+            seed,
+            num_envs=num_envs,
+            progress=progress,
+            desc=f"{name} {spec.name}",
+        )
+        out["policies"][name] = _entry(result.returns, spec, result.wall_time)
+        fresh = result if name == "expert_fresh" else fresh
+    if "oracle" in wanted:
+        start_time = time.perf_counter()
+        best, _ = oracle_returns(spec, fresh.starts, fresh.goals, progress=progress)
+        out["policies"]["oracle"] = _entry(best, spec, time.perf_counter() - start_time)
+    if "upper_bound" in wanted:
+        bound = return_upper_bound(spec, fresh.starts, np.array(spec.goal_cell, dtype=float))
+        out["policies"]["upper_bound"] = _entry(bound, spec, 0.0)
+    return out
+
+
+def _entry(returns: np.ndarray, spec: Any, wall_time: float) -> dict[str, Any]:
+    from vdiff.evaluation.scores import summarize
+
+    return {
+        **summarize(returns, spec),
+        "wall_time_s": round(wall_time, 2),
+        "returns": [float(r) for r in returns],
+    }
+
+
+def _pm(entry: dict[str, Any] | None, key: str, digits: int) -> str:
+    if entry is None:
+        return "—"
+    return f"{entry[key + '_mean']:.{digits}f} ± {entry[key + '_se']:.{digits}f}"
+
+
+def format_table(results: list[dict[str, Any]]) -> str:
+    """Markdown tables of returns (ours beside D4RL's) and normalized scores."""
+    head = (
+        "| maze | random | D4RL ref_min | expert, reused (D4RL's procedure) | D4RL ref_max "
+        "| reused / ref_max | expert, fresh | oracle | upper bound |\n"
+        "|---|---|---|---|---|---|---|---|---|\n"
+    )
+    rows = []
+    for r in results:
+        p, d = {k: r["policies"].get(k) for k in POLICIES}, r["d4rl"]
+        reused = p["expert_reused"]
+        ratio = f"{reused['return_mean'] / d['ref_max']:.2f}" if reused else "—"
+        bound = f"{p['upper_bound']['return_mean']:.1f}" if p["upper_bound"] else "—"
+        rows.append(
+            f"| {r['maze']} | {_pm(p['random'], 'return', 1)} | {d['ref_min']} "
+            f"| {_pm(reused, 'return', 1)} | {d['ref_max']} | {ratio} "
+            f"| {_pm(p['expert_fresh'], 'return', 1)} | {_pm(p['oracle'], 'return', 1)} "
+            f"| {bound} |"
+        )
+    score_head = (
+        "\n\nNormalized scores (1.0 = D4RL's ref_max), mean ± standard error; success = "
+        "within 0.5 of the goal at least once:\n\n"
+        "| maze | " + " | ".join(LABELS[k] for k in POLICIES) + " |\n"
+        "|---|" + "---|" * len(POLICIES) + "\n"
+    )
+    score_rows = []
+    for r in results:
+        cells = []
+        for k in POLICIES:
+            e = r["policies"].get(k)
+            cell = _pm(e, "score", 2)
+            if e is not None and k != "upper_bound":
+                cell += f" ({100 * e['success_rate']:.0f}% success)"
+            cells.append(cell)
+        score_rows.append(f"| {r['maze']} | " + " | ".join(cells) + " |")
+    episodes = sorted({r["episodes"] for r in results})
+    title = f"Returns over {', '.join(map(str, episodes))} episodes, mean ± standard error:\n\n"
+    return title + head + "\n".join(rows) + score_head + "\n".join(score_rows) + "\n"
+
+
+NOTES = """\
+How to read this. D4RL's ref_max comes from its script `maze2d_controller.py`, which makes one
+waypoint controller and reuses it for all episodes. The controller recomputes its waypoints
+only when the target cell changes, and the goal is fixed, so after the first episode it keeps
+steering at the old waypoints (mostly straight at the goal) and gets stuck on walls in about
+half the episodes. Our `expert_reused` repeats that procedure (one env, one controller, the
+episodes in turn) and is the check that this port is faithful. A controller made afresh per
+episode (`expert_fresh`) reaches the goal every time, so any planner that reliably reaches
+the goal scores well above 1.0. The oracle is the best of a family of full-speed,
+corner-cutting controllers chosen per episode on the true simulator: a return a controller
+can reach. The upper bound is a return none can beat (kinematic: per-axis speed and
+acceleration limits along the shortest Chebyshev path, ignoring the speed a slanted contact
+at a wall corner can shift between axes). The true optimum lies between the two.
+"""
+
+
+def format_report(results: list[dict[str, Any]], command: str) -> str:
+    """The markdown page: title, the command that produced it, the tables, the notes."""
+    return (
+        "# Maze2D reference returns\n\n"
+        f"Produced by `{command}` (episodes per policy and maze: "
+        f"{results[0]['episodes']}, seed {results[0]['seed']}; every policy plays the same "
+        "episodes).\n\n" + format_table(results) + "\n" + NOTES
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("mazes", nargs="*", default=list(MAZES), help="umaze, medium, large")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", type=Path, help="write the results as JSON here")
+    parser.add_argument("--md", type=Path, help="write the markdown tables here")
+    parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    results = [
+        measure_reference_scores(
+            m,
+            args.episodes,
+            args.seed,
+            progress=not args.no_progress,
+            policies=tuple(args.policies),
+        )
+        for m in args.mazes
+    ]
+    table = format_table(results)
+    print(table)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=1) + "\n")
+    if args.md:
+        command = "python -m vdiff.envs.refscores " + " ".join(
+            argv if argv is not None else sys.argv[1:]
+        )
+        args.md.parent.mkdir(parents=True, exist_ok=True)
+        args.md.write_text(format_report(results, command))
+
+
+if __name__ == "__main__":
+    main()

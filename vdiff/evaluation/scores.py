@@ -1,0 +1,76 @@
+"""Normalized scores with D4RL's reference returns, and their uncertainty.
+
+D4RL normalizes a return R as (R - ref_min) / (ref_max - ref_min) (its
+`get_normalized_score`, here without the factor 100: 1.0 = D4RL's expert, as in the
+paper's Table I). D4RL's maze2d ref_max comes from an expert whose controller is reused
+across episodes and fails about half of them, so a planner that reaches the goal reliably
+scores well above 1.0 (see results/reference_scores.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from vdiff.envs.maps import MazeSpec, get_maze
+
+
+def _spec(spec: MazeSpec | str) -> MazeSpec:
+    return get_maze(spec) if isinstance(spec, str) else spec
+
+
+def normalized_score(returns: np.ndarray | Sequence[float], spec: MazeSpec | str) -> np.ndarray:
+    """Per-episode scores (R - ref_min) / (ref_max - ref_min), D4RL's maze2d references."""
+    spec = _spec(spec)
+    returns = np.asarray(returns, dtype=np.float64)
+    return (returns - spec.ref_min) / (spec.ref_max - spec.ref_min)
+
+
+def standard_error(values: np.ndarray | Sequence[float]) -> float:
+    """Standard error of the mean (sample std with ddof=1 over sqrt(n)); 0 for one value."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.size < 2:
+        return 0.0
+    return float(values.std(ddof=1) / np.sqrt(values.size))
+
+
+def summarize(returns: np.ndarray | Sequence[float], spec: MazeSpec | str) -> dict[str, float]:
+    """Mean and standard error of the returns and scores over episodes, and the success
+    rate (an episode succeeds when it is within 0.5 of the goal at least once: return > 0)."""
+    returns = np.asarray(returns, dtype=np.float64)
+    if returns.size == 0:
+        raise ValueError("summarize needs at least one episode return")
+    scores = normalized_score(returns, spec)
+    return {
+        "return_mean": float(returns.mean()),
+        "return_se": standard_error(returns),
+        "score_mean": float(scores.mean()),
+        "score_se": standard_error(scores),
+        "success_rate": float(np.mean(returns > 0)),
+        "episodes": int(returns.size),
+    }
+
+
+def summarize_seeds(
+    returns_per_seed: Sequence[np.ndarray | Sequence[float]], spec: MazeSpec | str
+) -> dict[str, float]:
+    """Summary over several training seeds: the mean of the per-seed mean scores, with the
+    standard error *between* seeds (the uncertainty a reader of a table cares about), and
+    the pooled per-episode numbers next to it."""
+    if len(returns_per_seed) == 0:
+        raise ValueError("summarize_seeds needs at least one seed")
+    per_seed = [summarize(r, spec) for r in returns_per_seed]
+    seed_scores = np.array([s["score_mean"] for s in per_seed])
+    seed_returns = np.array([s["return_mean"] for s in per_seed])
+    pooled = summarize(np.concatenate([np.asarray(r, float) for r in returns_per_seed]), spec)
+    return {
+        "score_mean": float(seed_scores.mean()),
+        "score_se": standard_error(seed_scores),
+        "return_mean": float(seed_returns.mean()),
+        "return_se": standard_error(seed_returns),
+        "success_rate": pooled["success_rate"],
+        "pooled_score_se": pooled["score_se"],
+        "seeds": len(per_seed),
+        "episodes": pooled["episodes"],
+    }
