@@ -128,8 +128,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
-                        format="%(levelname)s %(name)s: %(message)s")
+    handler = logging.StreamHandler()
+    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    vlog = logging.getLogger("vdiff")  # Lightning logs through its own handler
+    vlog.addHandler(handler)
+    vlog.setLevel(logging.DEBUG if args.verbose else logging.INFO)
     from vdiff.config.schema import ConfigError
 
     expected: tuple[type[BaseException], ...] = (ConfigError, FileNotFoundError, ValueError)

@@ -69,3 +69,10 @@ def test_cli_reports_config_error_before_work():
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "train.lrr" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_schema_names_match_the_diffusion_registry():
+    from vdiff.config.schema import TIMESTEP_WEIGHTINGS
+    from vdiff.diffusion import TIMESTEP_WEIGHTINGS as registry
+
+    assert set(TIMESTEP_WEIGHTINGS) == set(registry)

@@ -212,6 +212,10 @@ def test_default_dataset_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
     assert default_dataset_path("umaze") == tmp_path / "data" / "maze2d-umaze-v1.hdf5"
     monkeypatch.setenv("VDIFF_DATA_DIR", str(tmp_path / "elsewhere"))
     assert default_dataset_path("maze2d-large-v1") == tmp_path / "elsewhere" / "maze2d-large-v1.hdf5"
+    assert default_dataset_path("large", steps=4_000_000, seed=0).name == "maze2d-large-v1.hdf5"
+    # Another size or seed never takes the place of the default file.
+    assert default_dataset_path("umaze", steps=20_000).name == "maze2d-umaze-v1-20000steps-seed0.hdf5"
+    assert default_dataset_path("umaze", seed=2).name == "maze2d-umaze-v1-1000000steps-seed2.hdf5"
 
 
 def test_ensure_dataset_generates_once(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog) -> None:
@@ -233,7 +237,7 @@ def test_ensure_dataset_generates_once(tmp_path: Path, monkeypatch: pytest.Monke
     caplog.set_level("INFO", logger="vdiff.data")
     first = ensure_dataset("umaze", steps=10, seed=3)
     second = ensure_dataset("umaze", steps=10, seed=3)
-    assert first == second == tmp_path / "maze2d-umaze-v1.hdf5" and first.exists()
+    assert first == second == tmp_path / "maze2d-umaze-v1-10steps-seed3.hdf5" and first.exists()
     assert calls == [("umaze", 10, 3)]
     assert "missing: generating" in caplog.text and "using dataset" in caplog.text
     assert io.infer_maze(first) == "umaze"

@@ -13,6 +13,10 @@ from typing import Any
 
 PARAMETERIZATIONS = ("eps", "x0", "v")
 MAZE_NAMES = ("umaze", "medium", "large")
+# Names of vdiff.diffusion.TIMESTEP_WEIGHTINGS (kept here so that validating a config needs
+# no torch; a test checks that the two agree).
+TIMESTEP_WEIGHTINGS = ("none", "uniform", "snr", "snr_plus_one", "truncated_snr", "min_snr_5")
+SEGMENTATIONS = ("fixed_goal", "timeouts", "none")
 
 
 class ConfigError(ValueError):
@@ -66,6 +70,9 @@ class DataConfig:
     path: str | None = None  # None: the generated default for the maze (made if missing)
     generate_steps: int | None = None  # steps of the generated default; None: D4RL's 1M/2M/4M
     normalizer: str = "limits"
+    # Where windows may not cross: "fixed_goal" is Diffuser's maze2d_set_terminals (cut when
+    # the agent leaves the maze's evaluation goal); "timeouts": at every goal reached.
+    segmentation: str = "fixed_goal"
     val_fraction: float = 0.02
     num_workers: int = 0
     seed: int = 0  # seed of the generated dataset
@@ -143,6 +150,8 @@ class RunConfig:
         _check(d.n_timesteps >= 1, "diffusion.n_timesteps", "must be >= 1", d.n_timesteps)
         _check(0.0 <= d.eta <= 1.0, "diffusion.eta", "must be in [0, 1]", d.eta)
         _check(d.loss_type in ("l1", "l2"), "diffusion.loss_type", "must be 'l1' or 'l2'", d.loss_type)
+        _check(d.timestep_weighting in TIMESTEP_WEIGHTINGS, "diffusion.timestep_weighting",
+               f"must be one of {TIMESTEP_WEIGHTINGS}", d.timestep_weighting)
         _check(d.action_weight >= 0, "diffusion.action_weight", "must be >= 0", d.action_weight)
         _check(0 < d.discount <= 1, "diffusion.discount", "must be in (0, 1]", d.discount)
         _check(self.model.dim >= 8 and self.model.dim % 8 == 0, "model.dim",
@@ -151,6 +160,8 @@ class RunConfig:
                "model.dim_mults", "must be a non-empty list of positive integers", self.model.dim_mults)
         _check(self.data.normalizer in ("limits", "gaussian"), "data.normalizer",
                "must be 'limits' or 'gaussian'", self.data.normalizer)
+        _check(self.data.segmentation in SEGMENTATIONS, "data.segmentation",
+               f"must be one of {SEGMENTATIONS}", self.data.segmentation)
         _check(0 < self.data.val_fraction < 1, "data.val_fraction", "must be in (0, 1)",
                self.data.val_fraction)
         _check(self.data.num_workers >= 0, "data.num_workers", "must be >= 0", self.data.num_workers)

@@ -149,7 +149,7 @@ def generate_dataset(maze: str, steps: int | None = None, seed: int = 0, out: st
 
     spec = get_maze(maze)
     steps = default_steps(spec.name) if steps is None else int(steps)
-    path = Path(out) if out is not None else default_dataset_path(spec.name)
+    path = Path(out) if out is not None else default_dataset_path(spec.name, steps, seed)
     goal_xy = cell_center(*spec.goal_cell)
     start = time.perf_counter()
     stream = rollout_stream(spec.name, steps, seed=seed, progress=progress)

@@ -258,27 +258,29 @@ def infer_maze(path: str | Path) -> str | None:
 # --------------------------------------------------------------------------- defaults
 
 
-def default_dataset_path(maze: str) -> Path:
-    """``$VDIFF_DATA_DIR/maze2d-<maze>-v1.hdf5``, or ``./data/...`` under the current
-    working directory when the variable is unset."""
+def default_dataset_path(maze: str, steps: int | None = None, seed: int = 0) -> Path:
+    """``$VDIFF_DATA_DIR/maze2d-<maze>-v1.hdf5`` (or ``./data/...`` when the variable is
+    unset) for D4RL's default size and seed 0; other sizes and seeds get their own file,
+    ``maze2d-<maze>-v1-<steps>steps-seed<seed>.hdf5``, so a small test dataset never takes
+    the place of the full one."""
+    from vdiff.data.generate import default_steps
     from vdiff.envs.maps import get_maze
 
+    spec = get_maze(maze)
     root = os.environ.get(DATA_DIR_ENV)
     base = Path(root) if root else Path.cwd() / "data"
-    return base / f"{get_maze(maze).env_id}.hdf5"
+    steps = default_steps(spec.name) if steps is None else int(steps)
+    if steps == default_steps(spec.name) and seed == 0:
+        return base / f"{spec.env_id}.hdf5"
+    return base / f"{spec.env_id}-{steps}steps-seed{seed}.hdf5"
 
 
 def ensure_dataset(maze: str, steps: int | None = None, seed: int = 0, progress: bool = True) -> Path:
-    """The default dataset of ``maze``, generated first (D4RL's procedure; ``steps`` None:
-    1M / 2M / 4M) when it does not exist yet. An existing file is used as it is."""
-    path = default_dataset_path(maze)
+    """The generated dataset of ``maze`` with ``steps`` (None: D4RL's 1M / 2M / 4M) and
+    ``seed``, generated first (D4RL's procedure) when it does not exist yet."""
+    path = default_dataset_path(maze, steps, seed)
     if path.exists():
-        have = read_attrs(path).get("steps")
-        if steps is not None and have is not None and int(have) != int(steps):
-            log.warning("using dataset %s with %s steps (asked for %d; delete it to regenerate)",
-                        path, have, steps)
-        else:
-            log.info("using dataset %s", path)
+        log.info("using dataset %s", path)
         return path
     from vdiff.data.generate import generate_dataset
 

@@ -30,6 +30,7 @@ class EvalReport:
     meta: dict[str, Any] = field(default_factory=dict)
     paths: Any = None  # [N, T, 2] visited positions, when kept
     plans: Any = None  # [N, H, D] the plans, when kept
+    goals: Any = None  # [N, 2]
 
     def to_json(self) -> dict[str, Any]:
         return {**self.meta, **{k: _plain(v) for k, v in self.summary.items()},
@@ -41,7 +42,9 @@ class EvalReport:
             return None
         from vdiff.planning.plotting import plot_plans
 
-        return plot_plans(get_maze(self.meta["maze"]), self.plans, rollouts=self.paths, title=title)
+        action_dim = self.meta.get("action_dim", 2)
+        return plot_plans(self.meta["maze"], self.plans[..., action_dim:], rollouts=self.paths,
+                          goals=self.goals, title=title)
 
 
 def _plain(value: Any) -> Any:
@@ -73,12 +76,12 @@ def evaluate_system(system: DiffuserSystem, episodes: int, seed: int = 0, task: 
         "maze": maze, "env_id": get_maze(maze).env_id, "task": task, "episodes": episodes,
         "eval_seed": seed, "planner": "open_loop", "vdiff_version": __version__,
         "commit": git_commit(), "train_seed": system.cfg.seed,
-        "config": system.hparams["config"],
+        "action_dim": system.action_dim, "config": system.hparams["config"],
     }
     return EvalReport(summary=dict(result.summary), returns=list(result.returns),
                       successes=list(result.success), wall_seconds=wall, meta=meta,
-                      paths=getattr(result, "paths", None) if keep_paths else None,
-                      plans=policy.plans if keep_paths else None)
+                      paths=result.paths, plans=policy.plans if keep_paths else None,
+                      goals=result.goals)
 
 
 def evaluate_checkpoint(path: str | Path, episodes: int = 100, seed: int = 0,

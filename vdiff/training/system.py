@@ -27,9 +27,10 @@ class NonFiniteLossError(RuntimeError):
     """The loss became NaN or infinite; the run stops and keeps its last good checkpoint."""
 
 
-def build_diffusion(cfg: RunConfig) -> GaussianDiffusion:
+def build_diffusion(cfg: RunConfig, action_dim: int) -> GaussianDiffusion:
     d = cfg.diffusion
     return GaussianDiffusion(
+        action_dim=action_dim,
         n_timesteps=d.n_timesteps,
         parameterization=d.parameterization,
         eta=d.eta,
@@ -59,7 +60,7 @@ class DiffuserSystem(L.LightningModule):
         self.transition_dim = action_dim + obs_dim
         self.horizon = self.cfg.maze.horizon
         self.model = build_model(self.cfg, self.transition_dim)
-        self.diffusion = build_diffusion(self.cfg)
+        self.diffusion = build_diffusion(self.cfg, action_dim)
         self.normalizer = normalizer
         d = self.cfg.diffusion
         self.register_buffer(
@@ -77,11 +78,7 @@ class DiffuserSystem(L.LightningModule):
     # ----------------------------------------------------------------- training
     def conditioning(self, x: torch.Tensor) -> Conditioning:
         """Each window is conditioned on its own first and last state: {0: s_0, H-1: s_{H-1}}."""
-        a = self.action_dim
-        return Conditioning.from_states(
-            {0: x[:, 0, a:], self.horizon - 1: x[:, -1, a:]},
-            horizon=self.horizon, action_dim=a, obs_dim=self.obs_dim,
-        )
+        return Conditioning.from_trajectory(x, self.action_dim, rows=(0, -1))
 
     def _loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         x = batch["x"]  # [B, H, D], normalized [action, state] rows

@@ -35,7 +35,8 @@ def dataset_path(cfg: RunConfig) -> Path:
     """The configured dataset, or the generated default for the maze (made if missing)."""
     if cfg.data.path:
         return Path(cfg.data.path)
-    return ensure_dataset(cfg.maze.name, steps=cfg.data.generate_steps, seed=cfg.data.seed)
+    return ensure_dataset(cfg.maze.name, steps=cfg.data.generate_steps, seed=cfg.data.seed,
+                          progress=cfg.train.progress)
 
 
 def _ema_callback(cfg: RunConfig) -> EMAWeightAveraging:
@@ -61,7 +62,8 @@ def train(cfg: RunConfig) -> dict[str, Any]:
     data = Maze2DDataModule(
         path=dataset_path(cfg), horizon=cfg.maze.horizon, normalizer=cfg.data.normalizer,
         batch_size=cfg.train.batch_size, val_fraction=cfg.data.val_fraction, seed=cfg.seed,
-        num_workers=cfg.data.num_workers,
+        num_workers=cfg.data.num_workers, maze=cfg.maze.name,
+        segmentation=cfg.data.segmentation,
     )
     data.setup("fit")
     system = DiffuserSystem.from_run_config(cfg, data.action_dim, data.obs_dim, data.normalizer)
@@ -92,9 +94,9 @@ def train(cfg: RunConfig) -> dict[str, Any]:
     if cfg.resume and ckpt_path is None:
         log.info("resume=true but %s has no checkpoint: starting a new run", out)
     start = time.perf_counter()
-    trainer.fit(system, datamodule=data, ckpt_path=ckpt_path)
+    trainer.fit(system, datamodule=data, ckpt_path=ckpt_path, weights_only=True)
     train_seconds = time.perf_counter() - start
-    trainer.save_checkpoint(last)  # the final step, whatever ckpt_every was
+    trainer.save_checkpoint(last, weights_only=False)  # the final step, whatever ckpt_every was
 
     metrics: dict[str, Any] = {
         "run_dir": str(out), "checkpoint": str(last), "global_step": trainer.global_step,

@@ -1,0 +1,132 @@
+"""End-to-end training on the smoke budget: checkpoints, EMA, resume after kill -9, NaN stop."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from vdiff.config import load_config
+from vdiff.training.checkpoint import load_checkpoint_dict
+from vdiff.training.loading import load_system
+from vdiff.training.system import NonFiniteLossError
+from vdiff.training.train import RunExistsError, train
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory) -> Path:
+    """One small generated dataset shared by the training tests (made on first use)."""
+    path = tmp_path_factory.mktemp("data")
+    os.environ["VDIFF_DATA_DIR"] = str(path)
+    return path
+
+
+def _smoke(tmp_path: Path, *extra: str):
+    return load_config(["budget=smoke", f"run_dir={tmp_path / 'runs'}", "train.progress=false",
+                        *extra])
+
+
+def test_smoke_training_writes_checkpoint_logs_and_eval(tmp_path, data_dir):
+    cfg = _smoke(tmp_path)
+    metrics = train(cfg)
+    run = Path(metrics["run_dir"])
+    assert metrics["global_step"] == cfg.train.max_steps
+    assert (run / "config.yaml").is_file()
+    assert list((run / "tensorboard").glob("events.out.tfevents.*"))
+    ckpt = load_checkpoint_dict(run / "checkpoints" / "last.ckpt")  # weights_only=True
+    assert ckpt["vdiff"]["config"]["maze"]["name"] == "umaze"
+    assert len(ckpt["vdiff"]["commit"]) >= 7
+    # The EMA weights are the checkpoint's state_dict, the raw weights are kept beside them.
+    ema = ckpt["state_dict"]["model.final_conv.1.weight"] if "model.final_conv.1.weight" in \
+        ckpt["state_dict"] else next(v for k, v in ckpt["state_dict"].items() if k.startswith("model."))
+    assert "current_model_state" in ckpt
+    raw_key = next(k for k in ckpt["current_model_state"] if k.startswith("model."))
+    assert ema.shape == ckpt["current_model_state"][raw_key].shape
+    system = load_system(run / "checkpoints" / "last.ckpt")
+    assert system.cfg == cfg
+    ev = metrics["eval"]
+    assert ev["episodes"] == cfg.eval.final_episodes
+    assert 0.0 <= ev["success_rate"] <= 1.0
+    assert (run / "eval.json").is_file()
+    # A second run into the same folder refuses instead of overwriting.
+    with pytest.raises(RunExistsError):
+        train(cfg)
+
+
+def test_training_lowers_the_loss(tmp_path, data_dir):
+    """A small model on the small dataset: the loss after training is well below the start."""
+    cfg = _smoke(tmp_path, "param=x0", "train.max_steps=200", "train.val_every=1000",
+                 "eval.enabled=false", "eval.final_episodes=0")
+    from vdiff.training.train import run_dir
+
+    train(cfg)
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run_dir(cfg) / "tensorboard"))
+    acc.Reload()
+    losses = [e.value for e in acc.Scalars("train/loss")]
+    assert len(losses) >= 15
+    first, last = sum(losses[:2]) / 2, sum(losses[-5:]) / 5
+    assert last < 0.8 * first, (first, last)
+
+
+def test_non_finite_loss_stops_with_step_and_keeps_checkpoint(tmp_path, data_dir, monkeypatch):
+    from vdiff.training import system as system_mod
+
+    cfg = _smoke(tmp_path, "train.max_steps=50", "eval.enabled=false", "eval.final_episodes=0")
+    original = system_mod.DiffuserSystem._loss
+
+    def poisoned(self, batch):
+        loss, info = original(self, batch)
+        if self.training and self.global_step >= 25:
+            loss = loss * float("nan")
+        return loss, info
+
+    monkeypatch.setattr(system_mod.DiffuserSystem, "_loss", poisoned)
+    with pytest.raises(NonFiniteLossError, match="step 25"):
+        train(cfg)
+    from vdiff.training.train import run_dir
+
+    last = load_checkpoint_dict(run_dir(cfg) / "checkpoints" / "last.ckpt")
+    assert last["global_step"] == 20  # the last good checkpoint (ckpt_every=20)
+    assert all(torch.isfinite(v).all() for v in last["state_dict"].values() if v.is_floating_point())
+
+
+def test_resume_after_kill_9_loses_at_most_one_checkpoint_interval(tmp_path, data_dir):
+    args = ["budget=smoke", f"run_dir={tmp_path / 'runs'}", "train.max_steps=400",
+            "train.ckpt_every=20", "eval.enabled=false", "eval.final_episodes=0",
+            "train.progress=false"]
+    env = {**os.environ, "VDIFF_DATA_DIR": str(data_dir), "OMP_NUM_THREADS": "1"}
+    cfg = load_config(args)
+    from vdiff.training.train import run_dir
+
+    last = run_dir(cfg) / "checkpoints" / "last.ckpt"
+    proc = subprocess.Popen([sys.executable, "-m", "vdiff.cli", "train", *args], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    step_at_kill = 0
+    while time.time() < deadline and proc.poll() is None:
+        if last.exists():
+            step_at_kill = load_checkpoint_dict(last)["global_step"]
+            if step_at_kill >= 40:
+                break
+        time.sleep(0.5)
+    assert proc.poll() is None, "training finished before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert step_at_kill >= 40
+    killed_at = load_checkpoint_dict(last)["global_step"]
+
+    resumed = subprocess.run([sys.executable, "-m", "vdiff.cli", "train", *args, "resume=true",
+                              "train.max_steps=" + str(killed_at + 40)],
+                             env=env, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "Restoring states from the checkpoint path" in resumed.stderr
+    final = load_checkpoint_dict(last)
+    assert final["global_step"] == killed_at + 40
