@@ -97,3 +97,10 @@ def test_policies_shapes_masks_and_protocol():
     expert.reset(obs, goal, mask=np.array([True, False, False, False]))
     assert expert.controllers[0].waypoints == [] and expert.controllers[1].waypoints == kept
     np.testing.assert_array_equal(RandomPolicy(5).act(obs), RandomPolicy(5).act(obs))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(MAZES))
+def test_fresh_expert_reaches_the_goal_100_episodes(name):
+    result = evaluate(ExpertPolicy(name), name, episodes=100, seed=0, progress=False)
+    assert result.summary["success_rate"] >= 0.95

@@ -157,3 +157,10 @@ def test_render_rgb_array():
     finally:
         env.close()
     assert image.shape == (48, 48, 3) and image.dtype == np.uint8
+
+
+@pytest.mark.filterwarnings("ignore:.*Box observation space")
+def test_passes_gymnasium_env_checker():
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(Maze2DEnv("umaze", task="multi"), skip_render_check=True)

@@ -45,11 +45,14 @@ def measure_reference_scores(
     seed: int = 0,
     progress: bool = True,
     policies: tuple[str, ...] = POLICIES,
+    check_episodes: int = 0,
 ) -> dict[str, Any]:
     """Measure the reference returns of `maze` over `episodes` episodes (JSON-ready dict).
 
     `policies` picks a subset of `POLICIES`; the oracle and the bound need `expert_fresh`'s
-    episodes, which are then run as well.
+    episodes, which are then run as well. `check_episodes > 0` adds `"check"`: random and
+    reused-expert returns over that many further episodes (seed + 1), a tighter estimate of
+    what D4RL's 100-episode procedure gives on average (its own refs carry that noise too).
     """
     unknown = set(policies) - set(POLICIES)
     if unknown:
@@ -98,6 +101,24 @@ def measure_reference_scores(
     if "upper_bound" in wanted:
         bound = return_upper_bound(spec, fresh.starts, np.array(spec.goal_cell, dtype=float))
         out["policies"]["upper_bound"] = _entry(bound, spec, 0.0)
+    if check_episodes > 0:
+        out["check"] = {"episodes": check_episodes, "seed": seed + 1}
+        for name in ("random", "expert_reused"):
+            policy, num_envs = (
+                (RandomPolicy(seed + 1), None)
+                if name == "random"
+                else (ExpertPolicy(spec, fresh_per_episode=False, seed=seed + 1), 1)
+            )
+            result = evaluate(
+                policy,
+                spec.name,
+                check_episodes,
+                seed + 1,
+                num_envs=num_envs,
+                progress=progress,
+                desc=f"check {name} {spec.name}",
+            )
+            out["check"][name] = _entry(result.returns, spec, result.wall_time)
     return out
 
 
@@ -154,7 +175,27 @@ def format_table(results: list[dict[str, Any]]) -> str:
         score_rows.append(f"| {r['maze']} | " + " | ".join(cells) + " |")
     episodes = sorted({r["episodes"] for r in results})
     title = f"Returns over {', '.join(map(str, episodes))} episodes, mean ± standard error:\n\n"
-    return title + head + "\n".join(rows) + score_head + "\n".join(score_rows) + "\n"
+    table = title + head + "\n".join(rows) + score_head + "\n".join(score_rows) + "\n"
+    return table + _check_table([r for r in results if "check" in r])
+
+
+def _check_table(results: list[dict[str, Any]]) -> str:
+    """D4RL's two procedures over many more episodes, beside D4RL's refs."""
+    if not results:
+        return ""
+    lines = [
+        "\nD4RL's procedures over more episodes (seed + 1, independent of the table above):\n",
+        "| maze | episodes | random | D4RL ref_min | expert, reused | D4RL ref_max | reused / ref_max |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        c, d = r["check"], r["d4rl"]
+        lines.append(
+            f"| {r['maze']} | {c['episodes']} | {_pm(c['random'], 'return', 1)} | {d['ref_min']} "
+            f"| {_pm(c['expert_reused'], 'return', 1)} | {d['ref_max']} "
+            f"| {c['expert_reused']['return_mean'] / d['ref_max']:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 NOTES = """\
@@ -191,6 +232,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--json", type=Path, help="write the results as JSON here")
     parser.add_argument("--md", type=Path, help="write the markdown tables here")
     parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
+    parser.add_argument(
+        "--check-episodes",
+        type=int,
+        default=0,
+        help="also run random and reused expert over this many episodes",
+    )
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     results = [
@@ -200,6 +247,7 @@ def main(argv: list[str] | None = None) -> None:
             args.seed,
             progress=not args.no_progress,
             policies=tuple(args.policies),
+            check_episodes=args.check_episodes,
         )
         for m in args.mazes
     ]
