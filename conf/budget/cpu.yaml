@@ -1,15 +1,20 @@
-# The best U-Maze model a 2-core CPU trains in at most 45 minutes (chosen by measurement:
-# see docs/budgets.md).
+# The U-Maze model a 2-core CPU trains in at most 45 minutes. A narrower U-Net than
+# Diffuser's (dim_mults 1,2,4: 1.0 M parameters instead of 3.7 M, ~2.7x cheaper a step), a
+# higher learning rate with warm-up, and a faster EMA, so that the short run converges.
+# Measurements behind these choices: docs/budgets.md.
 budget: {name: cpu}
-model: {dim: 32, dim_mults: [1, 4, 8]}
+model: {dim: 32, dim_mults: [1, 2, 4]}
 train:
   batch_size: 32
-  lr: 2.0e-4
-  warmup_steps: 0
-  max_steps: 13000
-  ema_decay: 0.995
-  ema_every: 10
+  lr: 5.0e-4
+  warmup_steps: 500
+  max_steps: 20000
+  max_minutes: 45
+  grad_clip: 1.0
+  ema_decay: 0.998
+  ema_every: 1
   ema_start: 1000
   ckpt_every: 500
   val_every: 2000
+  num_threads: 2
 eval: {episodes: 20, final_episodes: 100}

@@ -85,6 +85,9 @@ class TrainConfig:
     weight_decay: float = 0.0
     warmup_steps: int = 0
     max_steps: int = 10_000
+    # Wall-clock cap (Lightning's Timer; survives resume): a budget of "minutes on this
+    # machine" stops here even if max_steps is not reached. None: no cap.
+    max_minutes: float | None = None
     grad_clip: float | None = 1.0
     ema_decay: float = 0.995
     ema_every: int = 10
@@ -172,6 +175,8 @@ class RunConfig:
         _check(t.weight_decay >= 0, "train.weight_decay", "must be >= 0", t.weight_decay)
         _check(t.warmup_steps >= 0, "train.warmup_steps", "must be >= 0", t.warmup_steps)
         _check(t.max_steps >= 1, "train.max_steps", "must be >= 1", t.max_steps)
+        _check(t.max_minutes is None or t.max_minutes > 0, "train.max_minutes", "must be > 0 or null",
+               t.max_minutes)
         _check(t.grad_clip is None or t.grad_clip > 0, "train.grad_clip", "must be > 0 or null",
                t.grad_clip)
         _check(0 <= t.ema_decay < 1, "train.ema_decay", "must be in [0, 1)", t.ema_decay)

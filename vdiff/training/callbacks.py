@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import time
+from pathlib import Path
+
 import lightning as L
 from lightning.pytorch.utilities import rank_zero_only
 
@@ -20,6 +24,10 @@ class PlanningEvalCallback(L.Callback):
     def __init__(self, cfg: EvalConfig, maze: str, task: str = "single") -> None:
         self.cfg, self.maze, self.task = cfg, maze, task
         self.last: dict | None = None
+        self._fit_start: float | None = None
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._fit_start = time.perf_counter()
 
     @rank_zero_only
     def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
@@ -35,8 +43,24 @@ class PlanningEvalCallback(L.Callback):
                    ("score_mean", "score_se", "success_rate", "return_mean")}
         metrics["eval/score"] = metrics.pop("eval/score_mean")
         pl_module.log_dict(metrics, rank_zero_only=True)
-        self.last = {"step": trainer.global_step, **summary}
+        elapsed = _train_seconds(trainer, self._fit_start)
+        self.last = {"step": trainer.global_step, "train_seconds": elapsed, **summary}
+        # One line per evaluation: the score-against-training-time curve of the run.
+        history = Path(trainer.default_root_dir) / "eval_history.jsonl"
+        with history.open("a") as fh:
+            fh.write(json.dumps({k: (float(v) if isinstance(v, int | float) else v)
+                                 for k, v in self.last.items()}) + "\n")
         if self.cfg.figure and trainer.logger is not None and hasattr(trainer.logger, "experiment"):
             fig = result.figure(title=f"step {trainer.global_step}: score {metrics['eval/score']:.2f}")
             if fig is not None:
                 trainer.logger.experiment.add_figure("eval/plans", fig, trainer.global_step)
+
+
+def _train_seconds(trainer: L.Trainer, fit_start: float | None) -> float:
+    """Training time so far, counted across resumes when Lightning's Timer runs (max_time)."""
+    from lightning.pytorch.callbacks import Timer
+
+    for cb in trainer.callbacks:
+        if isinstance(cb, Timer):
+            return round(float(cb.time_elapsed("train")), 1)
+    return round(time.perf_counter() - fit_start, 1) if fit_start is not None else float("nan")

@@ -47,6 +47,10 @@ def _ema_callback(cfg: RunConfig) -> EMAWeightAveraging:
                               update_starting_at_step=t.ema_start)
 
 
+def _max_time(minutes: float | None) -> dict[str, float] | None:
+    return None if minutes is None else {"minutes": minutes}
+
+
 def train(cfg: RunConfig) -> dict[str, Any]:
     """Train (or resume) the run described by ``cfg``; returns the final metrics."""
     out = run_dir(cfg)
@@ -83,7 +87,7 @@ def train(cfg: RunConfig) -> dict[str, Any]:
     ]
     trainer = L.Trainer(
         accelerator=t.accelerator, devices=t.devices, strategy=t.strategy, precision=t.precision,
-        max_steps=t.max_steps, val_check_interval=t.val_every, check_val_every_n_epoch=None,
+        max_steps=t.max_steps, max_time=_max_time(t.max_minutes), val_check_interval=t.val_every, check_val_every_n_epoch=None,
         limit_val_batches=t.val_batches, num_sanity_val_steps=0,
         gradient_clip_val=t.grad_clip, log_every_n_steps=t.log_every,
         logger=TensorBoardLogger(save_dir=str(out), name="tensorboard", version=""),
