@@ -1,6 +1,7 @@
 """Timing of the temporal U-Net: training step and denoising step, vdiff vs Diffuser's layout.
 
-    OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bench_model.py [--horizon 128] [--reps 15]
+    OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bench_model.py [--reps 10] [--threads 2]
+        [--horizon 128] [--device cpu|cuda] [--quick]
 
 Prints ms per training step (forward + backward + AdamW, batch 32) and per denoising
 step (forward only, batch 1 and 64) for
@@ -10,9 +11,16 @@ step (forward only, batch 1 and 64) for
   - `vdiff`: vdiff.models.TemporalUnet (one fused time projection, no reshapes);
 and the cheap switches that keep the math identical: AdamW foreach vs fused,
 inference_mode vs no_grad vs autograd on, oneDNN (mkldnn) on vs off.
-Reference on this machine kind (NOTES.md): ~180 ms per training step for Diffuser's
-model at batch 32, H 128, ~9 ms per denoising step at batch 1.
-The machine is shared: timings are medians over `--reps` and still noisy (+-20%).
+Rows are timed interleaved (min and median), so a load spike on the shared machine hits
+every row alike; the matmul line says how fast the machine is right now.
+
+Measured on the 2-core machine while other jobs ran (1 thread, where min ~ median):
+vdiff's layout is ~1-2% faster per training step and ~5% per batch-1 denoising step than
+Diffuser's (Python overhead); fused AdamW ~1.5%; inference_mode ~6% over autograd on and
+equal to no_grad; oneDNN off makes batch 64 ~7x slower (batch 1 uses the native conv
+either way). Running the convs as 2-D channels-last [B, C, 1, L] gave nothing (train
++1.5%, batch 1 +35%), so it was dropped. The step is conv bound at ~70% of the matmul
+rate; Mish (an unvectorised kernel here) is ~13% of it, which torch.compile would fuse.
 """
 
 import argparse
@@ -166,24 +174,33 @@ def reference_from(model: TemporalUnet) -> DiffuserReferenceUnet:
 # ----------------------------------------------------------------------------------------
 
 
-def _median_ms(fn, reps, warmup=3):
-    for _ in range(warmup):
-        fn()
-    times = []
+def _sync(device):
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def race(fns, reps, device, warmup=2):
+    """Time the callables interleaved (so load spikes on a shared machine hit all alike);
+    returns (min, median) ms per callable."""
+    for fn in fns:
+        for _ in range(warmup):
+            fn()
+    _sync(device)
+    times = [[] for _ in fns]
     for _ in range(reps):
-        t0 = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times)
+        for k, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            _sync(device)
+            times[k].append((time.perf_counter() - t0) * 1e3)
+    return [(min(ts), statistics.median(ts)) for ts in times]
 
 
-def train_step_ms(model, batch, horizon, dim, reps, fused=False):
-    opt = torch.optim.AdamW(
-        model.parameters(), lr=2e-4, fused=fused, foreach=None if fused else True
-    )
-    x = torch.randn(batch, horizon, dim)
-    target = torch.randn(batch, horizon, dim)
-    t = torch.randint(0, 64, (batch,))
+def train_step_fn(model, batch, horizon, dim, device, fused=False):
+    opt = torch.optim.AdamW(model.parameters(), lr=2e-4, fused=fused, foreach=not fused)
+    x = torch.randn(batch, horizon, dim, device=device)
+    target = torch.randn(batch, horizon, dim, device=device)
+    t = torch.randint(0, 64, (batch,), device=device)
 
     def step():
         loss = F.mse_loss(model(x, t), target)
@@ -191,23 +208,29 @@ def train_step_ms(model, batch, horizon, dim, reps, fused=False):
         loss.backward()
         opt.step()
 
-    return _median_ms(step, reps)
+    return step
 
 
-def denoise_step_ms(model, batch, horizon, dim, reps, mode="inference_mode"):
-    x = torch.randn(batch, horizon, dim)
-    t = torch.full((batch,), 10)
-    ctx = {
+def denoise_step_fn(model, batch, horizon, dim, device, mode="inference_mode", mkldnn=True):
+    x = torch.randn(batch, horizon, dim, device=device)
+    t = torch.full((batch,), 10, device=device)
+    grad_ctx = {
         "inference_mode": torch.inference_mode,
         "no_grad": torch.no_grad,
         "grad": contextlib.nullcontext,
     }[mode]
 
     def step():
-        with ctx():
+        with grad_ctx(), torch.backends.mkldnn.flags(enabled=mkldnn):
             model(x, t)
 
-    return _median_ms(step, reps)
+    return step
+
+
+def matmul_gflops(device, n=2048, reps=5):
+    a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
+    (best,) = race([lambda: a @ b], reps, device)
+    return 2 * n**3 / (best[0] * 1e-3) / 1e9
 
 
 def main():
@@ -217,78 +240,71 @@ def main():
     p.add_argument("--horizon", type=int, default=128)
     p.add_argument("--transition-dim", type=int, default=6)
     p.add_argument("--batch", type=int, default=32)
-    p.add_argument("--reps", type=int, default=15)
+    p.add_argument("--reps", type=int, default=10)
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--quick", action="store_true", help="only the main rows")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--quick", action="store_true", help="only Diffuser's layout vs vdiff")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    H, D = args.horizon, args.transition_dim
+    H, D, B = args.horizon, args.transition_dim, args.batch
+    device = torch.device(args.device)
+    cpu = device.type == "cpu"
 
-    model = TemporalUnet(D)
-    ref = reference_from(model)
-    x = torch.randn(4, H, D)
-    t = torch.randint(0, 64, (4,))
+    model = TemporalUnet(D).to(device)
+    ref = reference_from(model.cpu()).to(device)
+    model.to(device)
+    x = torch.randn(4, H, D, device=device)
+    t = torch.randint(0, 64, (4,), device=device)
     with torch.no_grad():
-        diff = (model(x, t) - ref(x, t)).abs().max().item()
+        out = model(x, t)
+        diff = (out - ref(x, t)).abs().max().item()
     n_params = sum(p.numel() for p in model.parameters())
     n_ref = sum(p.numel() for p in ref.parameters())
+    where = f"{torch.get_num_threads()} threads" if cpu else torch.cuda.get_device_name(device)
     print(
-        f"torch {torch.__version__}, {torch.get_num_threads()} threads, shared machine: "
-        f"medians of {args.reps}, expect +-20% noise"
+        f"torch {torch.__version__} on {args.device} ({where}); a shared machine: min and "
+        f"median of {args.reps} interleaved reps, expect +-20% noise on the median"
     )
-    print(f"params: vdiff {n_params:,}  diffuser layout {n_ref:,}  max |out diff| {diff:.2e}")
-    print(
-        "reference (NOTES.md): ~180 ms/train step at batch 32, H 128; ~9 ms/denoise step at batch 1"
-    )
+    print(f"2048^2 fp32 matmul: {matmul_gflops(device):.0f} GFLOP/s (NOTES.md's machine: ~300)")
+    print(f"params: vdiff {n_params:,}  diffuser layout {n_ref:,}; max |out diff| {diff:.1e}")
+    print("NOTES.md reference (Diffuser's model, its machine): ~180 ms/train step at B 32, H 128")
     print()
 
-    rows = []
-    for name, m in (("diffuser", ref), ("vdiff", model)):
-        rows.append(
-            (
-                f"train  {name:8s} B={args.batch} H={H} AdamW foreach",
-                train_step_ms(m, args.batch, H, D, args.reps),
-            )
-        )
+    groups = []
+    train = [
+        ("diffuser layout, AdamW foreach", train_step_fn(ref, B, H, D, device)),
+        ("vdiff, AdamW foreach", train_step_fn(model, B, H, D, device)),
+    ]
     if not args.quick:
-        rows.append(
-            (
-                f"train  vdiff    B={args.batch} H={H} AdamW fused",
-                train_step_ms(model, args.batch, H, D, args.reps, fused=True),
-            )
-        )
+        train += [
+            ("vdiff, AdamW fused", train_step_fn(model, B, H, D, device, fused=True)),
+        ]
+    groups.append((f"train step B={B} H={H}", train, args.reps))
     for b in (1, 64):
-        reps = args.reps * 4 if b == 1 else args.reps
-        for name, m in (("diffuser", ref), ("vdiff", model)):
-            rows.append(
-                (f"denoise {name:8s} B={b} H={H} inference_mode", denoise_step_ms(m, b, H, D, reps))
-            )
+        rows = [
+            ("diffuser layout, inference_mode", denoise_step_fn(ref, b, H, D, device)),
+            ("vdiff, inference_mode", denoise_step_fn(model, b, H, D, device)),
+        ]
         if not args.quick:
-            for mode in ("no_grad", "grad"):
+            rows += [
+                ("vdiff, no_grad", denoise_step_fn(model, b, H, D, device, "no_grad")),
+                ("vdiff, autograd on", denoise_step_fn(model, b, H, D, device, "grad")),
+            ]
+            if cpu:
                 rows.append(
                     (
-                        f"denoise vdiff    B={b} H={H} {mode}",
-                        denoise_step_ms(model, b, H, D, reps, mode=mode),
+                        "vdiff, oneDNN (mkldnn) off",
+                        denoise_step_fn(model, b, H, D, device, mkldnn=False),
                     )
                 )
-            with torch.backends.mkldnn.flags(enabled=False):
-                rows.append(
-                    (
-                        f"denoise vdiff    B={b} H={H} inference_mode, mkldnn off",
-                        denoise_step_ms(model, b, H, D, reps),
-                    )
-                )
-    if not args.quick:
-        with torch.backends.mkldnn.flags(enabled=False):
-            rows.append(
-                (
-                    f"train  vdiff    B={args.batch} H={H} AdamW foreach, mkldnn off",
-                    train_step_ms(model, args.batch, H, D, args.reps),
-                )
-            )
-    for label, ms in rows:
-        print(f"{label:58s} {ms:8.1f} ms")
+        groups.append((f"denoise step B={b} H={H}", rows, args.reps * (4 if b == 1 else 1)))
+
+    for title, rows, reps in groups:
+        results = race([fn for _, fn in rows], reps, device)
+        print(f"{title}: min / median ms")
+        for (label, _), (lo, med) in zip(rows, results, strict=True):
+            print(f"  {label:44s} {lo:8.1f} {med:8.1f}")
 
 
 if __name__ == "__main__":
