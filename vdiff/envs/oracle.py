@@ -11,10 +11,19 @@ the goal disk as early as possible and stays. Two numbers bracket that optimum:
   `oracle_returns` runs a small grid of its parameters on the true simulator for each
   episode and keeps the best: the dynamics are deterministic, so this is still one fixed
   action sequence per episode, i.e. a controller.
-- `return_upper_bound` (a return no controller can beat): no step can move the particle
-  more than `MAX_STEP` per axis (velocity clipped to 5, then one step of full thrust), so it
-  needs at least (Chebyshev geodesic distance to the disk) / `MAX_STEP` steps to enter it.
-  The geodesic is a breadth-first search on a 0.02 grid of the free space.
+- `return_upper_bound` (a return no controller can beat): the velocity is clipped to 5
+  per axis before each step and one step of full thrust adds at most gear / mass * dt, so
+  the Chebyshev length a path covers per step is capped and grows no faster than that from
+  the start's speed. The Chebyshev geodesic distance to the disk (breadth-first search on a
+  0.02 grid of the free space) then gives the earliest possible entry step. It ignores
+  the speed a slanted contact at a wall corner can move from one axis to the other, so it
+  is a kinematic bound rather than a proof; on the reference episodes the oracle gets
+  within 6-9% of it.
+
+The oracle is not the optimum: a cross-entropy search over raw action sequences (100
+samples x 15 rounds per episode, far too slow to run for every episode) found 203 against
+its 189 on one U-Maze U-turn episode, 222 against 215 on another, and nothing better on a
+third. The optimum lies between `oracle_returns` and `return_upper_bound`.
 """
 
 from __future__ import annotations

@@ -211,11 +211,17 @@ corner-cutting controllers chosen per episode on the true simulator: a return a 
 can reach. The upper bound is a return none can beat (kinematic: per-axis speed and
 acceleration limits along the shortest Chebyshev path, ignoring the speed a slanted contact
 at a wall corner can shift between axes). The true optimum lies between the two.
+
+D4RL's refs are themselves single 100-episode runs, so they carry the noise of our
+100-episode columns (the reused expert's standard error is 8-12% of its mean: a run
+succeeds or fails on where the previous episode left the controller). The last table
+repeats D4RL's two procedures over many more episodes for the tighter comparison.
 """
 
 
-def format_report(results: list[dict[str, Any]], command: str) -> str:
+def format_report(results: list[dict[str, Any]]) -> str:
     """The markdown page: title, the command that produced it, the tables, the notes."""
+    command = results[0].get("command", "python -m vdiff.envs.refscores")
     return (
         "# Maze2D reference returns\n\n"
         f"Produced by `{command}` (episodes per policy and maze: "
@@ -239,7 +245,13 @@ def main(argv: list[str] | None = None) -> None:
         help="also run random and reused expert over this many episodes",
     )
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--from-json", type=Path, help="re-render tables from saved results")
     args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    if args.from_json:
+        results = json.loads(args.from_json.read_text())
+        _write(results, args)
+        return
     results = [
         measure_reference_scores(
             m,
@@ -251,17 +263,21 @@ def main(argv: list[str] | None = None) -> None:
         )
         for m in args.mazes
     ]
-    table = format_table(results)
-    print(table)
-    if args.json:
+    command = "python -m vdiff.envs.refscores " + " ".join(argv)
+    for r in results:
+        r["command"] = command
+    _write(results, args)
+
+
+def _write(results: list[dict[str, Any]], args: argparse.Namespace) -> None:
+    """Print the tables; write the JSON (unless re-rendering) and the markdown page."""
+    print(format_table(results))
+    if args.json and not args.from_json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=1) + "\n")
     if args.md:
-        command = "python -m vdiff.envs.refscores " + " ".join(
-            argv if argv is not None else sys.argv[1:]
-        )
         args.md.parent.mkdir(parents=True, exist_ok=True)
-        args.md.write_text(format_report(results, command))
+        args.md.write_text(format_report(results))
 
 
 if __name__ == "__main__":
