@@ -1,14 +1,15 @@
 # The U-Maze model a 2-core CPU trains in at most 45 minutes. A narrower U-Net than
 # Diffuser's (dim_mults 1,2,4: 1.0 M parameters instead of 3.7 M, ~2.7x cheaper a step), a
 # higher learning rate with warm-up, and a faster EMA, so that the short run converges.
-# Measurements behind these choices: docs/budgets.md.
+# On this machine a step takes ~190 ms (2 threads, quiet): 13k steps is ~42 minutes plus
+# the in-training evaluations. Measurements behind these choices: docs/budgets.md.
 budget: {name: cpu}
 model: {dim: 32, dim_mults: [1, 2, 4]}
 train:
   batch_size: 32
   lr: 5.0e-4
   warmup_steps: 500
-  max_steps: 20000
+  max_steps: 13000
   max_minutes: 45
   grad_clip: 1.0
   ema_decay: 0.998
