@@ -46,7 +46,7 @@ test: install ## Run the test suite (fast; CI runs exactly this)
 	$(PY) -m pytest -q
 
 lint: install ## Ruff over the package, tests and scripts
-	$(VENV)/bin/ruff check vdiff tests benchmarks sweeps
+	$(VENV)/bin/ruff check vdiff tests benchmarks $(wildcard sweeps/*.py)
 
 bench: install ## Speed benchmarks (data generation, model step, planning); not tests
 	$(PY) benchmarks/run_all.py
