@@ -39,9 +39,10 @@ class PlanningEvalCallback(L.Callback):
                                  task=self.task, progress=False, eval_cfg=self.cfg,
                                  keep_paths=self.cfg.figure)
         summary = result.summary
-        metrics = {f"eval/{k}": float(summary[k]) for k in
-                   ("score_mean", "score_se", "success_rate", "return_mean")}
-        metrics["eval/score"] = metrics.pop("eval/score_mean")
+        metrics = {"eval/score": float(summary["score_mean"]),
+                   "eval/score_se": float(summary["score_se"]),
+                   "eval/success": float(summary["success_rate"]),
+                   "eval/return": float(summary["return_mean"])}
         pl_module.log_dict(metrics, rank_zero_only=True)
         elapsed = _train_seconds(trainer, self._fit_start)
         self.last = {"step": trainer.global_step, "train_seconds": elapsed, **summary}

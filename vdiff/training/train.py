@@ -90,7 +90,8 @@ def train(cfg: RunConfig) -> dict[str, Any]:
         max_steps=t.max_steps, max_time=_max_time(t.max_minutes), val_check_interval=t.val_every, check_val_every_n_epoch=None,
         limit_val_batches=t.val_batches, num_sanity_val_steps=0,
         gradient_clip_val=t.grad_clip, log_every_n_steps=t.log_every,
-        logger=TensorBoardLogger(save_dir=str(out), name="tensorboard", version=""),
+        logger=TensorBoardLogger(save_dir=str(out), name="tensorboard", version="",
+                                 default_hp_metric=False),
         callbacks=callbacks, plugins=[AtomicCheckpointIO()],
         enable_progress_bar=t.progress, enable_model_summary=False, default_root_dir=str(out),
     )
