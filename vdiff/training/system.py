@@ -107,7 +107,9 @@ class DiffuserSystem(L.LightningModule):
         opt = torch.optim.AdamW(self.model.parameters(), lr=t.lr, weight_decay=t.weight_decay)
         warmup = max(t.warmup_steps, 1)
         sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda step: min(1.0, (step + 1) / warmup))
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+        # "name" is the TensorBoard tag LearningRateMonitor logs the rate under.
+        return {"optimizer": opt,
+                "lr_scheduler": {"scheduler": sched, "interval": "step", "name": "lr"}}
 
     # --------------------------------------------------------------- checkpoints
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
