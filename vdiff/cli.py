@@ -73,11 +73,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_refscores(args: argparse.Namespace) -> int:
-    from vdiff.envs.refscores import format_table, measure_reference_scores
+    from vdiff.envs.refscores import run
 
-    results = [measure_reference_scores(m, episodes=args.episodes, seed=args.seed,
-                                        progress=not args.json) for m in args.mazes]
-    print(json.dumps(results, indent=2) if args.json else format_table(results))
+    run(args, "vdiff refscores " + " ".join(sys.argv[2:]))
     return 0
 
 
@@ -118,10 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_eval)
 
     p = sub.add_parser("refscores", help="random / expert / oracle reference returns")
-    p.add_argument("mazes", nargs="+", help="umaze | medium | large (or env ids)")
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", action="store_true")
+    from vdiff.envs.refscores import add_arguments as refscores_arguments
+
+    refscores_arguments(p)
     p.set_defaults(func=_cmd_refscores)
     return parser
 

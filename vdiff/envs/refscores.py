@@ -230,8 +230,8 @@ def format_report(results: list[dict[str, Any]]) -> str:
     )
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The options of `vdiff refscores` (also `python -m vdiff.envs.refscores`)."""
     parser.add_argument("mazes", nargs="*", default=list(MAZES), help="umaze, medium, large")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
@@ -246,8 +246,11 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--from-json", type=Path, help="re-render tables from saved results")
-    args = parser.parse_args(argv)
-    argv = sys.argv[1:] if argv is None else argv
+    return parser
+
+
+def run(args: argparse.Namespace, command: str) -> None:
+    """Measure (or re-render) and write; `command` is recorded in the results."""
     if args.from_json:
         results = json.loads(args.from_json.read_text())
         _write(results, args)
@@ -263,10 +266,15 @@ def main(argv: list[str] | None = None) -> None:
         )
         for m in args.mazes
     ]
-    command = "python -m vdiff.envs.refscores " + " ".join(argv)
     for r in results:
         r["command"] = command
     _write(results, args)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = add_arguments(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
+    argv = sys.argv[1:] if argv is None else argv
+    run(parser.parse_args(argv), "vdiff refscores " + " ".join(argv))
 
 
 def _write(results: list[dict[str, Any]], args: argparse.Namespace) -> None:
