@@ -4,6 +4,7 @@
     vdiff config [key=value ...]           print the resolved config of a run
     vdiff data generate ENV [--steps N]    generate a Maze2D dataset (D4RL's procedure)
     vdiff eval CHECKPOINT [--episodes N]   evaluate a trained planner in the environment
+    vdiff plan CHECKPOINT --start X,Y --goal X,Y --out plan.png   draw one MPPI decision
     vdiff refscores MAZE                   random / expert / oracle reference returns
 """
 
@@ -48,20 +49,72 @@ def _cmd_data_generate(args: argparse.Namespace) -> int:
 
 
 def _print_eval(report: dict) -> None:
+    extra = ""
+    if "decisions_per_second" in report:
+        extra = f", {report['decisions_per_second']:.0f} decisions/s"
+    if report.get("privileged"):
+        extra += ", PRIVILEGED (the scorer used the simulator)"
     print(f"{report['env_id']} ({report['task']} task, {report['episodes']} episodes, "
           f"{report['planner']}): return {report['return_mean']:.1f} +- {report['return_se']:.1f}, "
           f"normalized score {report['score_mean']:.3f} +- {report['score_se']:.3f}, "
-          f"success {100 * report['success_rate']:.0f}%, wall {report['wall_seconds']:.1f} s")
+          f"success {100 * report['success_rate']:.0f}%, wall {report['wall_seconds']:.1f} s{extra}")
+
+
+# command-line flag -> eval.planner field; a flag left out keeps the preset's value
+_PLANNER_FLAGS = ("k", "scorer", "combine", "temperature", "replan", "replan_every",
+                  "num_segments", "warm_start")
+
+
+def _eval_config(args: argparse.Namespace):
+    """EvalConfig from the flags: the `--planner` preset (conf/planner/), then the flags."""
+    import dataclasses
+
+    from vdiff.config import load_config
+    from vdiff.config.schema import EvalConfig
+
+    planner = load_config([f"planner={args.planner}"]).eval.planner
+    given = {f: getattr(args, f) for f in _PLANNER_FLAGS if getattr(args, f) is not None}
+    planner = dataclasses.replace(planner, **given).validate()
+    return EvalConfig(sampling_steps=args.sampling_steps, sampler=args.sampler, planner=planner)
+
+
+def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None:
+    p.add_argument("--planner", default=default_planner,
+                   help="a preset of conf/planner/ (open_loop, mppi, paper); the flags below "
+                        f"override its fields (default: {default_planner})")
+    p.add_argument("--k", type=int, default=None, help="candidate plans per decision")
+    p.add_argument("--scorer", choices=("plan", "sim"), default=None,
+                   help="plan: from the plan itself; sim: true simulator (privileged)")
+    p.add_argument("--combine", choices=("mean", "select", "sample"), default=None)
+    p.add_argument("--temperature", type=float, default=None, help="of softmax(score / T)")
+    p.add_argument("--replan", choices=("none", "anchored", "receding"), default=None)
+    p.add_argument("--replan-every", type=int, default=None, dest="replan_every",
+                   help="steps between plans (default: horizon / num_segments)")
+    p.add_argument("--num-segments", type=int, default=None, dest="num_segments")
+    p.add_argument("--warm-start", type=float, default=None, dest="warm_start",
+                   help="replans re-noise the previous plan to this fraction of T (0: from noise)")
+    p.add_argument("--sampling-steps", type=int, default=None,
+                   help="denoising steps (default: the model's T)")
+    p.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddpm")
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from vdiff.config.schema import EvalConfig
     from vdiff.training.evaluate import evaluate_checkpoint
 
-    eval_cfg = EvalConfig(sampling_steps=args.sampling_steps, sampler=args.sampler)
+    eval_cfg = _eval_config(args)
     report = evaluate_checkpoint(args.checkpoint, episodes=args.episodes, seed=args.seed,
-                                 task=args.task, progress=not args.json, eval_cfg=eval_cfg)
+                                 task=args.task, progress=not args.json, eval_cfg=eval_cfg,
+                                 keep_paths=bool(args.video))
     data = report.to_json()
+    if args.video:
+        from vdiff.planning.video import render_episodes
+
+        a = report.meta["action_dim"]
+        path, backend = render_episodes(
+            report.meta["maze"], report.paths, report.goals, args.video,
+            episodes=args.video_episodes, backend=args.video_backend,
+            plans=report.plans[..., a : a + 2], plan_steps=report.plan_steps)
+        data["video"] = {"path": str(path), "backend": backend, "episodes": args.video_episodes}
     if args.out:
         with open(args.out, "w") as fh:
             json.dump(data, fh, indent=2)
@@ -69,6 +122,40 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         print(json.dumps({k: v for k, v in data.items() if k != "config"}))
     else:
         _print_eval(data)
+    return 0
+
+
+def _parse_point(text: str, sizes: tuple[int, ...], name: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) not in sizes:
+        raise ValueError(f"--{name}: expected {' or '.join(map(str, sizes))} comma-separated "
+                         f"numbers, got {text!r}")
+    return values
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from vdiff.planning.mppi_plot import plot_decision
+    from vdiff.training.evaluate import plan_decision
+    from vdiff.training.loading import load_system
+
+    start = _parse_point(args.start, (2, 4), "start")
+    goal = _parse_point(args.goal, (2,), "goal")
+    system = load_system(args.checkpoint)
+    eval_cfg = _eval_config(args)
+    decision, privileged = plan_decision(system, start, goal, eval_cfg, seed=args.seed)
+    a = system.action_dim
+    p = eval_cfg.planner
+    title = (f"{p.name}: k={p.k}, scorer {p.scorer}{' (privileged)' if privileged else ''}, "
+             f"{p.combine}, temperature {p.temperature:g}")
+    fig = plot_decision(system.cfg.maze.name, decision.candidates[0, ..., a:], decision.plans[0, :, a:],
+                        decision.weights[0], goal, scores=decision.scores[0], title=title)
+    fig.savefig(args.out, dpi=150)
+    print(json.dumps({"out": args.out, "k": p.k, "scores": decision.scores[0].tolist(),
+                      "weights": [round(w, 4) for w in decision.weights[0].tolist()],
+                      "chosen": int(decision.chosen[0]), "privileged": privileged}))
     return 0
 
 
@@ -108,12 +195,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0, help="seed of the episodes' starts and goals")
     p.add_argument("--task", choices=("single", "multi"), default="single")
-    p.add_argument("--sampling-steps", type=int, default=None,
-                   help="denoising steps (default: the model's T)")
-    p.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddpm")
+    _add_planner_flags(p, default_planner="open_loop")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", default=None, help="also write the full JSON result here")
+    p.add_argument("--video", default=None, help="write the first episodes as a GIF here")
+    p.add_argument("--video-episodes", type=int, default=2, dest="video_episodes")
+    p.add_argument("--video-backend", choices=("auto", "mujoco", "matplotlib"), default="auto",
+                   dest="video_backend",
+                   help="auto: MuJoCo's offscreen renderer (MUJOCO_GL=egl), else matplotlib")
     p.set_defaults(func=_cmd_eval)
+
+    p = sub.add_parser("plan", help="draw one MPPI decision (candidates and the followed plan)")
+    p.add_argument("checkpoint")
+    p.add_argument("--start", required=True, help="x,y (at rest) or x,y,vx,vy in D4RL's frame")
+    p.add_argument("--goal", required=True, help="x,y")
+    p.add_argument("--out", default="plan.png")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sampler")
+    _add_planner_flags(p, default_planner="mppi")
+    p.set_defaults(func=_cmd_plan, k=None)
 
     p = sub.add_parser("refscores", help="random / expert / oracle reference returns")
     from vdiff.envs.refscores import add_arguments as refscores_arguments

@@ -9,13 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from vdiff.data.normalizers import LimitsNormalizer
-from vdiff.diffusion import GaussianDiffusion
 from vdiff.envs.maze2d import Maze2DEnv
 from vdiff.envs.policies import ExpertPolicy, Policy
 from vdiff.evaluation.runner import evaluate
-from vdiff.models import TemporalUnet
-from vdiff.planning import OpenLoopPlannerPolicy, Planner
+from vdiff.planning import OpenLoopPlannerPolicy
 
 
 class ExpertPlanner:
@@ -81,13 +78,9 @@ def test_mask_reset_replans_only_chosen_episodes():
     np.testing.assert_allclose(policy.plans[1, 0, 2:], [1.0, 3.0, 0.0, 0.0])
 
 
-def test_diffusion_planner_policy_runs_in_evaluation():
+def test_diffusion_planner_policy_runs_in_evaluation(tiny_unet_planner):
     """Wiring check with the real parts (untrained tiny U-Net): shapes, start row, action box."""
-    torch.manual_seed(0)
-    lo = np.array([-1.0, -1.0, 0.4, 0.5, -5.0, -5.0])
-    normalizer = LimitsNormalizer(6).fit(np.stack([lo, -lo + np.array([0, 0, 3.6, 3.7, 0, 0])]))
-    planner = Planner(GaussianDiffusion(4, "v"), TemporalUnet(6, dim=8), normalizer, 16)
-    policy = OpenLoopPlannerPolicy(planner, generator=torch.Generator().manual_seed(1))
+    policy = OpenLoopPlannerPolicy(tiny_unet_planner, generator=torch.Generator().manual_seed(1))
     result = evaluate(policy, "umaze", episodes=3, seed=2, progress=False)
     assert policy.plans.shape == (3, 16, 6)
     np.testing.assert_allclose(policy.plans[:, 0, 2:], result.starts, atol=1e-5)

@@ -1,7 +1,8 @@
 """Compose ``conf/`` into a validated :class:`RunConfig`.
 
 ``conf/config.yaml`` holds the base values and the default choice of each group
-(``variant``, ``maze``, ``param``, ``budget``). A run is the merge, in this order, of the
+(``variant``, ``maze``, ``param``, ``budget``; ``planner`` presets of ``eval.planner`` are
+chosen only when asked for, e.g. ``planner=mppi``). A run is the merge, in this order, of the
 schema, the base, the chosen group files and the ``key=value`` overrides; ``maze=medium``
 picks a group file, ``train.lr=1e-3`` sets a value. No Hydra: plain OmegaConf.
 """
@@ -18,7 +19,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from vdiff.config.schema import ConfigError, RunConfig
 
-GROUPS = ("variant", "maze", "param", "budget")  # merge order: later groups override earlier
+GROUPS = ("variant", "maze", "param", "budget", "planner")  # merge order: later override earlier
 
 
 def conf_dir() -> Path:

@@ -17,6 +17,10 @@ MAZE_NAMES = ("umaze", "medium", "large")
 # no torch; a test checks that the two agree).
 TIMESTEP_WEIGHTINGS = ("none", "uniform", "snr", "snr_plus_one", "truncated_snr", "min_snr_5")
 SEGMENTATIONS = ("fixed_goal", "timeouts", "none")
+# Names of vdiff.planning's SCORERS, COMBINERS and REPLANNING registries (a test checks them).
+SCORERS = ("plan", "sim")
+COMBINERS = ("mean", "select", "sample")
+REPLANNING = ("none", "anchored", "receding")
 
 
 class ConfigError(ValueError):
@@ -105,6 +109,42 @@ class TrainConfig:
 
 
 @dataclass
+class PlannerConfig:
+    """How evaluation plans (``eval.planner``); ``conf/planner/*.yaml`` are named presets.
+
+    The defaults are Diffuser's open loop: one plan (k = 1) per episode, never replanned.
+    """
+
+    name: str = "open_loop"  # the preset's label, recorded with the results
+    k: int = 1  # candidate plans per decision (MPPI); 1 = plain Diffuser
+    scorer: str = "plan"  # plan: from the plan itself; sim: true simulator (privileged)
+    combine: str = "select"  # mean: the paper's weighted mean; select: best; sample: by weight
+    temperature: float = 1.0  # softmax(score / temperature), in the scorer's units (reward steps)
+    replan: str = "none"  # none | anchored (the paper's code) | receding
+    replan_every: int | None = None  # steps between plans; None: horizon // num_segments
+    num_segments: int = 4  # the paper's segments of the horizon
+    warm_start: float = 0.0  # replans re-noise the previous plan to this fraction of T; 0: from noise
+
+    def validate(self) -> PlannerConfig:
+        _check(self.k >= 1, "eval.planner.k", "must be >= 1", self.k)
+        _check(self.scorer in SCORERS, "eval.planner.scorer", f"must be one of {SCORERS}",
+               self.scorer)
+        _check(self.combine in COMBINERS, "eval.planner.combine", f"must be one of {COMBINERS}",
+               self.combine)
+        _check(self.temperature >= 0, "eval.planner.temperature", "must be >= 0 (0: argmax)",
+               self.temperature)
+        _check(self.replan in REPLANNING, "eval.planner.replan", f"must be one of {REPLANNING}",
+               self.replan)
+        _check(self.replan_every is None or self.replan_every >= 1, "eval.planner.replan_every",
+               "must be >= 1 or null", self.replan_every)
+        _check(self.num_segments >= 1, "eval.planner.num_segments", "must be >= 1",
+               self.num_segments)
+        _check(0 <= self.warm_start <= 1, "eval.planner.warm_start", "must be in [0, 1]",
+               self.warm_start)
+        return self
+
+
+@dataclass
 class EvalConfig:
     enabled: bool = True  # evaluate during training (at every validation)
     episodes: int = 20  # episodes per evaluation during training
@@ -113,6 +153,20 @@ class EvalConfig:
     sampler: str = "ddpm"
     seed: int = 0
     figure: bool = True
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+
+    def validate(self, n_timesteps: int) -> EvalConfig:
+        """Range checks; n_timesteps is the model's T (bounds sampling_steps)."""
+        _check(self.episodes >= 1, "eval.episodes", "must be >= 1", self.episodes)
+        _check(self.final_episodes >= 0, "eval.final_episodes", "must be >= 0",
+               self.final_episodes)
+        _check(self.sampler in ("ddpm", "ddim"), "eval.sampler", "must be 'ddpm' or 'ddim'",
+               self.sampler)
+        _check(self.sampling_steps is None or 1 <= self.sampling_steps <= n_timesteps,
+               "eval.sampling_steps", f"must be in [1, diffusion.n_timesteps={n_timesteps}]",
+               self.sampling_steps)
+        self.planner.validate()
+        return self
 
 
 @dataclass
@@ -185,12 +239,7 @@ class RunConfig:
         _check(t.ema_start >= 0, "train.ema_start", "must be >= 0", t.ema_start)
         _check(t.num_threads is None or t.num_threads >= 1, "train.num_threads", "must be >= 1",
                t.num_threads)
-        _check(e.episodes >= 1, "eval.episodes", "must be >= 1", e.episodes)
-        _check(e.final_episodes >= 0, "eval.final_episodes", "must be >= 0", e.final_episodes)
-        _check(e.sampler in ("ddpm", "ddim"), "eval.sampler", "must be 'ddpm' or 'ddim'", e.sampler)
-        _check(e.sampling_steps is None or 1 <= e.sampling_steps <= d.n_timesteps,
-               "eval.sampling_steps", f"must be in [1, diffusion.n_timesteps={d.n_timesteps}]",
-               e.sampling_steps)
+        e.validate(d.n_timesteps)
         return self
 
     @property

@@ -1,10 +1,33 @@
-"""Planning: sample plans given start and goal, and track them (Diffuser's Maze2D protocol).
+"""Planning: sample plans given start and goal, choose among them, track them.
 
-`vdiff.planning.plotting` (matplotlib) is not imported here, so planning stays light.
+`vdiff.planning.plotting` and `vdiff.planning.video` (matplotlib, MuJoCo rendering) are not
+imported here, so planning stays light.
 """
 
 from vdiff.planning.controller import track
+from vdiff.planning.mppi import COMBINERS, MPPI, Decision, softmax_weights
 from vdiff.planning.planner import Planner
-from vdiff.planning.policy import OpenLoopPlannerPolicy
+from vdiff.planning.policy import OpenLoopPlannerPolicy, PlannerPolicy, PlanStats
+from vdiff.planning.replanning import REPLANNING, Replanning, WarmStart, build_replanning
+from vdiff.planning.scorers import SCORERS, PlanScorer, ScoreContext, SimScorer, build_scorer
 
-__all__ = ["OpenLoopPlannerPolicy", "Planner", "track"]
+__all__ = [
+    "COMBINERS",
+    "MPPI",
+    "REPLANNING",
+    "SCORERS",
+    "Decision",
+    "OpenLoopPlannerPolicy",
+    "PlanScorer",
+    "PlanStats",
+    "Planner",
+    "PlannerPolicy",
+    "Replanning",
+    "ScoreContext",
+    "SimScorer",
+    "WarmStart",
+    "build_replanning",
+    "build_scorer",
+    "softmax_weights",
+    "track",
+]

@@ -1,14 +1,38 @@
-"""Diffuser's open-loop Maze2D policy: plan once per episode, then track the plan.
+"""Planner policies for Maze2D: plan, then track the plan with Diffuser's controller.
 
-Implements the batched Policy protocol of `vdiff.envs.policies` (numpy in, numpy out):
+Both implement the batched Policy protocol of `vdiff.envs.policies` (numpy in, numpy out):
 `reset(obs [N, 4], goal [N, 2], mask=None)` plans every (masked) episode in one batched
 sampling call; `act(obs [N, 4]) -> [N, 2]` tracks each episode's plan at its own step.
+
+- `OpenLoopPlannerPolicy`: Diffuser's protocol, one plan per episode.
+- `PlannerPolicy`: MPPI over K candidates, replanning on a schedule, warm starts.
 """
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
 
 from vdiff.planning.controller import track
+from vdiff.planning.mppi import MPPI, Decision
+from vdiff.planning.replanning import Replanning, WarmStart, plan_conditions, shift_plans
+from vdiff.planning.scorers import ScoreContext
+
+
+def _reset_inputs(obs, goal, mask, plans):
+    """(obs [N, 4], goal [N, 2], chosen [N] bool, fresh) for a policy's reset; `fresh` for
+    a new batch size, when every episode starts whatever the mask says."""
+    obs = np.asarray(obs, dtype=np.float64)
+    n = len(obs)
+    goal = np.asarray(goal, dtype=np.float64).reshape(n, 2)
+    chosen = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    if chosen.shape != (n,):
+        raise ValueError(f"mask must have shape ({n},), got {chosen.shape}")
+    fresh = plans is None or len(plans) != n
+    return obs, goal, (np.ones(n, dtype=bool) if fresh else chosen), fresh
 
 
 class OpenLoopPlannerPolicy:
@@ -29,15 +53,9 @@ class OpenLoopPlannerPolicy:
         self.steps = np.zeros(0, dtype=np.int64)  # [N]
 
     def reset(self, obs: np.ndarray, goal: np.ndarray, mask: np.ndarray | None = None) -> None:
-        obs = np.asarray(obs, dtype=np.float64)
-        goal = np.asarray(goal, dtype=np.float64).reshape(len(obs), 2)
+        obs, goal, chosen, fresh = _reset_inputs(obs, goal, mask, self.plans)
         n = len(obs)
-        chosen = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        if chosen.shape != (n,):
-            raise ValueError(f"mask must have shape ({n},), got {chosen.shape}")
-        if self.plans is None or len(self.plans) != n:
-            # a new batch size: every episode needs a plan, whatever the mask says
-            chosen = np.ones(n, dtype=bool)
+        if fresh:
             self.plans = None
             self.steps = np.zeros(n, dtype=np.int64)
         if not chosen.any():
@@ -56,3 +74,172 @@ class OpenLoopPlannerPolicy:
         actions = track(states, self.steps, np.asarray(obs, dtype=np.float64), clip=self.clip)
         self.steps += 1
         return actions
+
+
+@dataclass
+class PlanStats:
+    """What planning cost during the episodes since the last `reset` of a new batch."""
+
+    sample_calls: int = 0  # batched sampling calls (each plans every episode due at once)
+    episode_plans: int = 0  # plans made, summed over episodes (each from K candidates)
+    trajectories: int = 0  # candidate trajectories sampled (episode_plans * K)
+    warm_plans: int = 0  # episode plans warm-started from the previous plan
+    denoise_steps: int = 0  # batched model calls (denoising steps) over all sampling calls
+    sample_seconds: float = 0.0
+    score_seconds: float = 0.0
+
+    def add(self, other: PlanStats) -> None:
+        for f in fields(self):
+            setattr(self, f.name, getattr(self, f.name) + getattr(other, f.name))
+
+    def to_dict(self) -> dict[str, float]:
+        return {f.name: round(getattr(self, f.name), 3) for f in fields(self)}
+
+
+class PlannerPolicy:
+    """Diffusion planning in closed loop: MPPI over K candidates, replanning, warm starts.
+
+    planner: a `vdiff.planning.Planner` (or anything with its `plan`, `plan_conditioned`,
+        `goal_state`, `horizon`, `action_dim`, `obs_dim`).
+    mppi: scores and combines K candidates (None: K = 1, plain Diffuser).
+    replanning: a schedule from `vdiff.planning.replanning` (None: plan once, open loop).
+    warm_start: a `WarmStart` for replans (None: every plan from pure noise).
+    generator: torch.Generator of the sampler (reproducible plans).
+    keep_history: keep every followed plan, for figures (`plan_history`).
+
+    Every episode due for a plan at a step is planned in one batched sampling call of
+    (episodes due) x K trajectories; in `evaluate` the episodes step in lockstep, so all
+    of them replan together. `bind_envs(envs)` hands the episodes' simulators to a
+    privileged scorer. With mppi=None and replanning=None this is exactly
+    `OpenLoopPlannerPolicy` (same generator, same plans, same actions).
+    """
+
+    def __init__(
+        self,
+        planner,
+        mppi: MPPI | None = None,
+        replanning: Replanning | None = None,
+        warm_start: WarmStart | None = None,
+        generator: torch.Generator | None = None,
+        clip: float = 1.0,
+        keep_history: bool = False,
+    ):
+        self.planner = planner
+        self.mppi = mppi or MPPI(None, k=1)
+        self.replanning = replanning or Replanning()
+        self.warm_start = warm_start
+        self._warm_planner = warm_start.planner(planner) if warm_start is not None else None
+        self.generator = generator
+        self.clip = clip
+        self.keep_history = keep_history
+        self.envs: list | None = None
+        self.stats = PlanStats()
+        self.history: list[tuple[int, np.ndarray, Decision]] = []  # (step, episodes, decision)
+        self.plans: np.ndarray | None = None  # [N, H, D] the followed plans
+        self.steps = np.zeros(0, dtype=np.int64)  # [N] episode step
+        self._plan_row = np.zeros(0, dtype=np.int64)  # [N] row of the current state at plan time
+        self._plan_step = np.zeros(0, dtype=np.int64)  # [N] episode step of the last plan
+        self._starts = np.zeros((0, planner.obs_dim))
+        self._goals = np.zeros((0, 2))
+
+    @property
+    def privileged(self) -> bool:
+        return self.mppi.privileged
+
+    def bind_envs(self, envs) -> None:
+        """The episodes' unwrapped envs (same order as `reset`'s rows), for the `sim` scorer."""
+        self.envs = list(envs)
+
+    def reset(self, obs: np.ndarray, goal: np.ndarray, mask: np.ndarray | None = None) -> None:
+        obs, goal, chosen, fresh = _reset_inputs(obs, goal, mask, self.plans)
+        n = len(obs)
+        if fresh:
+            self.plans = None
+            self.steps = np.zeros(n, dtype=np.int64)
+            self._plan_row = np.zeros(n, dtype=np.int64)
+            self._plan_step = np.zeros(n, dtype=np.int64)
+            self._starts = np.zeros((n, self.planner.obs_dim))
+            self._goals = np.zeros((n, 2))
+        if chosen.all():  # episode indices start over: the old history would mix with them
+            self.history = []
+        idx = np.flatnonzero(chosen)
+        if not len(idx):
+            return
+        self.steps[idx] = 0
+        self._starts[idx] = obs[idx, : self.planner.obs_dim]
+        self._goals[idx] = goal[idx]
+        self._plan(idx, obs, warm=False)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        if self.plans is None:
+            raise RuntimeError("PlannerPolicy.act called before reset")
+        obs = np.asarray(obs, dtype=np.float64)
+        due = np.flatnonzero(self.replanning.due(self.steps, self.planner.horizon))
+        if len(due):
+            self._plan(due, obs, warm=self.warm_start is not None)
+        t_in_plan = self._plan_row + (self.steps - self._plan_step)  # [N]
+        states = self.plans[..., self.planner.action_dim :]  # [N, H, obs_dim]
+        actions = track(states, t_in_plan, obs, clip=self.clip)
+        self.steps += 1
+        return actions
+
+    def plan_history(self) -> np.ndarray:
+        """[N, P, H, D] every followed plan in order (NaN where an episode did not replan)."""
+        if self.plans is None or not self.history:
+            raise RuntimeError("plan_history needs keep_history=True and a reset")
+        out = np.full((len(self.plans), len(self.history), *self.plans.shape[1:]), np.nan)
+        for p, (_, idx, decision) in enumerate(self.history):
+            out[idx, p] = decision.plans
+        return out
+
+    # -- planning ------------------------------------------------------------------------
+    def _plan(self, idx: np.ndarray, obs: np.ndarray, warm: bool) -> None:
+        """Plan episodes `idx`: one batched call per distinct conditioned row (one in lockstep)."""
+        rows = self.replanning.current_row(self.steps[idx])
+        for row in np.unique(rows):
+            self._plan_group(idx[rows == row], int(row), obs, warm)
+
+    def _plan_group(self, idx: np.ndarray, row: int, obs: np.ndarray, warm: bool) -> None:
+        p, k, horizon = self.planner, self.mppi.k, self.planner.horizon
+        current = obs[idx, : p.obs_dim]
+        states = plan_conditions(self.replanning, row, self._starts[idx], current,
+                                 p.goal_state(self._goals[idx]), horizon)
+        start = time.perf_counter()
+        if warm:
+            # the previous plan re-timed so that "now" sits on the new plan's row
+            shift = self._plan_row[idx] + (self.steps[idx] - self._plan_step[idx]) - row
+            init = np.repeat(shift_plans(self.plans[idx], shift)[:, None], k, axis=1)
+            t_start = self.warm_start.t_start(p.diffusion.n_timesteps)
+            candidates = self._warm_planner.plan_conditioned(
+                states, k=k, generator=self.generator, x_init=init, t_start=t_start)
+            steps = self._warm_planner.sampling_steps
+        elif sorted(states) == [0, horizon - 1]:
+            candidates = p.plan(current, self._goals[idx], k=k, generator=self.generator)
+            steps = _denoise_steps(p)
+        else:
+            candidates = p.plan_conditioned(states, k=k, generator=self.generator)
+            steps = _denoise_steps(p)
+        sampled = time.perf_counter()
+        envs = None if self.envs is None else [self.envs[i] for i in idx]
+        ctx = ScoreContext(obs=obs[idx], goal=self._goals[idx], rows=np.full(len(idx), row),
+                           envs=envs)
+        decision = self.mppi.choose(candidates, ctx, p.action_dim)
+        self.stats.add(PlanStats(
+            sample_calls=1, episode_plans=len(idx), trajectories=len(idx) * k,
+            warm_plans=len(idx) if warm else 0, denoise_steps=steps,
+            sample_seconds=sampled - start, score_seconds=time.perf_counter() - sampled))
+        if self.plans is None:
+            self.plans = np.empty((len(self.steps), *decision.plans.shape[1:]))
+        self.plans[idx] = decision.plans
+        self._plan_row[idx] = row
+        self._plan_step[idx] = self.steps[idx]
+        if self.keep_history:
+            self.history.append((int(self.steps[idx[0]]), idx, decision))
+
+
+def _denoise_steps(planner) -> int:
+    """Model calls of one cold sampling call (0 when the planner has no diffusion)."""
+    diffusion = getattr(planner, "diffusion", None)
+    if diffusion is None or not hasattr(diffusion, "sampling_timesteps"):
+        return 0
+    return len(diffusion.sampling_timesteps(planner.sampling_steps))

@@ -13,8 +13,12 @@ from vdiff.config.schema import EvalConfig
 
 
 class PlanningEvalCallback(L.Callback):
-    """At the end of each validation, plan and act in the real environment and log
-    eval/score, eval/success and eval/return, plus a figure of the plans on the maze.
+    """At the end of each validation, plan and act in the real environment with the planner
+    ``cfg.planner`` describes (open loop, or MPPI + replanning on a small budget such as
+    ``planner=mppi eval.planner.k=4 eval.episodes=10``) and log eval/score, eval/success,
+    eval/return and eval/decisions_per_second, plus a figure of the rollouts against the
+    plans they followed. Each line of ``eval_history.jsonl`` names the planner and says
+    whether it used the simulator (``privileged``).
 
     Validation runs with the EMA weights swapped in by ``EMAWeightAveraging``; this callback
     must come *before* it in the trainer's callback list so that its ``on_validation_epoch_end``
@@ -42,17 +46,21 @@ class PlanningEvalCallback(L.Callback):
         metrics = {"eval/score": float(summary["score_mean"]),
                    "eval/score_se": float(summary["score_se"]),
                    "eval/success": float(summary["success_rate"]),
-                   "eval/return": float(summary["return_mean"])}
+                   "eval/return": float(summary["return_mean"]),
+                   "eval/decisions_per_second": float(result.meta["decisions_per_second"])}
         pl_module.log_dict(metrics, rank_zero_only=True)
         elapsed = _train_seconds(trainer, self._fit_start)
-        self.last = {"step": trainer.global_step, "train_seconds": elapsed, **summary}
+        self.last = {"step": trainer.global_step, "train_seconds": elapsed, **summary,
+                     "planner": result.meta["planner"], "privileged": result.meta["privileged"]}
         # One line per evaluation: the score-against-training-time curve of the run.
         history = Path(trainer.default_root_dir) / "eval_history.jsonl"
         with history.open("a") as fh:
-            fh.write(json.dumps({k: (float(v) if isinstance(v, int | float) else v)
+            fh.write(json.dumps({k: (float(v) if isinstance(v, int | float) and
+                                     not isinstance(v, bool) else v)
                                  for k, v in self.last.items()}) + "\n")
         if self.cfg.figure and trainer.logger is not None and hasattr(trainer.logger, "experiment"):
-            fig = result.figure(title=f"step {trainer.global_step}: score {metrics['eval/score']:.2f}")
+            fig = result.figure(title=f"step {trainer.global_step}, {result.meta['planner']}: "
+                                      f"score {metrics['eval/score']:.2f}")
             if fig is not None:
                 trainer.logger.experiment.add_figure("eval/plans", fig, trainer.global_step)
 

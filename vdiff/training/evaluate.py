@@ -1,19 +1,26 @@
 """Evaluate a trained system in the real environment, one code path for the training
-callback, ``vdiff eval`` and the sweeps (Diffuser's open-loop protocol by default)."""
+callback, ``vdiff eval`` and the sweeps: the planner ``eval.planner`` describes (Diffuser's
+open loop by default; MPPI, replanning and warm starts by config)."""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
+import torch
 
 from vdiff import __version__
 from vdiff.config.schema import EvalConfig
 from vdiff.envs.maps import get_maze
 from vdiff.evaluation.runner import evaluate
+from vdiff.planning.mppi import MPPI, Decision
 from vdiff.planning.planner import Planner
-from vdiff.planning.policy import OpenLoopPlannerPolicy
+from vdiff.planning.policy import PlannerPolicy
+from vdiff.planning.replanning import WarmStart, build_replanning
+from vdiff.planning.scorers import build_scorer
 from vdiff.training.checkpoint import git_commit
 from vdiff.training.loading import load_system
 from vdiff.training.system import DiffuserSystem
@@ -29,7 +36,8 @@ class EvalReport:
     wall_seconds: float
     meta: dict[str, Any] = field(default_factory=dict)
     paths: Any = None  # [N, T, 2] visited positions, when kept
-    plans: Any = None  # [N, H, D] the plans, when kept
+    plans: Any = None  # [N, P, H, D] the followed plans (P decisions), when kept
+    plan_steps: Any = None  # [P] the episode step of each decision, when kept
     goals: Any = None  # [N, 2]
 
     def to_json(self) -> dict[str, Any]:
@@ -62,35 +70,80 @@ def build_planner(system: DiffuserSystem, eval_cfg: EvalConfig | None = None) ->
                    device=str(system.device))
 
 
+def build_policy(system: DiffuserSystem, eval_cfg: EvalConfig | None = None, seed: int = 0,
+                 keep_history: bool = False) -> PlannerPolicy:
+    """The policy ``eval_cfg.planner`` describes (validated first), sampling with a
+    generator seeded by ``seed`` so that an evaluation repeats."""
+    eval_cfg = (eval_cfg or system.cfg.eval).validate(system.cfg.diffusion.n_timesteps)
+    p = eval_cfg.planner
+    planner = build_planner(system, eval_cfg)
+    scorer = build_scorer(p.scorer, system.cfg.maze.name) if p.k > 1 else None
+    mppi = MPPI(scorer, k=p.k, temperature=p.temperature, combine=p.combine, seed=seed)
+    replanning = build_replanning(p.replan, system.horizon, p.replan_every, p.num_segments)
+    warm = WarmStart(p.warm_start) if p.warm_start > 0 and p.replan != "none" else None
+    generator = torch.Generator(device=planner.device).manual_seed(seed)
+    return PlannerPolicy(planner, mppi, replanning, warm, generator=generator,
+                         keep_history=keep_history)
+
+
+def planner_meta(policy: PlannerPolicy, eval_cfg: EvalConfig) -> dict[str, Any]:
+    """The planner settings a result must carry; ``privileged`` when the simulator scored."""
+    return {"planner": eval_cfg.planner.name, "planner_settings": asdict(eval_cfg.planner),
+            "sampling_steps": eval_cfg.sampling_steps, "sampler": eval_cfg.sampler,
+            "replan_every": getattr(policy.replanning, "every", None),
+            "privileged": policy.privileged}
+
+
 def evaluate_system(system: DiffuserSystem, episodes: int, seed: int = 0, task: str = "single",
                     progress: bool = True, eval_cfg: EvalConfig | None = None,
                     keep_paths: bool = False) -> EvalReport:
-    """Open loop (Diffuser's protocol): one plan per episode, all episodes planned in one batch."""
+    """Roll the configured planner out (default: Diffuser's open loop) over ``episodes``
+    episodes stepped together; every planning call plans all episodes due at once."""
+    eval_cfg = eval_cfg or system.cfg.eval
     maze = system.cfg.maze.name
-    policy = OpenLoopPlannerPolicy(build_planner(system, eval_cfg))
+    policy = build_policy(system, eval_cfg, seed=seed, keep_history=keep_paths)
     start = time.perf_counter()
     result = evaluate(policy, maze, episodes=episodes, seed=seed, task=task, progress=progress,
                       record_paths=keep_paths)
     wall = time.perf_counter() - start
+    decisions = episodes * get_maze(maze).max_episode_steps  # one env action per episode
     meta = {
         "maze": maze, "env_id": get_maze(maze).env_id, "task": task, "episodes": episodes,
-        "eval_seed": seed, "planner": "open_loop", "vdiff_version": __version__,
-        "commit": git_commit(), "train_seed": system.cfg.seed,
+        "eval_seed": seed, **planner_meta(policy, eval_cfg),
+        "decisions_per_second": round(decisions / wall, 2), "plan_stats": policy.stats.to_dict(),
+        "vdiff_version": __version__, "commit": git_commit(), "train_seed": system.cfg.seed,
         "action_dim": system.action_dim, "config": system.hparams["config"],
     }
     return EvalReport(summary=dict(result.summary), returns=list(result.returns),
                       successes=list(result.success), wall_seconds=wall, meta=meta,
-                      paths=result.paths, plans=policy.plans if keep_paths else None,
+                      paths=result.paths, plans=policy.plan_history() if keep_paths else None,
+                      plan_steps=[step for step, _, _ in policy.history] if keep_paths else None,
                       goals=result.goals)
 
 
 def evaluate_checkpoint(path: str | Path, episodes: int = 100, seed: int = 0,
                         task: str = "single", progress: bool = True,
-                        eval_cfg: EvalConfig | None = None) -> EvalReport:
+                        eval_cfg: EvalConfig | None = None,
+                        keep_paths: bool = False) -> EvalReport:
     system = load_system(path)
     report = evaluate_system(system, episodes=episodes, seed=seed, task=task, progress=progress,
-                             eval_cfg=eval_cfg)
+                             eval_cfg=eval_cfg, keep_paths=keep_paths)
     report.meta["checkpoint"] = str(path)
     report.meta["checkpoint_step"] = system.checkpoint_meta.get("global_step")
     report.meta["checkpoint_commit"] = system.checkpoint_meta.get("commit")
     return report
+
+
+def plan_decision(system: DiffuserSystem, start, goal, eval_cfg: EvalConfig | None = None,
+                  seed: int = 0) -> tuple[Decision, bool]:
+    """One MPPI decision from `start` ((x, y) at rest or (x, y, vx, vy)) to `goal` (x, y)
+    -> (the Decision over ``eval_cfg.planner.k`` candidates, privileged). The `sim` scorer
+    rolls the candidates out from an env reset to `start`."""
+    from vdiff.envs.maze2d import Maze2DEnv
+
+    policy = build_policy(system, eval_cfg, seed=seed, keep_history=True)
+    env = Maze2DEnv(system.cfg.maze.name)
+    obs, _ = env.reset(options={"start": tuple(start), "goal": tuple(goal)})
+    policy.bind_envs([env])
+    policy.reset(obs[None], np.asarray(goal, dtype=np.float64)[None])
+    return policy.history[0][2], policy.privileged

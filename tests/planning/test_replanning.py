@@ -1,0 +1,162 @@
+"""Replanning: which steps replan, which rows are conditioned, anchored stops after H, warm
+starts cost fewer model calls, and every plan is one batched call for all episodes due."""
+
+import numpy as np
+import pytest
+import torch
+
+from vdiff.diffusion import GaussianDiffusion
+from vdiff.planning import (
+    MPPI,
+    Planner,
+    PlannerPolicy,
+    PlanScorer,
+    WarmStart,
+    build_replanning,
+)
+from vdiff.planning.replanning import plan_conditions, shift_plans
+
+H = 16
+D = 6
+
+
+class RecordingPlanner:
+    """Plans whose row r has state x = r (y = 0, v = 0); records every call."""
+
+    action_dim, obs_dim, horizon = 2, 4, H
+    sampling_steps = None
+
+    def __init__(self):
+        self.calls = []  # shared with the warm-start copy (a shallow copy)
+        self.diffusion = GaussianDiffusion(10, "x0")
+
+    def goal_state(self, goal_xy):
+        return np.hstack([goal_xy, np.zeros((len(goal_xy), 2))])
+
+    def _plans(self, n, k):
+        plans = np.zeros((n, k, H, D))
+        plans[..., 2] = np.arange(H)
+        return plans
+
+    def plan(self, start, goal_xy, k=1, generator=None):
+        self.calls.append({"rows": [0, H - 1], "n": len(start), "k": k, "x_init": None})
+        return self._plans(len(start), k)
+
+    def plan_conditioned(self, states, k=1, generator=None, x_init=None, t_start=None):
+        n = len(next(iter(states.values())))
+        self.calls.append({"rows": sorted(states), "n": n, "k": k, "x_init": x_init,
+                           "t_start": t_start, "states": states})
+        return self._plans(n, k)
+
+
+def run_policy(schedule, steps, n=2, **kw):
+    planner = RecordingPlanner()
+    policy = PlannerPolicy(planner, replanning=schedule, clip=None, **kw)
+    obs = np.zeros((n, 4))
+    policy.reset(obs, np.ones((n, 2)))
+    tracked = []  # the plan row each act steered to (x of the action = row, obs at 0)
+    for _ in range(steps):
+        tracked.append(int(round(policy.act(obs)[0, 0])))
+    return planner, policy, tracked
+
+
+def test_schedules_which_steps_replan():
+    t = np.arange(41)
+    anchored = build_replanning("anchored", H, every=4)
+    receding = build_replanning("receding", H, every=5)
+    assert t[anchored.due(t, H)].tolist() == [4, 8, 12]  # stops once row t reaches H - 1
+    assert t[receding.due(t, H)].tolist() == [5, 10, 15, 20, 25, 30, 35, 40]
+    assert not build_replanning("none", H).due(t, H).any()
+    # every defaults to H / num_segments, the paper's segments
+    assert build_replanning("anchored", 128, num_segments=4).every == 32
+    assert anchored.current_row(np.array([0, 8])).tolist() == [0, 8]
+    assert receding.current_row(np.array([0, 10])).tolist() == [0, 0]
+    with pytest.raises(ValueError, match="replanning"):
+        build_replanning("sometimes", H)
+
+
+def test_conditioned_rows():
+    start, obs, goal = np.full((2, 4), 1.0), np.full((2, 4), 2.0), np.full((2, 4), 3.0)
+    anchored = build_replanning("anchored", H, every=4)
+    receding = build_replanning("receding", H, every=4)
+    rows = plan_conditions(anchored, 8, start, obs, goal, H)
+    assert sorted(rows) == [0, 8, 15]
+    assert (rows[0] == 1).all() and (rows[8] == 2).all() and (rows[15] == 3).all()
+    assert sorted(plan_conditions(anchored, 0, start, obs, goal, H)) == [0, 15]
+    assert sorted(plan_conditions(receding, 0, start, obs, goal, H)) == [0, 15]
+    with pytest.raises(ValueError, match="row"):
+        plan_conditions(anchored, 15, start, obs, goal, H)
+
+
+def test_anchored_policy_keeps_absolute_time_and_stops_after_h():
+    planner, _, tracked = run_policy(build_replanning("anchored", H, every=4), steps=30)
+    assert [c["rows"] for c in planner.calls] == [[0, 15], [0, 4, 15], [0, 8, 15], [0, 12, 15]]
+    assert all(c["n"] == 2 for c in planner.calls)  # both episodes in one call
+    # the controller steers to row t + 1 of the current plan, then holds the last row
+    assert tracked == [min(t + 1, H - 1) for t in range(30)]
+
+
+def test_receding_policy_restarts_the_plan_for_the_whole_episode():
+    planner, _, tracked = run_policy(build_replanning("receding", H, every=5), steps=22)
+    assert len(planner.calls) == 5  # t = 0, 5, 10, 15, 20
+    assert all(c["rows"] == [0, 15] for c in planner.calls)
+    assert tracked[:7] == [1, 2, 3, 4, 5, 1, 2]
+    assert tracked[20:] == [1, 2]
+
+
+def test_warm_start_hands_the_shifted_previous_plan_to_the_sampler():
+    plans = np.arange(2 * H * D, dtype=float).reshape(2, H, D)
+    shifted = shift_plans(plans, np.array([3, 0]))
+    np.testing.assert_array_equal(shifted[0, : H - 3], plans[0, 3:])
+    np.testing.assert_array_equal(shifted[0, H - 3 :], np.repeat(plans[0, -1:], 3, 0))
+    np.testing.assert_array_equal(shifted[1], plans[1])
+    planner, policy, _ = run_policy(build_replanning("receding", H, every=5), steps=6,
+                                    warm_start=WarmStart(0.5), mppi=None)
+    warm = planner.calls[1]
+    assert warm["x_init"].shape == (2, 1, H, D) and warm["t_start"] is not None
+    # row r of the new plan's start is row r + 5 of the previous one (x = row), ends repeated
+    expected = np.minimum(np.arange(H) + 5, H - 1)
+    np.testing.assert_array_equal(warm["x_init"][:, 0, :, 2], np.stack([expected] * 2))
+    assert warm["t_start"] == 4 and policy.stats.warm_plans == 2
+    with pytest.raises(ValueError, match="fraction"):
+        WarmStart(0.0)
+
+
+class CountingDenoiser:
+    def __init__(self):
+        self.batches = []
+
+    def __call__(self, x, t):
+        self.batches.append(x.shape[0])
+        return torch.tanh(0.8 * x)
+
+
+class IdentityNormalizer(torch.nn.Module):
+    dim = D
+
+    def normalize(self, x):
+        return x / 4.0
+
+    def unnormalize(self, x):
+        return x * 4.0
+
+
+@pytest.mark.parametrize("warm", [None, 0.5])
+def test_one_batched_model_call_per_denoising_step_and_warm_start_saves_calls(warm):
+    model = CountingDenoiser()
+    planner = Planner(GaussianDiffusion(10, "x0"), model, IdentityNormalizer(), H)
+    n, k = 3, 2
+    policy = PlannerPolicy(planner, MPPI(PlanScorer("umaze"), k=k, combine="select"),
+                           build_replanning("receding", H, every=4),
+                           WarmStart(warm) if warm else None,
+                           generator=torch.Generator().manual_seed(0))
+    obs = np.array([[3.0, 1.0, 0, 0], [3.0, 3.0, 0, 0], [1.0, 3.0, 0, 0]])
+    policy.reset(obs, np.ones((n, 2)))
+    for _ in range(9):  # replans at t = 4 and 8
+        policy.act(obs)
+    replan_calls = 10 if warm is None else WarmStart(warm).steps(10, None)
+    assert replan_calls == (10 if warm is None else 5)
+    assert model.batches == [n * k] * (10 + 2 * replan_calls)  # all episodes x K, per step
+    assert policy.stats.sample_calls == 3 and policy.stats.trajectories == 3 * n * k
+    assert policy.stats.denoise_steps == 10 + 2 * replan_calls
+    assert policy.stats.warm_plans == (0 if warm is None else 2 * n)

@@ -1,0 +1,117 @@
+"""Scorers: the simulator scorer leaves the real env untouched and prefers a plan that
+works; the plan scorer penalises walls and infeasible steps; the point-mass model."""
+
+import numpy as np
+import pytest
+
+from vdiff.envs.maze2d import GOAL_RADIUS, MAX_VELOCITY, Maze2DEnv
+from vdiff.envs.policies import ExpertPolicy
+from vdiff.planning import PlanScorer, ScoreContext, SimScorer, track
+from vdiff.planning.scorers import GOAL_RADIUS as SCORER_RADIUS
+from vdiff.planning.scorers import PointMassLimits
+
+START = np.array([3.0, 1.0, 0.0, 0.0])  # U-Maze, bottom-left; the goal (1, 1) is behind a wall
+GOAL = np.array([1.0, 1.0])
+
+
+def expert_states(steps=160, start=START, goal=GOAL) -> np.ndarray:
+    """The waypoint expert's visited states [steps, 4] from `start` (row 0 = start)."""
+    env = Maze2DEnv("umaze")
+    obs, _ = env.reset(options={"start": tuple(start), "goal": tuple(goal)})
+    expert = ExpertPolicy("umaze", seed=0)
+    expert.reset(obs[None], goal[None])
+    rows = [obs]
+    for _ in range(steps - 1):
+        obs = env.step(expert.act(obs[None])[0])[0]
+        rows.append(obs)
+    return np.array(rows)
+
+
+def polyline_states(points, steps=160, dt=0.01) -> np.ndarray:
+    """States [steps, 4] at constant speed along a polyline; v_{t+1} = (x_{t+1} - x_t) / dt."""
+    points = np.asarray(points, dtype=float)
+    seg = np.r_[0, np.cumsum(np.hypot(*np.diff(points, axis=0).T))]
+    s = np.linspace(0, seg[-1], steps)
+    xy = np.stack([np.interp(s, seg, points[:, i]) for i in range(2)], axis=1)
+    vel = np.vstack([np.zeros((1, 2)), np.diff(xy, axis=0) / dt])
+    return np.hstack([xy, vel])
+
+
+def test_constants_match_the_environment():
+    env = Maze2DEnv("umaze")
+    assert PointMassLimits() == pytest.approx(PointMassLimits.from_model(env.model))
+    assert PointMassLimits.from_model(env.model).mass == pytest.approx(4.18879, abs=1e-5)
+    assert (PointMassLimits().max_velocity, SCORER_RADIUS) == (MAX_VELOCITY, GOAL_RADIUS)
+
+
+def test_point_mass_model_explains_the_simulator_exactly():
+    states = expert_states(120)
+    pos, action = PointMassLimits().residuals(states)
+    assert pos.max() < 1e-12  # x' = x + dt v' (semi-implicit Euler)
+    assert action.max() <= 1 + 1e-9  # every velocity change within the action box
+    # and a teleport is not
+    jump = states.copy()
+    jump[60:, 0] += 0.3
+    pos_j, _ = PointMassLimits().residuals(jump)
+    assert pos_j[59] == pytest.approx(0.3, abs=1e-9)
+
+
+def test_sim_scorer_leaves_the_env_untouched_and_prefers_the_working_plan():
+    env = Maze2DEnv("umaze")
+    obs, _ = env.reset(options={"start": tuple(START), "goal": tuple(GOAL)})
+    for _ in range(3):  # a state with velocity, not the reset state
+        obs = env.step(np.array([0.3, 0.5]))[0]
+    good = expert_states(240, start=obs)  # from the current state; at the goal by row ~165
+    stay = np.repeat(obs[None], 240, axis=0)  # never moves
+    through = polyline_states([obs[:2], GOAL], steps=240)  # straight through the wall
+    cands = np.stack([good, stay, through])[None]  # [1, 3, H, 4]
+    before = env.get_sim_state().copy()
+    before_obs = env.observation().copy()
+    ctx = ScoreContext(obs[None], GOAL[None], np.zeros(1, int), envs=[env])
+    scores = SimScorer()(cands, ctx)
+    np.testing.assert_array_equal(env.get_sim_state(), before)  # bitwise
+    np.testing.assert_array_equal(env.observation(), before_obs)
+    assert scores[0, 0] > 20 and scores[0, 0] > scores[0, 2] and scores[0, 1] == 0
+    # the score is the return of tracking that plan in the real env (gymnasium's step)
+    ref = Maze2DEnv("umaze")
+    ref.reset(options={"goal": tuple(GOAL)})
+    ref.set_sim_state(before)
+    o, ret = ref.observation(), 0.0
+    for t in range(239):
+        o, r, *_ = ref.step(track(good[None], np.array([t]), o[None])[0])
+        ret += r
+    assert scores[0, 0] == ret
+    # from a later row (anchored replanning) it rolls out the remaining rows only
+    at_goal = Maze2DEnv("umaze")
+    g_obs, _ = at_goal.reset(options={"start": tuple(GOAL), "goal": tuple(GOAL)})
+    hold = np.repeat(g_obs[None], 240, axis=0)[None, None]
+    late = SimScorer()(hold, ScoreContext(g_obs[None], GOAL[None], np.array([230]), envs=[at_goal]))
+    assert late.tolist() == [[9.0]]  # rows 231..239: nine steps, all on the goal
+    with pytest.raises(ValueError, match="bind_envs"):
+        SimScorer()(cands, ScoreContext(obs[None], GOAL[None], np.zeros(1, int)))
+
+
+def test_plan_scorer_penalises_a_plan_through_a_wall():
+    around = polyline_states([START[:2], (3, 3), (1, 3), GOAL])
+    through = polyline_states([START[:2], GOAL])
+    cands = np.stack([around, through])[None]
+    scorer = PlanScorer("umaze")
+    ctx = ScoreContext(START[None], GOAL[None], np.zeros(1, int))
+    terms = scorer.terms(cands, ctx)
+    assert terms["wall_states"][0, 0] == 0 and terms["wall_states"][0, 1] > 50
+    assert terms["goal_steps"][0, 1] > terms["goal_steps"][0, 0]  # the shortcut arrives sooner
+    scores = scorer(cands, ctx)
+    assert scores[0, 0] > scores[0, 1]
+    # only future rows count: from row 159 on, only the last (goal) row is left
+    late = scorer.terms(cands, ScoreContext(START[None], GOAL[None], np.array([159])))
+    assert late["goal_steps"].tolist() == [[1.0, 1.0]] and late["wall_states"].sum() == 0
+
+
+def test_plan_scorer_penalises_infeasible_steps():
+    feasible = expert_states(160)
+    jump = feasible.copy()
+    jump[80:, :2] += np.array([0.0, 0.2])
+    scorer = PlanScorer("umaze")
+    ctx = ScoreContext(START[None], GOAL[None], np.zeros(1, int))
+    terms = scorer.terms(np.stack([feasible, jump])[None], ctx)
+    assert terms["dynamics"][0, 0] < 1e-9 and terms["dynamics"][0, 1] > 0.05

@@ -1,0 +1,91 @@
+"""The one evaluation path with MPPI + replanning: config -> policy -> JSON, `vdiff eval`
+flags and `vdiff plan`, on a tiny untrained system saved as a checkpoint (no training)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from vdiff.cli import main
+from vdiff.config import ConfigError, config_to_dict, load_config
+from vdiff.config.schema import EvalConfig, PlannerConfig
+from vdiff.data.normalizers import LimitsNormalizer
+from vdiff.training.evaluate import build_policy, evaluate_checkpoint, evaluate_system
+from vdiff.training.system import DiffuserSystem
+
+SMOKE = ["budget=smoke", "diffusion.n_timesteps=4", "maze.horizon=16"]
+
+
+def tiny_system(*overrides: str) -> DiffuserSystem:
+    torch.manual_seed(0)
+    cfg = load_config([*SMOKE, *overrides])
+    lo = np.array([-1.0, -1.0, 0.4, 0.5, -5.0, -5.0])
+    normalizer = LimitsNormalizer(6).fit(np.stack([lo, -lo + np.array([0, 0, 3.6, 3.7, 0, 0])]))
+    return DiffuserSystem.from_run_config(cfg, 2, 4, normalizer).eval()
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    system = tiny_system()
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.ckpt"
+    torch.save({"state_dict": system.state_dict(), "global_step": 0,
+                "vdiff": {"config": config_to_dict(system.cfg), "action_dim": 2, "obs_dim": 4,
+                          "normalizer": "limits", "commit": "test"}}, path)
+    return path
+
+
+def mppi_cfg(**kw) -> EvalConfig:
+    planner = PlannerConfig(name="mppi", k=3, scorer="sim", combine="select", replan="receding",
+                            replan_every=100, warm_start=0.5)
+    return EvalConfig(planner=replace(planner, **kw))
+
+
+def test_config_builds_the_policy_and_json_says_privileged():
+    system = tiny_system()
+    policy = build_policy(system, mppi_cfg())
+    assert policy.mppi.k == 3 and policy.replanning.every == 100 and policy.warm_start.fraction == 0.5
+    report = evaluate_system(system, episodes=2, eval_cfg=mppi_cfg(), progress=False,
+                             keep_paths=True)
+    data = report.to_json()
+    assert data["privileged"] is True and data["planner_settings"]["scorer"] == "sim"
+    assert data["decisions_per_second"] > 0 and data["plan_stats"]["sample_calls"] == 3  # t=0,100,200
+    assert report.plans.shape == (2, 3, 16, 6) and report.plan_steps == [0, 100, 200]
+    assert report.figure("t") is not None
+    no_sim = evaluate_system(system, episodes=2, eval_cfg=mppi_cfg(scorer="plan"), progress=False)
+    assert no_sim.to_json()["privileged"] is False
+    with pytest.raises(ConfigError, match="eval.planner.combine"):
+        build_policy(system, mppi_cfg(combine="median"))
+
+
+def test_evaluation_repeats_with_its_seed(checkpoint):
+    a = evaluate_checkpoint(checkpoint, episodes=2, progress=False, eval_cfg=mppi_cfg(scorer="plan"))
+    b = evaluate_checkpoint(checkpoint, episodes=2, progress=False, eval_cfg=mppi_cfg(scorer="plan"))
+    assert a.returns == b.returns and a.meta["checkpoint_step"] == 0
+
+
+def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
+    gif = tmp_path / "ep.gif"
+    rc = main(["eval", str(checkpoint), "--planner", "mppi", "--k", "2", "--scorer", "plan",
+               "--combine", "select", "--replan", "receding", "--replan-every", "150",
+               "--episodes", "2", "--json", "--video", str(gif), "--video-episodes", "1",
+               "--video-backend", "matplotlib"])
+    assert rc == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["planner"] == "mppi" and data["planner_settings"]["k"] == 2
+    assert data["planner_settings"]["replan_every"] == 150 and data["privileged"] is False
+    assert data["video"]["backend"] == "matplotlib" and gif.stat().st_size > 1000
+    assert main(["eval", str(checkpoint), "--k", "0", "--episodes", "1"]) == 2  # one-line error
+
+
+def test_cli_plan_draws_candidates(checkpoint, tmp_path, capsys):
+    out = tmp_path / "plan.png"
+    rc = main(["plan", str(checkpoint), "--start", "3,1", "--goal", "1,1", "--out", str(out),
+               "--k", "4", "--scorer", "sim"])
+    assert rc == 0 and out.stat().st_size > 1000
+    data = json.loads(capsys.readouterr().out)
+    assert len(data["weights"]) == 4 and data["privileged"] is True
+    assert abs(sum(data["weights"]) - 1) < 1e-3
