@@ -87,6 +87,11 @@ def test_sim_scorer_leaves_the_env_untouched_and_prefers_the_working_plan():
     hold = np.repeat(g_obs[None], 240, axis=0)[None, None]
     late = SimScorer()(hold, ScoreContext(g_obs[None], GOAL[None], np.array([230]), envs=[at_goal]))
     assert late.tolist() == [[9.0]]  # rows 231..239: nine steps, all on the goal
+    # knowing the episode's steps left, it rolls out to the episode's end
+    left = ScoreContext(g_obs[None], GOAL[None], np.array([230]), envs=[at_goal],
+                        steps_left=np.array([50]))
+    assert SimScorer()(hold, left).tolist() == [[50.0]]
+    assert SimScorer(rollout_steps=20)(hold, left).tolist() == [[20.0]]
     with pytest.raises(ValueError, match="bind_envs"):
         SimScorer()(cands, ScoreContext(obs[None], GOAL[None], np.zeros(1, int)))
 

@@ -106,6 +106,7 @@ class PlannerPolicy:
     warm_start: a `WarmStart` for replans (None: every plan from pure noise).
     generator: torch.Generator of the sampler (reproducible plans).
     keep_history: keep every followed plan, for figures (`plan_history`).
+    episode_steps: the episodes' length, when known: scorers then see the steps left.
 
     Every episode due for a plan at a step is planned in one batched sampling call of
     (episodes due) x K trajectories; in `evaluate` the episodes step in lockstep, so all
@@ -123,8 +124,10 @@ class PlannerPolicy:
         generator: torch.Generator | None = None,
         clip: float = 1.0,
         keep_history: bool = False,
+        episode_steps: int | None = None,
     ):
         self.planner = planner
+        self.episode_steps = episode_steps
         self.mppi = mppi or MPPI(None, k=1)
         self.replanning = replanning or Replanning()
         self.warm_start = warm_start
@@ -221,8 +224,9 @@ class PlannerPolicy:
             steps = _denoise_steps(p)
         sampled = time.perf_counter()
         envs = None if self.envs is None else [self.envs[i] for i in idx]
+        left = None if self.episode_steps is None else self.episode_steps - self.steps[idx]
         ctx = ScoreContext(obs=obs[idx], goal=self._goals[idx], rows=np.full(len(idx), row),
-                           envs=envs)
+                           envs=envs, steps_left=left)
         decision = self.mppi.choose(candidates, ctx, p.action_dim)
         self.stats.add(PlanStats(
             sample_calls=1, episode_plans=len(idx), trajectories=len(idx) * k,

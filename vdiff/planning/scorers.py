@@ -38,6 +38,7 @@ class ScoreContext:
     goal: np.ndarray  # [N, 2]
     rows: np.ndarray  # [N] int, the plan row holding the current state (0, or t if anchored)
     envs: Sequence[Any] | None = None  # the episodes' unwrapped Maze2DEnvs (sim scorer only)
+    steps_left: np.ndarray | None = None  # [N] int, env steps left in each episode, if known
 
 
 class Scorer(Protocol):
@@ -153,8 +154,13 @@ class SimScorer:
     For episode n, K scratch envs of the same maze are set to `ctx.envs[n]`'s MuJoCo state
     (`get_sim_state` / `set_sim_state`, microseconds; never a deep copy, which loses the
     state) and step in lockstep, each tracking one candidate with the controller from the
-    current row, for `rollout_steps` steps (None: the plan's remaining rows). The score is
-    the number of steps within `goal_radius`, D4RL's return. Privileged information.
+    current row, to the end of the episode (`ctx.steps_left`; the plan's remaining rows when
+    unknown), at most `rollout_steps` steps. The score is the number of steps within
+    `goal_radius`: the return the episode would get from here. Privileged information.
+    Rolling out only the plan's rows would score every candidate 0 whenever the goal is
+    more than H steps of driving away (U-Maze's far corner is ~165 steps, H = 128), and
+    the softmax of equal scores is uniform: the tracking controller holds the last row
+    past the plan's end, so the episode's remainder is well defined.
     """
 
     privileged = True
@@ -187,8 +193,10 @@ class SimScorer:
         scores = np.zeros((n, k))
         for e in range(n):
             row = int(ctx.rows[e])
-            steps = self.rollout_steps or max(horizon - 1 - row, 1)
-            scores[e] = self._rollout(ctx.envs[e], states[e], row, ctx.goal[e], steps)
+            steps = max(horizon - 1 - row, 1) if ctx.steps_left is None else int(ctx.steps_left[e])
+            if self.rollout_steps is not None:
+                steps = min(steps, self.rollout_steps)
+            scores[e] = self._rollout(ctx.envs[e], states[e], row, ctx.goal[e], max(steps, 1))
         return scores
 
     def _rollout(self, env: Any, plans: np.ndarray, row: int, goal: np.ndarray,

@@ -83,7 +83,8 @@ def build_policy(system: DiffuserSystem, eval_cfg: EvalConfig | None = None, see
     warm = WarmStart(p.warm_start) if p.warm_start > 0 and p.replan != "none" else None
     generator = torch.Generator(device=planner.device).manual_seed(seed)
     return PlannerPolicy(planner, mppi, replanning, warm, generator=generator,
-                         keep_history=keep_history)
+                         keep_history=keep_history,
+                         episode_steps=get_maze(system.cfg.maze.name).max_episode_steps)
 
 
 def planner_meta(policy: PlannerPolicy, eval_cfg: EvalConfig) -> dict[str, Any]:
