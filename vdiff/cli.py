@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from collections.abc import Sequence
 
@@ -219,10 +220,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     refscores_arguments(p)
     p.set_defaults(func=_cmd_refscores)
+    __import__("vdiff.baselines.cli", fromlist=["add_parser"]).add_parser(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # Before torch loads OpenMP: idle OpenMP threads sleep instead of spinning. On a shared
+    # 2-core machine spinning threads made a training step 3x slower (docs/budgets.md).
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     args = build_parser().parse_args(argv)
     handler = logging.StreamHandler()
     handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))

@@ -2,7 +2,8 @@
 # Diffuser's (dim_mults 1,2,4: 1.0 M parameters instead of 3.7 M, ~2.7x cheaper a step), a
 # higher learning rate with warm-up, and a faster EMA, so that the short run converges.
 # On this machine a step takes ~190 ms (2 threads, quiet): 13k steps is ~42 minutes plus
-# the in-training evaluations. Measurements behind these choices: docs/budgets.md.
+# the in-training evaluations. The budget is the step count (reproducible); on a shared
+# machine it takes longer (train.max_minutes=45 caps wall time instead, if you prefer). Measurements behind these choices: docs/budgets.md.
 budget: {name: cpu}
 model: {dim: 32, dim_mults: [1, 2, 4]}
 train:
@@ -10,7 +11,6 @@ train:
   lr: 5.0e-4
   warmup_steps: 500
   max_steps: 13000
-  max_minutes: 45
   grad_clip: 1.0
   ema_decay: 0.998
   ema_every: 1
