@@ -1,0 +1,60 @@
+"""Baseline configs: every conf/baseline file and budget loads; bad values fail in one line."""
+
+import pytest
+
+from vdiff.baselines.config import (
+    BASELINE_NAMES,
+    BUDGET_NAMES,
+    baseline_config_to_dict,
+    config_from_dict,
+    load_baseline_config,
+    training_identity,
+)
+from vdiff.config.schema import ConfigError
+
+
+@pytest.mark.parametrize("name", BASELINE_NAMES)
+@pytest.mark.parametrize("budget", BUDGET_NAMES)
+def test_every_baseline_and_budget_loads(name, budget):
+    cfg = load_baseline_config(name, "maze2d-medium-v1", [f"budget={budget}"])
+    assert (cfg.name, cfg.maze, cfg.budget) == (name, "medium", budget)
+    assert cfg.run_name == f"medium/{name}-{budget}/seed0"
+    assert cfg.privileged == (name == "mppi")
+    assert config_from_dict(baseline_config_to_dict(cfg)) == cfg
+
+
+def test_paper_hyperparameters_and_budgets():
+    iql = load_baseline_config("iql", "umaze")
+    assert (iql.budget, iql.iql.expectile, iql.iql.weight_temp, iql.train.batch_size) == ("cpu", 0.7, 3.0, 256)
+    cql = load_baseline_config("cql", "umaze", ["budget=paper"])
+    assert cql.cql.conservative_weight == 5.0 and cql.cql.hidden == [256, 256, 256]
+    assert cql.train.steps == 1_000_000
+    assert load_baseline_config("iql", "umaze", ["budget=smoke"]).train.steps < 1000
+
+
+def test_overrides_tag_and_identity():
+    cfg = load_baseline_config("mppi", "umaze", ["mppi.cost=dense", "seed=2", "mppi.samples=8"])
+    assert cfg.run_name == "umaze/mppi-dense-cpu/seed2" and cfg.mppi.samples == 8
+    a = load_baseline_config("iql", "umaze", ["eval.episodes=7"])
+    b = load_baseline_config("iql", "umaze", ["train.steps=7"])
+    assert training_identity(a) == training_identity(load_baseline_config("iql", "umaze"))
+    assert training_identity(b) != training_identity(a)
+
+
+@pytest.mark.parametrize("args, key", [
+    (["iql", "umaze", ["iql.expectle=0.5"]], "expectle"),
+    (["iql", "umaze", ["iql.expectile=1.5"]], "iql.expectile"),
+    (["cql", "umaze", ["eval.task=multi"]], "eval.task"),
+    (["mppi", "umaze", ["mppi.cost=banana"]], "mppi.cost"),
+    (["iql", "umaze", ["budget=huge"]], "budget"),
+    (["iql", "nowhere", []], "maze"),
+    (["iql", "umaze", ["maze=large"]], "maze"),
+])
+def test_bad_values_fail_in_one_line_naming_the_key(args, key):
+    with pytest.raises(ConfigError) as err:
+        load_baseline_config(*args)
+    assert key in str(err.value) and "\n" not in str(err.value)
+
+
+def test_mppi_accepts_multi_task():
+    assert load_baseline_config("mppi", "large", ["eval.task=multi"]).eval.task == "multi"

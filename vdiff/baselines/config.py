@@ -1,0 +1,293 @@
+"""Typed configuration of the Table I baselines (MPPI, CQL, IQL).
+
+A baseline run is the merge of this schema, ``conf/baseline/<name>.yaml`` (its defaults
+and a ``budgets`` table), the chosen budget's entry of that table and ``key=value``
+overrides. Same rules as the planners' configs (``vdiff.config``): a misspelt key or an
+out-of-range value stops the command with one :class:`ConfigError` line naming the key.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+# _one_line: the planners' one-line rendering of an OmegaConf error, shared on purpose.
+from vdiff.config.loading import _one_line, conf_dir
+from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, ConfigError
+
+BASELINE_NAMES = ("mppi", "cql", "iql")
+BUDGET_NAMES = ("smoke", "cpu", "paper")
+MPPI_COSTS = ("sparse", "dense")
+OFFLINE_NAMES = ("cql", "iql")
+
+
+def _check(ok: bool, key: str, message: str, value: Any) -> None:
+    if not ok:
+        raise ConfigError(f"{key}: {message}, got {value!r}")
+
+
+@dataclass
+class MPPIParams:
+    """Sampling MPC on the true simulator (Williams et al., 2017)."""
+
+    samples: int = 128  # N action sequences per control step
+    horizon: int = 64  # L steps each sequence is rolled out for
+    noise_std: float = 0.5  # sigma of the Gaussian perturbation of the mean sequence
+    temperature: float = 0.1  # lambda of the softmax weights exp(R / lambda)
+    iterations: int = 1  # MPPI updates of the mean per control step
+    # "sparse": the task's reward (steps within 0.5 of the goal), as the Diffuser paper's
+    # baseline; "dense": minus the distance to the goal, summed (a separate row).
+    cost: str = "sparse"
+    # Weight of Williams et al.'s control term lambda * u^T Sigma^-1 eps (0: off).
+    control_cost: float = 0.0
+    num_threads: int = 1  # MuJoCo batch threads
+
+
+@dataclass
+class CQLParams:
+    """d3rlpy's CQL reproduction settings for D4RL (Kumar et al., 2020)."""
+
+    actor_lr: float = 1e-4
+    critic_lr: float = 3e-4
+    temp_lr: float = 1e-4
+    alpha_lr: float = 0.0  # 0: fixed alpha (the non-Lagrangian CQL(H) of the D4RL runs)
+    initial_alpha: float = 1.0
+    initial_temperature: float = 1.0
+    alpha_threshold: float = 10.0
+    conservative_weight: float = 5.0
+    n_action_samples: int = 10
+    hidden: list[int] = field(default_factory=lambda: [256, 256, 256])
+    n_critics: int = 2
+    tau: float = 0.005
+
+
+@dataclass
+class IQLParams:
+    """IQL's D4RL settings (Kostrikov et al., 2021; d3rlpy's reproduction)."""
+
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    expectile: float = 0.7
+    weight_temp: float = 3.0  # beta, the inverse temperature of advantage weighting
+    max_weight: float = 100.0
+    hidden: list[int] = field(default_factory=lambda: [256, 256])
+    n_critics: int = 2
+    tau: float = 0.005
+    actor_cosine: bool = True  # cosine decay of the actor's learning rate over train.steps
+
+
+@dataclass
+class BaselineDataConfig:
+    path: str | None = None  # None: the generated default for the maze (made if missing)
+    generate_steps: int | None = None  # None: D4RL's 1M / 2M / 4M
+    seed: int = 0
+    # Where d3rlpy's episodes end. "none" (only physical discontinuities): our streams are
+    # one continuous trajectory and the relabelled reward ignores the navigation goal, so
+    # D4RL's goal-change timeouts are not episode ends; cutting there drops one transition
+    # per goal (~1.3% on U-Maze) for nothing.
+    segmentation: str = "none"
+    reward_scale: float = 1.0  # r' = reward_scale * r + reward_shift (r: 1 within 0.5 of the goal)
+    reward_shift: float = 0.0
+
+
+@dataclass
+class BaselineTrainConfig:
+    steps: int = 100_000  # gradient steps
+    batch_size: int = 256
+    gamma: float = 0.99
+    ckpt_every: int = 5_000
+    log_every: int = 500
+    max_minutes: float | None = None  # wall-clock cap; the run stops at a checkpoint
+    num_threads: int | None = None  # torch intra-op threads; None: torch's default
+    device: str = "cpu"  # torch device for d3rlpy ("cuda:0" on a GPU)
+    progress: bool = True
+
+
+@dataclass
+class BaselineEvalConfig:
+    episodes: int = 100
+    seed: int = 0  # seed of the episodes' starts and goals (the planners' evaluation seed)
+    task: str = "single"
+    num_envs: int | None = None  # episodes stepped together; None: all
+    progress: bool = True
+
+
+@dataclass
+class BaselineConfig:
+    name: str = "iql"
+    maze: str = "umaze"
+    budget: str = "cpu"
+    seed: int = 0  # training seed (CQL / IQL) or MPPI's sampling seed
+    run_dir: str = "runs"
+    data: BaselineDataConfig = field(default_factory=BaselineDataConfig)
+    train: BaselineTrainConfig = field(default_factory=BaselineTrainConfig)
+    eval: BaselineEvalConfig = field(default_factory=BaselineEvalConfig)
+    mppi: MPPIParams = field(default_factory=MPPIParams)
+    cql: CQLParams = field(default_factory=CQLParams)
+    iql: IQLParams = field(default_factory=IQLParams)
+
+    @property
+    def privileged(self) -> bool:
+        """MPPI plans on the true simulator; CQL and IQL only see the dataset."""
+        return self.name == "mppi"
+
+    @property
+    def tag(self) -> str:
+        """The run's folder name: ``<name>-<budget>``, ``mppi-dense-<budget>`` for dense cost."""
+        cost = f"-{self.mppi.cost}" if self.name == "mppi" and self.mppi.cost != "sparse" else ""
+        return f"{self.name}{cost}-{self.budget}"
+
+    @property
+    def run_name(self) -> str:
+        return f"{self.maze}/{self.tag}/seed{self.seed}"
+
+    def validate(self) -> BaselineConfig:
+        _check(self.name in BASELINE_NAMES, "name", f"must be one of {BASELINE_NAMES}", self.name)
+        _check(self.maze in MAZE_NAMES, "maze", f"must be one of {MAZE_NAMES}", self.maze)
+        _check(self.budget in BUDGET_NAMES, "budget", f"must be one of {BUDGET_NAMES}", self.budget)
+        _validate_eval(self)
+        _validate_data(self.data)
+        _validate_train(self.train)
+        _validate_mppi(self.mppi)
+        for key in ("cql", "iql"):
+            params = getattr(self, key)
+            _check(len(params.hidden) >= 1 and all(h >= 1 for h in params.hidden),
+                   f"{key}.hidden", "must be a non-empty list of positive sizes", params.hidden)
+            _check(params.n_critics >= 1, f"{key}.n_critics", "must be >= 1", params.n_critics)
+            _check(0 < params.tau <= 1, f"{key}.tau", "must be in (0, 1]", params.tau)
+        _check(0 < self.iql.expectile < 1, "iql.expectile", "must be in (0, 1)", self.iql.expectile)
+        _check(self.cql.n_action_samples >= 1, "cql.n_action_samples", "must be >= 1",
+               self.cql.n_action_samples)
+        return self
+
+
+def _validate_eval(cfg: BaselineConfig) -> None:
+    e = cfg.eval
+    _check(e.episodes >= 1, "eval.episodes", "must be >= 1", e.episodes)
+    _check(e.num_envs is None or e.num_envs >= 1, "eval.num_envs", "must be >= 1 or null", e.num_envs)
+    _check(e.task in ("single", "multi"), "eval.task", "must be 'single' or 'multi'", e.task)
+    # CQL and IQL learn the relabelled reward of the maze's fixed goal: they are not
+    # goal-conditioned, so a random goal per episode would score a different task.
+    _check(cfg.name == "mppi" or e.task == "single", "eval.task",
+           f"{cfg.name} is trained for the maze's fixed goal: only 'single'", e.task)
+
+
+def _validate_data(d: BaselineDataConfig) -> None:
+    _check(d.generate_steps is None or d.generate_steps >= 1000, "data.generate_steps",
+           "must be >= 1000", d.generate_steps)
+    _check(d.segmentation in SEGMENTATIONS and d.segmentation != "fixed_goal",
+           "data.segmentation", "must be 'none' or 'timeouts'", d.segmentation)
+
+
+def _validate_train(t: BaselineTrainConfig) -> None:
+    for key in ("steps", "batch_size", "ckpt_every", "log_every"):
+        _check(getattr(t, key) >= 1, f"train.{key}", "must be >= 1", getattr(t, key))
+    _check(0 < t.gamma <= 1, "train.gamma", "must be in (0, 1]", t.gamma)
+    _check(t.max_minutes is None or t.max_minutes > 0, "train.max_minutes", "must be > 0 or null",
+           t.max_minutes)
+    _check(t.num_threads is None or t.num_threads >= 1, "train.num_threads", "must be >= 1",
+           t.num_threads)
+
+
+def _validate_mppi(m: MPPIParams) -> None:
+    for key in ("samples", "horizon", "iterations", "num_threads"):
+        _check(getattr(m, key) >= 1, f"mppi.{key}", "must be >= 1", getattr(m, key))
+    _check(m.noise_std > 0, "mppi.noise_std", "must be > 0", m.noise_std)
+    _check(m.temperature > 0, "mppi.temperature", "must be > 0", m.temperature)
+    _check(m.cost in MPPI_COSTS, "mppi.cost", f"must be one of {MPPI_COSTS}", m.cost)
+    _check(m.control_cost >= 0, "mppi.control_cost", "must be >= 0", m.control_cost)
+
+
+def _budget_choice(overrides: list[str]) -> tuple[str | None, list[str]]:
+    """Split ``budget=NAME`` (a table entry, not a plain value) from the other overrides."""
+    budget, rest = None, []
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"{item}: an override must look like key=value")
+        key, value = item.split("=", 1)
+        if key.strip() == "budget":
+            budget = value.strip()
+        elif key.strip() in ("name", "maze"):
+            raise ConfigError(f"{key.strip()}: given on the command line (vdiff baseline NAME MAZE)")
+        else:
+            rest.append(item)
+    return budget, rest
+
+
+def compose_baseline(name: str, maze: str, overrides: Iterable[str] = (),
+                     root: Path | None = None) -> DictConfig:
+    """Merge schema, ``conf/baseline/<name>.yaml``, its budget entry and the overrides."""
+    root = root or conf_dir()
+    _check(name in BASELINE_NAMES, "name", f"must be one of {BASELINE_NAMES}", name)
+    path = root / "baseline" / f"{name}.yaml"
+    if not path.is_file():
+        raise ConfigError(f"name: no config {path}")
+    budget, dotted = _budget_choice(list(overrides))
+    try:
+        base = OmegaConf.load(path)
+        budgets = base.pop("budgets", {})
+        budget = budget or base.get("budget", "cpu")
+        if budget not in budgets:
+            raise ConfigError(f"budget: unknown option {budget!r} for {name}, choose from "
+                              f"{sorted(budgets)}")
+        layers = [OmegaConf.structured(BaselineConfig), base, budgets[budget],
+                  OmegaConf.create({"name": name, "maze": maze, "budget": budget}),
+                  OmegaConf.from_dotlist(dotted)]
+        return OmegaConf.merge(*layers)
+    except OmegaConfBaseException as err:
+        raise ConfigError(_one_line(err)) from None
+
+
+def load_baseline_config(name: str, maze: str, overrides: Iterable[str] = (),
+                         root: Path | None = None) -> BaselineConfig:
+    """The validated config of a baseline run, e.g. ``load_baseline_config("iql", "umaze",
+    ["budget=smoke", "seed=1"])``. ``maze`` also accepts an env id (``maze2d-umaze-v1``)."""
+    from vdiff.envs.maps import get_maze
+
+    try:
+        maze = get_maze(maze).name
+    except (KeyError, ValueError):
+        raise ConfigError(f"maze: must be one of {MAZE_NAMES}, got {maze!r}") from None
+    return _to_baseline(compose_baseline(name, maze, overrides, root))
+
+
+def _to_baseline(cfg: DictConfig) -> BaselineConfig:
+    """The dataclass of a merged config, range-checked; ConfigError (one line) otherwise."""
+    try:
+        obj = OmegaConf.to_object(cfg)
+    except OmegaConfBaseException as err:
+        raise ConfigError(_one_line(err)) from None
+    if not isinstance(obj, BaselineConfig):  # pragma: no cover - the schema guarantees it
+        raise ConfigError(f"config: expected a BaselineConfig, got {type(obj).__name__}")
+    return obj.validate()
+
+
+def config_from_dict(data: dict[str, Any]) -> BaselineConfig:
+    """The config stored in a checkpoint or a result, back as a validated dataclass."""
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(BaselineConfig), data)
+    except OmegaConfBaseException as err:
+        raise ConfigError(_one_line(err)) from None
+    return _to_baseline(merged)
+
+
+def baseline_config_to_dict(cfg: BaselineConfig) -> dict[str, Any]:
+    """Plain containers (for JSON results, YAML and ``torch.load(weights_only=True)``)."""
+    return OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)  # type: ignore[return-value]
+
+
+def baseline_config_to_yaml(cfg: BaselineConfig) -> str:
+    return OmegaConf.to_yaml(OmegaConf.structured(cfg))
+
+
+def training_identity(cfg: BaselineConfig) -> dict[str, Any]:
+    """What a trained checkpoint depends on: a rerun may change the evaluation, not this."""
+    d = baseline_config_to_dict(cfg)
+    train = {k: v for k, v in d["train"].items() if k not in ("progress", "max_minutes", "num_threads", "device", "log_every")}
+    return {"name": cfg.name, "maze": cfg.maze, "seed": cfg.seed, "data": d["data"],
+            "train": train, cfg.name: d[cfg.name]}

@@ -1,0 +1,139 @@
+"""``run_baseline(cfg) -> result``: train where needed, evaluate, write the result.
+
+One entry point for the CLI and scripts. A run lives in the planners' layout,
+``runs/<maze>/<name>-<budget>/seed<k>/``: ``config.yaml``, ``checkpoints/last.pt`` and
+``tensorboard/`` (CQL / IQL), and ``eval.json``, the JSON of ``vdiff eval``
+(``EvalReport.to_json``: config, commit, seeds, episodes, wall time, per-episode returns)
+plus the baseline's own keys (``baseline``, ``budget``, ``privileged``, training steps).
+Evaluation is ``vdiff.evaluation.evaluate`` with the planners' episodes (same seed, same
+starts). A rerun trains only what is missing and reuses an ``eval.json`` made with the
+same settings from the same checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vdiff.baselines.config import BaselineConfig, baseline_config_to_dict, baseline_config_to_yaml
+from vdiff.envs.policies import Policy
+
+log = logging.getLogger("vdiff.baselines")
+
+EVAL_FILE = "eval.json"
+
+
+@dataclass
+class Prepared:
+    """A baseline ready to evaluate: the policy and what the result should record of it."""
+
+    policy: Policy
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+def run_dir(cfg: BaselineConfig) -> Path:
+    return Path(cfg.run_dir) / cfg.run_name
+
+
+def prepare_mppi(cfg: BaselineConfig, out: Path) -> Prepared:
+    from vdiff.baselines.mppi import MPPIPolicy
+
+    return Prepared(MPPIPolicy(cfg.mppi, seed=cfg.seed), {"mppi_cost": cfg.mppi.cost})
+
+
+def prepare_offline(cfg: BaselineConfig, out: Path) -> Prepared:
+    from vdiff.baselines.offline import load_offline_policy, train_offline
+
+    outcome = train_offline(cfg, out)
+    policy, ckpt = load_offline_policy(outcome.checkpoint, device=cfg.train.device)
+    meta = {
+        "checkpoint": str(outcome.checkpoint), "checkpoint_step": int(ckpt["step"]),
+        "checkpoint_commit": ckpt["commit"], "train_steps": int(cfg.train.steps),
+        "train_finished": outcome.finished, "train_wall_seconds": round(ckpt["elapsed_s"], 2),
+    }
+    return Prepared(policy, meta)
+
+
+#: How each baseline gets its policy (training first where it learns).
+BASELINES: dict[str, Callable[[BaselineConfig, Path], Prepared]] = {
+    "mppi": prepare_mppi,
+    "cql": prepare_offline,
+    "iql": prepare_offline,
+}
+
+
+def _comparable(config: dict[str, Any]) -> dict[str, Any]:
+    """A config without the display switches, which do not change a result."""
+    out = json.loads(json.dumps(config))
+    for section in ("train", "eval"):
+        out.get(section, {}).pop("progress", None)
+    return out
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _reusable(path: Path, config: dict[str, Any], meta: dict[str, Any]) -> dict[str, Any] | None:
+    """The stored result when it was made with these settings from the same checkpoint."""
+    if not path.is_file():
+        return None
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    same_config = _comparable(old.get("config", {})) == _comparable(config)
+    same_ckpt = old.get("checkpoint_step") == meta.get("checkpoint_step")
+    return old if same_config and same_ckpt else None
+
+
+def run_baseline(cfg: BaselineConfig) -> dict[str, Any]:
+    """Train (CQL / IQL, resuming), evaluate and write ``eval.json``; returns its content."""
+    from vdiff import __version__
+    from vdiff.envs.maps import get_maze
+    from vdiff.evaluation.runner import evaluate
+    from vdiff.training.checkpoint import git_commit
+    from vdiff.training.evaluate import EvalReport
+
+    out = run_dir(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    prepared = BASELINES[cfg.name](cfg, out)
+    _write_atomic(out / "config.yaml", baseline_config_to_yaml(cfg))
+    config = baseline_config_to_dict(cfg)
+    result_path = out / EVAL_FILE
+    old = _reusable(result_path, config, prepared.meta)
+    if old is not None:
+        log.info("%s: reusing %s (same settings, same checkpoint)", out, EVAL_FILE)
+        return old
+    e = cfg.eval
+    result = evaluate(prepared.policy, cfg.maze, episodes=e.episodes, seed=e.seed, task=e.task,
+                      num_envs=e.num_envs, progress=e.progress, desc=f"eval {cfg.tag} {cfg.maze}")
+    meta = {
+        "maze": cfg.maze, "env_id": get_maze(cfg.maze).env_id, "task": e.task,
+        "episodes": e.episodes, "eval_seed": e.seed, "planner": cfg.name,
+        "vdiff_version": __version__, "commit": git_commit(), "train_seed": cfg.seed,
+        "action_dim": 2, "baseline": cfg.name, "budget": cfg.budget,
+        # MPPI plans on the true simulator (privileged); CQL and IQL see only the dataset.
+        "privileged": cfg.privileged, "run_dir": str(out), **prepared.meta, "config": config,
+    }
+    report = EvalReport(summary=dict(result.summary), returns=list(result.returns),
+                        successes=list(result.success), wall_seconds=result.wall_time, meta=meta)
+    data = report.to_json()
+    _write_atomic(result_path, json.dumps(data, indent=2) + "\n")
+    return data
+
+
+def format_result(data: dict[str, Any]) -> str:
+    """One line for people, as ``vdiff eval`` prints it."""
+    tag = data["planner"] + (" (privileged: true dynamics)" if data.get("privileged") else "")
+    return (f"{data['env_id']} {tag}, {data['budget']} budget, {data['episodes']} episodes: "
+            f"return {data['return_mean']:.1f} +- {data['return_se']:.1f}, normalized score "
+            f"{data['score_mean']:.3f} +- {data['score_se']:.3f}, success "
+            f"{100 * data['success_rate']:.0f}%, wall {data['wall_seconds']:.1f} s")
