@@ -10,7 +10,12 @@ from typing import Any
 
 import lightning as L
 import torch
-from lightning.pytorch.callbacks import EMAWeightAveraging, LearningRateMonitor, ModelCheckpoint
+from lightning.pytorch.callbacks import (
+    EMAWeightAveraging,
+    LearningRateMonitor,
+    ModelCheckpoint,
+    Timer,
+)
 from lightning.pytorch.loggers import TensorBoardLogger
 
 from vdiff.config import RunConfig, config_to_yaml
@@ -47,8 +52,11 @@ def _ema_callback(cfg: RunConfig) -> EMAWeightAveraging:
                               update_starting_at_step=t.ema_start)
 
 
-def _max_time(minutes: float | None) -> dict[str, float] | None:
-    return None if minutes is None else {"minutes": minutes}
+def _timer(minutes: float | None) -> Timer:
+    """Always present, so the training time it saves in checkpoints adds up across resumes
+    (eval_history's train_seconds); it stops the run only when ``train.max_minutes`` is set."""
+    return Timer(duration=None if minutes is None else {"minutes": minutes}, interval="step",
+                 verbose=False)
 
 
 def train(cfg: RunConfig) -> dict[str, Any]:
@@ -84,10 +92,11 @@ def train(cfg: RunConfig) -> dict[str, Any]:
         _ema_callback(cfg),
         checkpointing,
         LearningRateMonitor(logging_interval="step"),
+        _timer(t.max_minutes),
     ]
     trainer = L.Trainer(
         accelerator=t.accelerator, devices=t.devices, strategy=t.strategy, precision=t.precision,
-        max_steps=t.max_steps, max_time=_max_time(t.max_minutes), val_check_interval=t.val_every, check_val_every_n_epoch=None,
+        max_steps=t.max_steps, val_check_interval=t.val_every, check_val_every_n_epoch=None,
         limit_val_batches=t.val_batches, num_sanity_val_steps=0,
         gradient_clip_val=t.grad_clip, log_every_n_steps=t.log_every,
         logger=TensorBoardLogger(save_dir=str(out), name="tensorboard", version="",
