@@ -20,9 +20,10 @@ budgets:
     cql: {hidden: [32, 32], n_action_samples: 4}
     train: {steps: 100, batch_size: 32, ckpt_every: 50, log_every: 25}
     eval: {episodes: 4}
-  # ~60-80 s per 1000 steps on the 2-core machine (NOTES.md): 40k steps fill the 45 minutes.
+  # ~60-80 s per 1000 steps on the 2-core machine (NOTES.md): 30k steps is ~30-40 minutes.
+  # A step count, not a wall-clock cap, so the budget does not depend on the load.
   cpu:
-    train: {steps: 40000, ckpt_every: 2000, log_every: 500, max_minutes: 45, num_threads: 2}
+    train: {steps: 30000, ckpt_every: 2000, log_every: 500, num_threads: 2}
     eval: {episodes: 100}
   # CQL's paper / d3rlpy's reproduction: 1M / 500k gradient steps.
   paper:

@@ -47,7 +47,7 @@ def test_reaches_the_goal_from_a_nearby_start(cost):
 
 
 def test_beats_random_through_evaluate_with_a_tiny_budget():
-    params = MPPIParams(samples=16, horizon=24, noise_std=1.0, temperature=0.1)
+    params = MPPIParams(samples=8, horizon=16, noise_std=1.0, temperature=0.1)
     mppi = evaluate(MPPIPolicy(params, seed=0), "umaze", episodes=4, seed=5, progress=False)
     rand = evaluate(RandomPolicy(0), "umaze", episodes=4, seed=5, progress=False)
     assert mppi.returns.sum() > rand.returns.sum()

@@ -76,6 +76,7 @@ def build_mdp_dataset(data: Mapping[str, np.ndarray], cfg: BaselineConfig):
 
     Episodes end at ``cfg.data.segmentation``'s boundaries, always as *timeouts*: Maze2D
     never terminates, so every episode end is bootstrapped through."""
+    import_d3rlpy()
     from d3rlpy.dataset import MDPDataset
 
     from vdiff.data.windows import segment_ends
