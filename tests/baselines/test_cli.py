@@ -24,6 +24,7 @@ def test_iql_umaze_smoke_writes_the_result(capsys, tmp_path, data_dir, smoke_dat
     run = tmp_path / "umaze/iql-smoke/seed0"
     assert json.loads((run / "eval.json").read_text()) == data
     assert RESULT_KEYS <= set(data) and data["privileged"] is False
+    assert data["paper_score"] == 0.474  # Table I's IQL on U-Maze, beside ours
     assert data["episodes"] == len(data["returns"]) == 4 and data["train_finished"]
     assert (run / "config.yaml").is_file() and (run / "checkpoints/last.pt").is_file()
     again = run_cli(capsys, "iql", "umaze", "budget=smoke", f"run_dir={tmp_path}",
@@ -38,7 +39,7 @@ def test_medium_and_large_run_with_the_smoke_budget(name, maze, capsys, tmp_path
                    f"data.path={smoke_dataset(maze)}", "eval.episodes=2",
                    "train.progress=false", "eval.progress=false")
     assert data["maze"] == maze and data["planner"] == name and len(data["returns"]) == 2
-    assert data["privileged"] is (name == "mppi")
+    assert data["privileged"] is (name == "mppi") and data["paper_score"] > 0
     assert (tmp_path / maze / f"{name}-smoke/seed0/eval.json").is_file()
 
 

@@ -27,6 +27,8 @@ def test_batch_rollout_matches_env_step(maze):
     got = roller.rollout(np.stack(starts), actions)
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
     assert np.abs(got[..., 2:]).max() > MAX_VELOCITY  # the clip mattered (observed ~5.2)
+    threaded = BatchRollout(sim, num_threads=2).rollout(np.stack(starts), actions)
+    np.testing.assert_array_equal(threaded, got)  # MuJoCo's batch: same bits on any threads
 
 
 def test_rollout_leaves_the_env_alone_and_checks_shapes():

@@ -35,9 +35,9 @@ def _check(ok: bool, key: str, message: str, value: Any) -> None:
 class MPPIParams:
     """Sampling MPC on the true simulator (Williams et al., 2017)."""
 
-    samples: int = 128  # N action sequences per control step
-    horizon: int = 64  # L steps each sequence is rolled out for
-    noise_std: float = 0.5  # sigma of the Gaussian perturbation of the mean sequence
+    samples: int = 32  # N action sequences per control step
+    horizon: int = 256  # L steps each sequence is rolled out for
+    noise_std: float = 1.0  # sigma of the Gaussian perturbation of the mean sequence
     temperature: float = 0.1  # lambda of the softmax weights exp(R / lambda)
     iterations: int = 1  # MPPI updates of the mean per control step
     # "sparse": the task's reward (steps within 0.5 of the goal), as the Diffuser paper's
@@ -45,7 +45,7 @@ class MPPIParams:
     cost: str = "sparse"
     # Weight of Williams et al.'s control term lambda * u^T Sigma^-1 eps (0: off).
     control_cost: float = 0.0
-    num_threads: int = 1  # MuJoCo batch threads
+    num_threads: int = 1  # MuJoCo batch threads (0: all CPUs); results do not depend on it
 
 
 @dataclass
@@ -195,8 +195,9 @@ def _validate_train(t: BaselineTrainConfig) -> None:
 
 
 def _validate_mppi(m: MPPIParams) -> None:
-    for key in ("samples", "horizon", "iterations", "num_threads"):
+    for key in ("samples", "horizon", "iterations"):
         _check(getattr(m, key) >= 1, f"mppi.{key}", "must be >= 1", getattr(m, key))
+    _check(m.num_threads >= 0, "mppi.num_threads", "must be >= 0 (0: all CPUs)", m.num_threads)
     _check(m.noise_std > 0, "mppi.noise_std", "must be > 0", m.noise_std)
     _check(m.temperature > 0, "mppi.temperature", "must be > 0", m.temperature)
     _check(m.cost in MPPI_COSTS, "mppi.cost", f"must be one of {MPPI_COSTS}", m.cost)

@@ -27,6 +27,20 @@ log = logging.getLogger("vdiff.baselines")
 
 EVAL_FILE = "eval.json"
 
+#: The paper's Table I scores of the baselines (SPEC.md section 4), written beside ours.
+PAPER_SCORES: dict[str, dict[str, float]] = {
+    "mppi": {"umaze": 0.332, "medium": 0.102, "large": 0.051},
+    "cql": {"umaze": 0.057, "medium": 0.050, "large": 0.125},
+    "iql": {"umaze": 0.474, "medium": 0.349, "large": 0.586},
+}
+
+
+def paper_score(cfg: BaselineConfig) -> float | None:
+    """The paper's score for this row; None for rows it does not have (dense MPPI, multi task)."""
+    if cfg.eval.task != "single" or (cfg.name == "mppi" and cfg.mppi.cost != "sparse"):
+        return None
+    return PAPER_SCORES[cfg.name][cfg.maze]
+
 
 @dataclass
 class Prepared:
@@ -121,7 +135,8 @@ def run_baseline(cfg: BaselineConfig) -> dict[str, Any]:
         "vdiff_version": __version__, "commit": git_commit(), "train_seed": cfg.seed,
         "action_dim": 2, "baseline": cfg.name, "budget": cfg.budget,
         # MPPI plans on the true simulator (privileged); CQL and IQL see only the dataset.
-        "privileged": cfg.privileged, "run_dir": str(out), **prepared.meta, "config": config,
+        "privileged": cfg.privileged, "paper_score": paper_score(cfg), "run_dir": str(out),
+        **prepared.meta, "config": config,
     }
     report = EvalReport(summary=dict(result.summary), returns=list(result.returns),
                         successes=list(result.success), wall_seconds=result.wall_time, meta=meta)
@@ -133,7 +148,8 @@ def run_baseline(cfg: BaselineConfig) -> dict[str, Any]:
 def format_result(data: dict[str, Any]) -> str:
     """One line for people, as ``vdiff eval`` prints it."""
     tag = data["planner"] + (" (privileged: true dynamics)" if data.get("privileged") else "")
+    paper = f" (paper {data['paper_score']:.3f})" if data.get("paper_score") is not None else ""
     return (f"{data['env_id']} {tag}, {data['budget']} budget, {data['episodes']} episodes: "
             f"return {data['return_mean']:.1f} +- {data['return_se']:.1f}, normalized score "
-            f"{data['score_mean']:.3f} +- {data['score_se']:.3f}, success "
+            f"{data['score_mean']:.3f} +- {data['score_se']:.3f}{paper}, success "
             f"{100 * data['success_rate']:.0f}%, wall {data['wall_seconds']:.1f} s")
