@@ -84,8 +84,9 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
                    help="a preset of conf/planner/ (open_loop, mppi, paper); the flags below "
                         f"override its fields (default: {default_planner})")
     p.add_argument("--k", type=int, default=None, help="candidate plans per decision")
-    p.add_argument("--scorer", choices=("plan", "sim"), default=None,
-                   help="plan: from the plan itself; sim: true simulator (privileged)")
+    p.add_argument("--scorer", choices=("plan", "model", "sim"), default=None,
+                   help="plan: from the plan itself; model: tracked on the point-mass model; "
+                        "sim: tracked in the true simulator (privileged)")
     p.add_argument("--combine", choices=("mean", "select", "sample"), default=None)
     p.add_argument("--temperature", type=float, default=None, help="of softmax(score / T)")
     p.add_argument("--replan", choices=("none", "anchored", "receding"), default=None)
@@ -220,7 +221,6 @@ def build_parser() -> argparse.ArgumentParser:
 
     refscores_arguments(p)
     p.set_defaults(func=_cmd_refscores)
-    __import__("vdiff.baselines.cli", fromlist=["add_parser"]).add_parser(sub)
     return parser
 
 

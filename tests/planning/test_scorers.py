@@ -6,9 +6,9 @@ import pytest
 
 from vdiff.envs.maze2d import GOAL_RADIUS, MAX_VELOCITY, Maze2DEnv
 from vdiff.envs.policies import ExpertPolicy
-from vdiff.planning import PlanScorer, ScoreContext, SimScorer, track
+from vdiff.planning import SCORERS, PlanScorer, ScoreContext, SimScorer, track
 from vdiff.planning.scorers import GOAL_RADIUS as SCORER_RADIUS
-from vdiff.planning.scorers import PointMassLimits
+from vdiff.planning.scorers import ModelScorer, PointMassLimits
 
 START = np.array([3.0, 1.0, 0.0, 0.0])  # U-Maze, bottom-left; the goal (1, 1) is behind a wall
 GOAL = np.array([1.0, 1.0])
@@ -120,3 +120,21 @@ def test_plan_scorer_penalises_infeasible_steps():
     ctx = ScoreContext(START[None], GOAL[None], np.zeros(1, int))
     terms = scorer.terms(np.stack([feasible, jump])[None], ctx)
     assert terms["dynamics"][0, 0] < 1e-9 and terms["dynamics"][0, 1] > 0.05
+
+
+def test_model_scorer_predicts_the_simulator_without_touching_it():
+    env = Maze2DEnv("umaze")
+    obs, _ = env.reset(options={"start": tuple(START), "goal": tuple(GOAL)})
+    good = expert_states(240)
+    stay = np.repeat(obs[None], 240, axis=0)
+    through = polyline_states([START[:2], GOAL], steps=240)
+    cands = np.stack([good, stay, through])[None]
+    left = np.array([300])
+    sim = SimScorer()(cands, ScoreContext(obs[None], GOAL[None], np.zeros(1, int), envs=[env],
+                                          steps_left=left))
+    model = ModelScorer("umaze")
+    assert not model.privileged and SCORERS["model"] is not None
+    pred = model(cands, ScoreContext(obs[None], GOAL[None], np.zeros(1, int), steps_left=left))
+    # free-space steps are exact; wall contact is approximated (the plan through the wall)
+    assert abs(pred[0, 0] - sim[0, 0]) <= 2 and pred[0, 1] == sim[0, 1] == 0
+    assert pred[0, 0] > 100 and pred[0, 2] < pred[0, 0]

@@ -18,7 +18,7 @@ MAZE_NAMES = ("umaze", "medium", "large")
 TIMESTEP_WEIGHTINGS = ("none", "uniform", "snr", "snr_plus_one", "truncated_snr", "min_snr_5")
 SEGMENTATIONS = ("fixed_goal", "timeouts", "none")
 # Names of vdiff.planning's SCORERS, COMBINERS and REPLANNING registries (a test checks them).
-SCORERS = ("plan", "sim")
+SCORERS = ("plan", "model", "sim")
 COMBINERS = ("mean", "select", "sample")
 REPLANNING = ("none", "anchored", "receding")
 
@@ -117,7 +117,9 @@ class PlannerConfig:
 
     name: str = "open_loop"  # the preset's label, recorded with the results
     k: int = 1  # candidate plans per decision (MPPI); 1 = plain Diffuser
-    scorer: str = "plan"  # plan: from the plan itself; sim: true simulator (privileged)
+    # plan: from the plan itself; model: the plan tracked on the point mass's equations and
+    # the maze map (no simulator); sim: tracked in the true simulator (privileged)
+    scorer: str = "plan"
     combine: str = "select"  # mean: the paper's weighted mean; select: best; sample: by weight
     temperature: float = 1.0  # softmax(score / temperature), in the scorer's units (reward steps)
     replan: str = "none"  # none | anchored (the paper's code) | receding

@@ -9,11 +9,19 @@ from vdiff.planning.mppi import COMBINERS, MPPI, Decision, softmax_weights
 from vdiff.planning.planner import Planner
 from vdiff.planning.policy import OpenLoopPlannerPolicy, PlannerPolicy, PlanStats
 from vdiff.planning.replanning import REPLANNING, Replanning, WarmStart, build_replanning
-from vdiff.planning.scorers import SCORERS, PlanScorer, ScoreContext, SimScorer, build_scorer
+from vdiff.planning.scorers import (
+    SCORERS,
+    ModelScorer,
+    PlanScorer,
+    ScoreContext,
+    SimScorer,
+    build_scorer,
+)
 
 __all__ = [
     "COMBINERS",
     "MPPI",
+    "ModelScorer",
     "REPLANNING",
     "SCORERS",
     "Decision",

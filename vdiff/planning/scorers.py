@@ -13,6 +13,9 @@ scorer uses the true simulator; every result that uses such a scorer must say so
 - `plan`: no simulator. The sparse reward the plan itself earns (its future states within
   the goal radius), minus penalties for planned states inside walls (`maps.is_free`) and
   for steps the point mass cannot make (`PointMassLimits`).
+- `model`: no simulator. The return of tracking the plan on the point mass's equations
+  (`PointMassLimits`) from the current observation, walls from the maze map: known
+  dynamics and map, a model-based estimate of what `sim` measures, ~50x faster.
 """
 
 from __future__ import annotations
@@ -116,7 +119,7 @@ class PlanScorer:
         maze: str | MazeSpec,
         goal_radius: float = GOAL_RADIUS,
         wall_weight: float = 10.0,
-        dynamics_weight: float = 1.0,
+        dynamics_weight: float = 10.0,
         pos_tol: float = 0.01,
         limits: PointMassLimits | None = None,
     ) -> None:
@@ -146,6 +149,66 @@ class PlanScorer:
         t = self.terms(states, ctx)
         return (t["goal_steps"] - self.wall_weight * t["wall_states"]
                 - self.dynamics_weight * t["dynamics"])
+
+
+class ModelScorer:
+    """Track each candidate on a model of the point mass instead of the simulator.
+
+    The controller (`track`'s formula, clipped) drives `PointMassLimits`' exact free-space
+    step from the current observation; a move that would bring the particle (radius
+    `particle_radius`) into a wall square is cancelled on that axis with the velocity
+    zeroed, an inelastic stand-in for MuJoCo's contact. Score = steps within `goal_radius`
+    to the episode's end (`ctx.steps_left`, else the plan's remaining rows), as `sim`, but
+    from the observation, the maze map and the point mass's equations only: no simulator
+    state, not privileged. All N x K rollouts step together in numpy.
+    """
+
+    privileged = False
+
+    def __init__(self, maze: str | MazeSpec, goal_radius: float = GOAL_RADIUS, clip: float = 1.0,
+                 limits: PointMassLimits | None = None, particle_radius: float = 0.1,
+                 rollout_steps: int | None = None) -> None:
+        self.spec = get_maze(maze) if isinstance(maze, str) else maze
+        self.goal_radius = goal_radius
+        self.clip = clip
+        self.limits = limits or PointMassLimits()
+        self.rollout_steps = rollout_steps
+        r = particle_radius
+        self._probe = np.array([[0, 0], [r, 0], [-r, 0], [0, r], [0, -r]], dtype=np.float64)
+
+    def _blocked(self, xy: np.ndarray) -> np.ndarray:
+        """[..., 2] positions -> [...] bool, the particle's disk touches a wall (5 probes)."""
+        return ~is_free(self.spec, xy[..., None, :] + self._probe).all(axis=-1)
+
+    def __call__(self, states: np.ndarray, ctx: ScoreContext) -> np.ndarray:
+        states = np.asarray(states, dtype=np.float64)  # [N, K, H, S]
+        n, k, horizon = states.shape[:3]
+        rows = np.asarray(ctx.rows, dtype=np.int64)
+        left = (horizon - 1 - rows) if ctx.steps_left is None else np.asarray(ctx.steps_left)
+        left = np.maximum(left if self.rollout_steps is None
+                          else np.minimum(left, self.rollout_steps), 1)  # [N]
+        lim = self.limits
+        obs = np.asarray(ctx.obs, dtype=np.float64)
+        x = np.repeat(obs[:, None, :2], k, axis=1)  # [N, K, 2]
+        v = np.repeat(obs[:, None, 2:4], k, axis=1)
+        goal = np.asarray(ctx.goal, dtype=np.float64)[:, None]  # [N, 1, 2]
+        ni, ki = np.arange(n)[:, None], np.arange(k)[None]
+        returns = np.zeros((n, k))
+        for step in range(int(left.max())):
+            nxt = np.minimum(rows + step + 1, horizon - 1)[:, None]  # [N, 1]
+            wp = states[ni, ki, nxt]  # [N, K, S]
+            wp_vel = np.where((rows + step + 1 >= horizon)[:, None, None], 0.0, wp[..., 2:4])
+            u = np.clip((wp[..., :2] - x) + (wp_vel - v), -self.clip, self.clip)
+            v = np.clip(v, -lim.max_velocity, lim.max_velocity) * (1 - lim.decay) + lim.gain * u
+            for axis in (0, 1):  # move one axis at a time; a wall stops that axis
+                moved = x.copy()
+                moved[..., axis] += lim.dt * v[..., axis]
+                hit = self._blocked(moved)
+                x = np.where(hit[..., None], x, moved)
+                v[..., axis] = np.where(hit, 0.0, v[..., axis])
+            near = np.hypot(*(x - goal).transpose(2, 0, 1)) <= self.goal_radius
+            returns += near & (step < left)[:, None]
+        return returns
 
 
 class SimScorer:
@@ -226,8 +289,14 @@ def _build_sim(maze: str, **kwargs: Any) -> SimScorer:
     return SimScorer(**kwargs)
 
 
+def _build_model(maze: str, **kwargs: Any) -> ModelScorer:
+    return ModelScorer(maze, **kwargs)
+
+
 #: name -> builder(maze, **kwargs); `privileged` of what it builds says if it peeks.
-SCORERS: dict[str, Callable[..., Scorer]] = {"plan": _build_plan, "sim": _build_sim}
+SCORERS: dict[str, Callable[..., Scorer]] = {
+    "plan": _build_plan, "model": _build_model, "sim": _build_sim,
+}
 
 
 def build_scorer(name: str, maze: str, **kwargs: Any) -> Scorer:
