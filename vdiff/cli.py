@@ -50,9 +50,9 @@ def _cmd_data_generate(args: argparse.Namespace) -> int:
 
 
 def _print_eval(report: dict) -> None:
-    extra = ""
+    extra = f", {report['seeds']} training seeds (SE between seeds)" if "seeds" in report else ""
     if "decisions_per_second" in report:
-        extra = f", {report['decisions_per_second']:.0f} decisions/s"
+        extra += f", {report['decisions_per_second']:.0f} decisions/s"
     if report.get("privileged"):
         extra += ", PRIVILEGED (the scorer used the simulator)"
     print(f"{report['env_id']} ({report['task']} task, {report['episodes']} episodes, "
@@ -101,13 +101,15 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from vdiff.training.evaluate import evaluate_checkpoint
+    from vdiff.training.evaluate import evaluate_checkpoint, pool_seeds
 
     eval_cfg = _eval_config(args)
-    report = evaluate_checkpoint(args.checkpoint, episodes=args.episodes, seed=args.seed,
-                                 task=args.task, progress=not args.json, eval_cfg=eval_cfg,
-                                 keep_paths=bool(args.video))
-    data = report.to_json()
+    reports = [evaluate_checkpoint(path, episodes=args.episodes, seed=args.seed, task=args.task,
+                                   progress=not args.json, eval_cfg=eval_cfg,
+                                   keep_paths=bool(args.video) and i == 0)
+               for i, path in enumerate(args.checkpoint)]
+    data = pool_seeds(reports)
+    report = reports[0]
     if args.video:
         from vdiff.planning.video import render_episodes
 
@@ -193,7 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=_cmd_data_generate)
 
     p = sub.add_parser("eval", help="evaluate a checkpoint in the environment")
-    p.add_argument("checkpoint")
+    p.add_argument("checkpoint", nargs="+",
+                   help="one or more checkpoints (training seeds): several are summarized "
+                        "together, the standard error taken between seeds")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0, help="seed of the episodes' starts and goals")
     p.add_argument("--task", choices=("single", "multi"), default="single")

@@ -79,6 +79,10 @@ def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
     assert data["planner_settings"]["replan_every"] == 150 and data["privileged"] is False
     assert data["video"]["backend"] == "matplotlib" and gif.stat().st_size > 1000
     assert main(["eval", str(checkpoint), "--k", "0", "--episodes", "1"]) == 2  # one-line error
+    # several checkpoints (training seeds): one summary, the SE between seeds
+    assert main(["eval", str(checkpoint), str(checkpoint), "--episodes", "2", "--json"]) == 0
+    pooled = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert pooled["seeds"] == 2 and len(pooled["per_seed"]) == 2 and pooled["score_se"] == 0
 
 
 def test_cli_plan_draws_candidates(checkpoint, tmp_path, capsys):

@@ -16,6 +16,7 @@ from vdiff import __version__
 from vdiff.config.schema import EvalConfig
 from vdiff.envs.maps import get_maze
 from vdiff.evaluation.runner import evaluate
+from vdiff.evaluation.scores import summarize_seeds
 from vdiff.planning.mppi import MPPI, Decision
 from vdiff.planning.planner import Planner
 from vdiff.planning.policy import PlannerPolicy
@@ -148,3 +149,23 @@ def plan_decision(system: DiffuserSystem, start, goal, eval_cfg: EvalConfig | No
     policy.bind_envs([env])
     policy.reset(obs[None], np.asarray(goal, dtype=np.float64)[None])
     return policy.history[0][2], policy.privileged
+
+
+def pool_seeds(reports: list[EvalReport]) -> dict[str, Any]:
+    """One JSON over several training seeds (checkpoints) evaluated alike: the mean of the
+    per-seed scores with the standard error between seeds (`summarize_seeds`), the pooled
+    numbers beside, the first report's settings, and each seed's own summary."""
+    if not reports:
+        raise ValueError("pool_seeds needs at least one report")
+    first = reports[0].to_json()
+    if len(reports) == 1:
+        return first
+    per_seed = [r.to_json() for r in reports]
+    keys = ("checkpoint", "train_seed", "score_mean", "score_se", "return_mean",
+            "success_rate", "decisions_per_second", "returns")
+    pooled = summarize_seeds([r.returns for r in reports], first["maze"])
+    dps = [d["decisions_per_second"] for d in per_seed]
+    return {**{k: v for k, v in first.items() if k not in keys}, **pooled,
+            "decisions_per_second": round(sum(dps) / len(dps), 2),
+            "wall_seconds": round(sum(r.wall_seconds for r in reports), 2),
+            "per_seed": [{k: d.get(k) for k in keys} for d in per_seed]}
