@@ -89,3 +89,11 @@ def test_a_checkpoint_of_other_settings_is_refused(smoke_dataset, tmp_path):
                         "iql.expectile=0.9")
     with pytest.raises(ConfigError, match="iql.expectile"):
         train_offline(other, tmp_path)
+
+
+def test_a_non_finite_loss_stops_training(tmp_path):
+    from vdiff.baselines.offline import _check_finite
+
+    _check_finite({"q_loss": 0.1}, 3, tmp_path)
+    with pytest.raises(ValueError, match="non-finite q_loss at step 3"):
+        _check_finite({"q_loss": float("nan"), "v_loss": 0.0}, 3, tmp_path)

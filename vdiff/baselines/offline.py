@@ -284,6 +284,7 @@ def train_offline(cfg: BaselineConfig, out: Path) -> TrainOutcome:
             loss = algo.update(dataset.sample_transition_batch(t.batch_size))
             step += 1
             bar.update(1)
+            _check_finite(loss, step, out)
             for k, v in loss.items():
                 sums[k].append(float(v))
             if step % t.log_every == 0:
@@ -300,6 +301,13 @@ def train_offline(cfg: BaselineConfig, out: Path) -> TrainOutcome:
         writer.close()
     seconds = time.perf_counter() - start
     return TrainOutcome(step, step >= t.steps, step - first, seconds, ckpt_path)
+
+
+def _check_finite(loss: Mapping[str, float], step: int, out: Path) -> None:
+    """Stop on a non-finite loss (the last checkpoint, written before it, is kept)."""
+    bad = sorted(k for k, v in loss.items() if not np.isfinite(v))
+    if bad:
+        raise ValueError(f"{out}: non-finite {bad[0]} at step {step}; the last checkpoint is kept")
 
 
 def _log_scalars(writer, sums: dict[str, list[float]], step: int, start: float, first: int) -> None:
