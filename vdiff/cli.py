@@ -225,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     refscores_arguments(p)
     p.set_defaults(func=_cmd_refscores)
+    __import__("vdiff.baselines.cli", fromlist=["add_parser"]).add_parser(sub)
     return parser
 
 
