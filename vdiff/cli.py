@@ -63,7 +63,7 @@ def _print_eval(report: dict) -> None:
 
 # command-line flag -> eval.planner field; a flag left out keeps the preset's value
 _PLANNER_FLAGS = ("k", "scorer", "combine", "temperature", "replan", "replan_every",
-                  "num_segments", "warm_start")
+                  "num_segments", "warm_start", "keep_previous")
 
 
 def _eval_config(args: argparse.Namespace):
@@ -95,6 +95,9 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
     p.add_argument("--num-segments", type=int, default=None, dest="num_segments")
     p.add_argument("--warm-start", type=float, default=None, dest="warm_start",
                    help="replans re-noise the previous plan to this fraction of T (0: from noise)")
+    p.add_argument("--keep-previous", action=argparse.BooleanOptionalAction, default=None,
+                   dest="keep_previous",
+                   help="a replan scores the plan being followed beside the K new ones")
     p.add_argument("--sampling-steps", type=int, default=None,
                    help="denoising steps (default: the model's T)")
     p.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddpm")
@@ -225,7 +228,6 @@ def build_parser() -> argparse.ArgumentParser:
 
     refscores_arguments(p)
     p.set_defaults(func=_cmd_refscores)
-    __import__("vdiff.baselines.cli", fromlist=["add_parser"]).add_parser(sub)
     return parser
 
 

@@ -160,3 +160,19 @@ def test_one_batched_model_call_per_denoising_step_and_warm_start_saves_calls(wa
     assert policy.stats.sample_calls == 3 and policy.stats.trajectories == 3 * n * k
     assert policy.stats.denoise_steps == 10 + 2 * replan_calls
     assert policy.stats.warm_plans == (0 if warm is None else 2 * n)
+
+
+def test_keep_previous_carries_on_with_the_followed_plan_when_it_scores_best():
+    def prefer_last(states, ctx):  # the re-timed previous plan is the last candidate
+        scores = np.zeros(states.shape[:2])
+        scores[:, -1] = 1.0
+        return scores
+
+    prefer_last.privileged = False
+    schedule = build_replanning("receding", H, every=5)
+    planner, policy, tracked = run_policy(schedule, steps=12, mppi=MPPI(prefer_last, k=2, combine="select"),
+                                          keep_previous=True)
+    assert len(planner.calls) == 3 and policy.stats.kept_previous == 2 * 2  # 2 replans x 2 eps
+    assert tracked == [min(t + 1, H - 1) for t in range(12)]  # as if never replanned
+    with pytest.raises(ValueError, match="scorer"):
+        PlannerPolicy(RecordingPlanner(), keep_previous=True)

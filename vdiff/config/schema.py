@@ -126,6 +126,7 @@ class PlannerConfig:
     replan_every: int | None = None  # steps between plans; None: horizon // num_segments
     num_segments: int = 4  # the paper's segments of the horizon
     warm_start: float = 0.0  # replans re-noise the previous plan to this fraction of T; 0: from noise
+    keep_previous: bool = False  # a replan scores the plan being followed beside the new ones
 
     def validate(self) -> PlannerConfig:
         _check(self.k >= 1, "eval.planner.k", "must be >= 1", self.k)

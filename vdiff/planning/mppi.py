@@ -125,7 +125,7 @@ class MPPI:
         candidates = np.asarray(candidates, dtype=np.float64)
         if candidates.ndim != 4:
             raise ValueError(f"candidates must be [N, K, H, D], got {candidates.shape}")
-        n, k = candidates.shape[:2]
+        n, k = candidates.shape[:2]  # k may exceed self.k by the kept previous plan
         if k == 1:  # plain Diffuser: follow the one plan, exactly as sampled
             ones = np.ones((n, 1))
             return Decision(candidates[:, 0].copy(), candidates, np.zeros((n, 1)), ones,

@@ -84,6 +84,7 @@ class PlanStats:
     episode_plans: int = 0  # plans made, summed over episodes (each from K candidates)
     trajectories: int = 0  # candidate trajectories sampled (episode_plans * K)
     warm_plans: int = 0  # episode plans warm-started from the previous plan
+    kept_previous: int = 0  # replans that kept the previous plan (keep_previous)
     denoise_steps: int = 0  # batched model calls (denoising steps) over all sampling calls
     sample_seconds: float = 0.0
     score_seconds: float = 0.0
@@ -104,6 +105,8 @@ class PlannerPolicy:
     mppi: scores and combines K candidates (None: K = 1, plain Diffuser).
     replanning: a schedule from `vdiff.planning.replanning` (None: plan once, open loop).
     warm_start: a `WarmStart` for replans (None: every plan from pure noise).
+    keep_previous: on a replan the plan being followed (re-timed) is scored beside the K
+        new candidates, so the policy switches only to a better one (needs a scorer).
     generator: torch.Generator of the sampler (reproducible plans).
     keep_history: keep every followed plan, for figures (`plan_history`).
     episode_steps: the episodes' length, when known: scorers then see the steps left.
@@ -125,10 +128,14 @@ class PlannerPolicy:
         clip: float = 1.0,
         keep_history: bool = False,
         episode_steps: int | None = None,
+        keep_previous: bool = False,
     ):
         self.planner = planner
         self.episode_steps = episode_steps
         self.mppi = mppi or MPPI(None, k=1)
+        if keep_previous and self.mppi.scorer is None:
+            raise ValueError("keep_previous needs a scorer to compare the plans")
+        self.keep_previous = keep_previous
         self.replanning = replanning or Replanning()
         self.warm_start = warm_start
         self._warm_planner = warm_start.planner(planner) if warm_start is not None else None
@@ -147,7 +154,9 @@ class PlannerPolicy:
 
     @property
     def privileged(self) -> bool:
-        return self.mppi.privileged
+        """True when a simulator-peeking scorer chooses plans (k > 1 or keep_previous)."""
+        scored = self.mppi.k > 1 or self.keep_previous
+        return scored and bool(getattr(self.mppi.scorer, "privileged", False))
 
     def bind_envs(self, envs) -> None:
         """The episodes' unwrapped envs (same order as `reset`'s rows), for the `sim` scorer."""
@@ -171,7 +180,7 @@ class PlannerPolicy:
         self.steps[idx] = 0
         self._starts[idx] = obs[idx, : self.planner.obs_dim]
         self._goals[idx] = goal[idx]
-        self._plan(idx, obs, warm=False)
+        self._plan(idx, obs, replan=False)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         if self.plans is None:
@@ -179,7 +188,7 @@ class PlannerPolicy:
         obs = np.asarray(obs, dtype=np.float64)
         due = np.flatnonzero(self.replanning.due(self.steps, self.planner.horizon))
         if len(due):
-            self._plan(due, obs, warm=self.warm_start is not None)
+            self._plan(due, obs, replan=True)
         t_in_plan = self._plan_row + (self.steps - self._plan_step)  # [N]
         states = self.plans[..., self.planner.action_dim :]  # [N, H, obs_dim]
         actions = track(states, t_in_plan, obs, clip=self.clip)
@@ -196,41 +205,56 @@ class PlannerPolicy:
         return out
 
     # -- planning ------------------------------------------------------------------------
-    def _plan(self, idx: np.ndarray, obs: np.ndarray, warm: bool) -> None:
-        """Plan episodes `idx`: one batched call per distinct conditioned row (one in lockstep)."""
+    def _plan(self, idx: np.ndarray, obs: np.ndarray, replan: bool) -> None:
+        """Plan episodes `idx`: one batched call per distinct conditioned row (one in lockstep).
+        `replan`: the episodes have a previous plan (warm start, keep_previous)."""
         rows = self.replanning.current_row(self.steps[idx])
         for row in np.unique(rows):
-            self._plan_group(idx[rows == row], int(row), obs, warm)
+            self._plan_group(idx[rows == row], int(row), obs, replan)
 
-    def _plan_group(self, idx: np.ndarray, row: int, obs: np.ndarray, warm: bool) -> None:
-        p, k, horizon = self.planner, self.mppi.k, self.planner.horizon
-        current = obs[idx, : p.obs_dim]
-        states = plan_conditions(self.replanning, row, self._starts[idx], current,
-                                 p.goal_state(self._goals[idx]), horizon)
-        start = time.perf_counter()
-        if warm:
-            # the previous plan re-timed so that "now" sits on the new plan's row
-            shift = self._plan_row[idx] + (self.steps[idx] - self._plan_step[idx]) - row
-            init = np.repeat(shift_plans(self.plans[idx], shift)[:, None], k, axis=1)
+    def _previous(self, idx: np.ndarray, row: int) -> np.ndarray:
+        """[M, H, D] the followed plans re-timed so that "now" sits on the new plan's row."""
+        shift = self._plan_row[idx] + (self.steps[idx] - self._plan_step[idx]) - row
+        return shift_plans(self.plans[idx], shift)
+
+    def _sample(self, states: dict, idx: np.ndarray, current: np.ndarray,
+                previous: np.ndarray | None) -> tuple[np.ndarray, int, bool]:
+        """(candidates [M, K, H, D], denoising steps, warm) from one batched sampling call."""
+        p, k = self.planner, self.mppi.k
+        if previous is not None and self.warm_start is not None:
+            init = np.repeat(previous[:, None], k, axis=1)
             t_start = self.warm_start.t_start(p.diffusion.n_timesteps)
             candidates = self._warm_planner.plan_conditioned(
                 states, k=k, generator=self.generator, x_init=init, t_start=t_start)
-            steps = self._warm_planner.sampling_steps
-        elif sorted(states) == [0, horizon - 1]:
+            return candidates, self._warm_planner.sampling_steps, True
+        if sorted(states) == [0, p.horizon - 1]:  # Diffuser's own call (stub planners have it)
             candidates = p.plan(current, self._goals[idx], k=k, generator=self.generator)
-            steps = _denoise_steps(p)
         else:
             candidates = p.plan_conditioned(states, k=k, generator=self.generator)
-            steps = _denoise_steps(p)
+        return candidates, _denoise_steps(p), False
+
+    def _plan_group(self, idx: np.ndarray, row: int, obs: np.ndarray, replan: bool) -> None:
+        p, k = self.planner, self.mppi.k
+        current = obs[idx, : p.obs_dim]
+        states = plan_conditions(self.replanning, row, self._starts[idx], current,
+                                 p.goal_state(self._goals[idx]), p.horizon)
+        previous = self._previous(idx, row) if replan else None
+        start = time.perf_counter()
+        candidates, steps, warm = self._sample(states, idx, current, previous)
+        if previous is not None and self.keep_previous:
+            # the plan being followed competes with the new ones: a replan only switches
+            # to a candidate that scores better than carrying on
+            candidates = np.concatenate([candidates, previous[:, None]], axis=1)
         sampled = time.perf_counter()
         envs = None if self.envs is None else [self.envs[i] for i in idx]
         left = None if self.episode_steps is None else self.episode_steps - self.steps[idx]
         ctx = ScoreContext(obs=obs[idx], goal=self._goals[idx], rows=np.full(len(idx), row),
                            envs=envs, steps_left=left)
         decision = self.mppi.choose(candidates, ctx, p.action_dim)
+        kept = int((decision.chosen == k).sum()) if candidates.shape[1] > k else 0
         self.stats.add(PlanStats(
             sample_calls=1, episode_plans=len(idx), trajectories=len(idx) * k,
-            warm_plans=len(idx) if warm else 0, denoise_steps=steps,
+            warm_plans=len(idx) if warm else 0, kept_previous=kept, denoise_steps=steps,
             sample_seconds=sampled - start, score_seconds=time.perf_counter() - sampled))
         if self.plans is None:
             self.plans = np.empty((len(self.steps), *decision.plans.shape[1:]))

@@ -78,14 +78,16 @@ def build_policy(system: DiffuserSystem, eval_cfg: EvalConfig | None = None, see
     eval_cfg = (eval_cfg or system.cfg.eval).validate(system.cfg.diffusion.n_timesteps)
     p = eval_cfg.planner
     planner = build_planner(system, eval_cfg)
-    scorer = build_scorer(p.scorer, system.cfg.maze.name) if p.k > 1 else None
+    scored = p.k > 1 or (p.keep_previous and p.replan != "none")
+    scorer = build_scorer(p.scorer, system.cfg.maze.name) if scored else None
     mppi = MPPI(scorer, k=p.k, temperature=p.temperature, combine=p.combine, seed=seed)
     replanning = build_replanning(p.replan, system.horizon, p.replan_every, p.num_segments)
     warm = WarmStart(p.warm_start) if p.warm_start > 0 and p.replan != "none" else None
     generator = torch.Generator(device=planner.device).manual_seed(seed)
     return PlannerPolicy(planner, mppi, replanning, warm, generator=generator,
                          keep_history=keep_history,
-                         episode_steps=get_maze(system.cfg.maze.name).max_episode_steps)
+                         episode_steps=get_maze(system.cfg.maze.name).max_episode_steps,
+                         keep_previous=scored and p.keep_previous)
 
 
 def planner_meta(policy: PlannerPolicy, eval_cfg: EvalConfig) -> dict[str, Any]:
