@@ -18,7 +18,8 @@ def test_presets():
     paper = load_config(["planner=paper"]).eval.planner
     assert (paper.scorer, paper.combine, paper.replan) == ("sim", "mean", "anchored")
     mppi = load_config(["planner=mppi", "eval.planner.k=4"]).eval.planner
-    assert (mppi.name, mppi.scorer, mppi.replan, mppi.k) == ("mppi", "plan", "receding", 4)
+    assert (mppi.name, mppi.scorer, mppi.replan, mppi.k) == ("mppi", "model", "receding", 4)
+    assert mppi.keep_previous and 0 < mppi.warm_start < 1
 
 
 @pytest.mark.parametrize("override", ["eval.planner.k=0", "eval.planner.scorer=oracle",
