@@ -228,6 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     refscores_arguments(p)
     p.set_defaults(func=_cmd_refscores)
+    from vdiff.baselines.cli import add_parser as add_baseline_parser
+
+    add_baseline_parser(sub)  # vdiff baseline mppi|cql|iql MAZE
     return parser
 
 
