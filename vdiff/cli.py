@@ -109,7 +109,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     eval_cfg = _eval_config(args)
     reports = [evaluate_checkpoint(path, episodes=args.episodes, seed=args.seed, task=args.task,
                                    progress=not args.json, eval_cfg=eval_cfg,
-                                   keep_paths=bool(args.video) and i == 0)
+                                   keep_paths=bool(args.video) and i == 0,
+                                   num_envs=args.num_envs)
                for i, path in enumerate(args.checkpoint)]
     data = pool_seeds(reports)
     report = reports[0]
@@ -120,7 +121,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         path, backend = render_episodes(
             report.meta["maze"], report.paths, report.goals, args.video,
             episodes=args.video_episodes, backend=args.video_backend,
-            plans=report.plans[..., a : a + 2], plan_steps=report.plan_steps)
+            plans=None if report.plans is None else report.plans[..., a : a + 2],
+            plan_steps=report.plan_steps)
         data["video"] = {"path": str(path), "backend": backend, "episodes": args.video_episodes}
     if args.out:
         with open(args.out, "w") as fh:
@@ -207,6 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_planner_flags(p, default_planner="open_loop")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", default=None, help="also write the full JSON result here")
+    p.add_argument("--num-envs", type=int, default=None, dest="num_envs",
+                   help="episodes stepped (and planned) together; default all, 1 = one at a time")
     p.add_argument("--video", default=None, help="write the first episodes as a GIF here")
     p.add_argument("--video-episodes", type=int, default=2, dest="video_episodes")
     p.add_argument("--video-backend", choices=("auto", "mujoco", "matplotlib"), default="auto",

@@ -61,10 +61,13 @@ def test_config_builds_the_policy_and_json_says_privileged():
         build_policy(system, mppi_cfg(combine="median"))
 
 
-def test_evaluation_repeats_with_its_seed(checkpoint):
+def test_evaluation_repeats_with_its_seed_and_runs_episodes_one_at_a_time(checkpoint):
     a = evaluate_checkpoint(checkpoint, episodes=2, progress=False, eval_cfg=mppi_cfg(scorer="plan"))
     b = evaluate_checkpoint(checkpoint, episodes=2, progress=False, eval_cfg=mppi_cfg(scorer="plan"))
     assert a.returns == b.returns and a.meta["checkpoint_step"] == 0
+    one = evaluate_checkpoint(checkpoint, episodes=2, progress=False, num_envs=1, keep_paths=True,
+                              eval_cfg=EvalConfig())
+    assert one.meta["num_envs"] == 1 and one.plans is None and one.paths.shape[0] == 2
 
 
 def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):

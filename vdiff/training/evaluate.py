@@ -100,38 +100,41 @@ def planner_meta(policy: PlannerPolicy, eval_cfg: EvalConfig) -> dict[str, Any]:
 
 def evaluate_system(system: DiffuserSystem, episodes: int, seed: int = 0, task: str = "single",
                     progress: bool = True, eval_cfg: EvalConfig | None = None,
-                    keep_paths: bool = False) -> EvalReport:
+                    keep_paths: bool = False, num_envs: int | None = None) -> EvalReport:
     """Roll the configured planner out (default: Diffuser's open loop) over ``episodes``
-    episodes stepped together; every planning call plans all episodes due at once."""
+    episodes, ``num_envs`` at a time (default: all together); every planning call plans all
+    episodes due at once. Plans are kept (``keep_paths``) only when one round plays them all."""
     eval_cfg = eval_cfg or system.cfg.eval
     maze = system.cfg.maze.name
-    policy = build_policy(system, eval_cfg, seed=seed, keep_history=keep_paths)
+    one_round = num_envs is None or num_envs >= episodes
+    policy = build_policy(system, eval_cfg, seed=seed, keep_history=keep_paths and one_round)
     start = time.perf_counter()
     result = evaluate(policy, maze, episodes=episodes, seed=seed, task=task, progress=progress,
-                      record_paths=keep_paths)
+                      record_paths=keep_paths, num_envs=num_envs)
     wall = time.perf_counter() - start
     decisions = episodes * get_maze(maze).max_episode_steps  # one env action per episode
     meta = {
         "maze": maze, "env_id": get_maze(maze).env_id, "task": task, "episodes": episodes,
-        "eval_seed": seed, **planner_meta(policy, eval_cfg),
+        "eval_seed": seed, "num_envs": min(num_envs or episodes, episodes),
+        **planner_meta(policy, eval_cfg),
         "decisions_per_second": round(decisions / wall, 2), "plan_stats": policy.stats.to_dict(),
         "vdiff_version": __version__, "commit": git_commit(), "train_seed": system.cfg.seed,
         "action_dim": system.action_dim, "config": system.hparams["config"],
     }
     return EvalReport(summary=dict(result.summary), returns=list(result.returns),
                       successes=list(result.success), wall_seconds=wall, meta=meta,
-                      paths=result.paths, plans=policy.plan_history() if keep_paths else None,
-                      plan_steps=[step for step, _, _ in policy.history] if keep_paths else None,
+                      paths=result.paths, plans=policy.plan_history() if policy.keep_history else None,
+                      plan_steps=[step for step, _, _ in policy.history] if policy.keep_history else None,
                       goals=result.goals)
 
 
 def evaluate_checkpoint(path: str | Path, episodes: int = 100, seed: int = 0,
                         task: str = "single", progress: bool = True,
                         eval_cfg: EvalConfig | None = None,
-                        keep_paths: bool = False) -> EvalReport:
+                        keep_paths: bool = False, num_envs: int | None = None) -> EvalReport:
     system = load_system(path)
     report = evaluate_system(system, episodes=episodes, seed=seed, task=task, progress=progress,
-                             eval_cfg=eval_cfg, keep_paths=keep_paths)
+                             eval_cfg=eval_cfg, keep_paths=keep_paths, num_envs=num_envs)
     report.meta["checkpoint"] = str(path)
     report.meta["checkpoint_step"] = system.checkpoint_meta.get("global_step")
     report.meta["checkpoint_commit"] = system.checkpoint_meta.get("commit")
