@@ -271,8 +271,9 @@ def train_offline(cfg: BaselineConfig, out: Path) -> TrainOutcome:
     dataset = build_mdp_dataset(load_dataset(path, maze=cfg.maze), cfg)
     from torch.utils.tensorboard import SummaryWriter
 
-    # purge_step drops events a killed run logged after its last checkpoint.
-    writer = SummaryWriter(log_dir=str(out / "tensorboard"), purge_step=step or None)
+    # purge_step drops the events a killed run logged after its last checkpoint (all of
+    # them when it was killed before its first).
+    writer = SummaryWriter(log_dir=str(out / "tensorboard"), purge_step=step)
     start, first = time.perf_counter(), step
     sums: dict[str, list[float]] = defaultdict(list)
     bar = tqdm(total=t.steps, initial=step, desc=f"{cfg.name} {cfg.maze}", unit="step",
