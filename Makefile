@@ -25,11 +25,14 @@ help: ## List the targets
 	@awk 'BEGIN {FS = ":.*## "} /^[a-zA-Z_-]+:.*## / {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}' $(MAKEFILE_LIST)
 	@echo "  Variables: MAZE=$(MAZE) BUDGET=$(BUDGET) VARIANT=$(VARIANT) PARAM=$(PARAM) ETA=$(ETA) SEED=$(SEED) ARGS='key=value ...'"
 
+# One installer at a time (flock): two `make train` started together must not both pip
+# into the same venv; the second waits, then finds the stamp fresh and skips.
 $(STAMP): pyproject.toml
-	test -x $(PY) || python3 -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[dev]'
-	touch $(STAMP)
+	@flock .install.lock bash -c '[ $(STAMP) -nt pyproject.toml ] && exit 0; set -ex; \
+	  test -x $(PY) || python3 -m venv $(VENV); \
+	  $(PY) -m pip install -q --upgrade pip; \
+	  $(PY) -m pip install -q -e ".[dev]"; \
+	  touch $(STAMP)'
 
 install: $(STAMP) ## Create .venv and install vdiff with its pinned dependencies
 

@@ -10,6 +10,8 @@ train:
   batch_size: 32
   lr: 5.0e-4
   warmup_steps: 500
+  lr_schedule: cosine  # decays to lr * min_lr_ratio at max_steps (constant lr plateaued at ~1.1)
+  min_lr_ratio: 0.05
   max_steps: 13000
   grad_clip: 1.0
   ema_decay: 0.998

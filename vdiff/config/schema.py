@@ -21,6 +21,7 @@ SEGMENTATIONS = ("fixed_goal", "timeouts", "none")
 SCORERS = ("plan", "model", "sim")
 COMBINERS = ("mean", "select", "sample")
 REPLANNING = ("none", "anchored", "receding")
+LR_SCHEDULES = ("constant", "cosine")
 
 
 class ConfigError(ValueError):
@@ -88,6 +89,9 @@ class TrainConfig:
     lr: float = 2e-4
     weight_decay: float = 0.0
     warmup_steps: int = 0
+    # After warm-up: "constant" (Diffuser) or "cosine" decay to lr * min_lr_ratio at max_steps.
+    lr_schedule: str = "constant"
+    min_lr_ratio: float = 0.0
     max_steps: int = 10_000
     # Wall-clock cap (Lightning's Timer; survives resume): a budget of "minutes on this
     # machine" stops here even if max_steps is not reached. None: no cap.
@@ -231,6 +235,10 @@ class RunConfig:
         _check(t.lr > 0, "train.lr", "must be > 0", t.lr)
         _check(t.weight_decay >= 0, "train.weight_decay", "must be >= 0", t.weight_decay)
         _check(t.warmup_steps >= 0, "train.warmup_steps", "must be >= 0", t.warmup_steps)
+        _check(t.lr_schedule in LR_SCHEDULES, "train.lr_schedule",
+               f"must be one of {LR_SCHEDULES}", t.lr_schedule)
+        _check(0.0 <= t.min_lr_ratio <= 1.0, "train.min_lr_ratio", "must be in [0, 1]",
+               t.min_lr_ratio)
         _check(t.max_steps >= 1, "train.max_steps", "must be >= 1", t.max_steps)
         _check(t.max_minutes is None or t.max_minutes > 0, "train.max_minutes", "must be > 0 or null",
                t.max_minutes)

@@ -10,6 +10,8 @@ checkpoint metadata. The EMA of the weights is Lightning's ``EMAWeightAveraging`
 
 from __future__ import annotations
 
+import functools
+import math
 from typing import Any
 
 import lightning as L
@@ -25,6 +27,20 @@ from vdiff.training.checkpoint import git_commit
 
 class NonFiniteLossError(RuntimeError):
     """The loss became NaN or infinite; the run stops and keeps its last good checkpoint."""
+
+
+def lr_factor(step: int, warmup_steps: int, max_steps: int, schedule: str = "constant",
+              min_ratio: float = 0.0) -> float:
+    """The learning-rate multiplier at optimizer step ``step`` (0-based): linear warm-up to 1
+    over ``warmup_steps``, then constant or a cosine decay reaching ``min_ratio`` at
+    ``max_steps`` (and staying there if training runs on)."""
+    if step < warmup_steps:
+        return (step + 1) / warmup_steps
+    if schedule == "constant":
+        return 1.0
+    span = max(max_steps - warmup_steps, 1)
+    progress = min((step - warmup_steps) / span, 1.0)
+    return min_ratio + (1.0 - min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
 
 
 def build_diffusion(cfg: RunConfig, action_dim: int) -> GaussianDiffusion:
@@ -105,8 +121,9 @@ class DiffuserSystem(L.LightningModule):
     def configure_optimizers(self):
         t = self.cfg.train
         opt = torch.optim.AdamW(self.model.parameters(), lr=t.lr, weight_decay=t.weight_decay)
-        warmup = max(t.warmup_steps, 1)
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda step: min(1.0, (step + 1) / warmup))
+        factor = functools.partial(lr_factor, warmup_steps=t.warmup_steps, max_steps=t.max_steps,
+                                   schedule=t.lr_schedule, min_ratio=t.min_lr_ratio)
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
         # "name" is the TensorBoard tag LearningRateMonitor logs the rate under.
         return {"optimizer": opt,
                 "lr_scheduler": {"scheduler": sched, "interval": "step", "name": "lr"}}
