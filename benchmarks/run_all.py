@@ -9,6 +9,7 @@ BENCHES = [
     ["bench_data.py"],
     ["bench_model.py", "--quick"],
     ["bench_planning.py", "--mazes", "umaze", "medium", "large"],
+    ["bench_eval.py"],
     ["time_to_score.py"],
 ]
 

@@ -1,0 +1,41 @@
+"""The benchmarks' --quick modes run and produce positive numbers (no speed assertions: the
+targets live in `make bench`; this only keeps the scripts from rotting)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(f"_bench_{name}", BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_bench_eval_quick(tmp_path, capsys):
+    out = tmp_path / "bench_eval.json"
+    assert _load("bench_eval").main(["--quick", "--threads", "1", "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "decisions/s" in printed and "episodes/min" in printed and "target" in printed
+    data = json.loads(out.read_text())
+    assert data["quick"] is True
+    rows = {(r["model"], r["k"], r["warm_start"] > 0): r for r in data["decisions"]}
+    assert set(rows) == {("vdiff", 1, False), ("vdiff", 1, True), ("vdiff", 16, False),
+                         ("vdiff", 16, True), ("diffuser", 1, False), ("diffuser", 16, False)}
+    for row in rows.values():
+        assert row["num_envs"] == 1 and row["planning_calls"] > 0
+        for key in ("decisions_per_second", "ms_per_call", "plan_hz", "wall_seconds"):
+            assert row[key] > 0, (row["model"], row["k"], key)
+    # warm starts denoise fewer steps per replan than planning from noise
+    assert rows["vdiff", 16, True]["denoise_steps_per_call"] < rows["vdiff", 16, False][
+        "denoise_steps_per_call"]
+    tput = data["throughput"]
+    assert tput["one_at_a_time"]["num_envs"] == 1 and tput["batched"]["num_envs"] == 2
+    for part in ("one_at_a_time", "batched"):
+        assert tput[part]["episodes_per_minute"] > 0 and tput[part]["decisions_per_second"] > 0
+    assert tput["speedup"] > 0 and data["target"]["best_k16"] > 0
