@@ -96,3 +96,26 @@ def test_cli_plan_draws_candidates(checkpoint, tmp_path, capsys):
     data = json.loads(capsys.readouterr().out)
     assert len(data["weights"]) == 4 and data["privileged"] is True
     assert abs(sum(data["weights"]) - 1) < 1e-3
+
+
+def test_compare_grid_caches_each_result_and_renders_a_table(checkpoint, tmp_path):
+    from vdiff.evaluation.compare import load_grid
+    from vdiff.evaluation.compare import main as compare
+
+    rows = load_grid("planners")
+    assert rows[0].planner.k == 1 and rows[1].planner.scorer == "sim"  # open loop, the paper
+    assert len({r.key for r in rows}) == len(rows)  # one result file per setting
+    argv = [str(checkpoint), "--episodes", "2", "--rows", "0,6", "--out", str(tmp_path),
+            "--no-progress"]
+    assert compare(argv) == 0
+    files = sorted((tmp_path / "planners").glob("*.json"))
+    assert len(files) == 2
+    stamp = [f.stat().st_mtime_ns for f in files]
+    assert compare(argv) == 0  # served from disk: nothing re-measured
+    assert [f.stat().st_mtime_ns for f in files] == stamp
+    table = (tmp_path / "planners.md").read_text()
+    assert "| open loop (Diffuser) | " in table and table.count("not run") == len(rows) - 2
+    data = json.loads(files[0].read_text())
+    assert data["episodes"] == 2 and len(data["returns"]) == 2 and "label" in data
+    with pytest.raises(SystemExit):
+        compare([str(checkpoint), "--rows", "99", "--out", str(tmp_path)])

@@ -1,0 +1,173 @@
+"""Planners side by side: the same checkpoints and episodes through every row of a grid.
+
+    python -m vdiff.evaluation.compare CKPT [CKPT ...] [--grid planners] [--episodes 50]
+        [--out results/planners] [--rows 0,3] [--force]
+
+A grid (``conf/compare/<name>.yaml``) lists rows, each a preset of ``conf/planner/`` with
+field overrides of ``eval.planner``. Every (row, checkpoint) result is a JSON file under
+``--out/<grid>/`` named by the row's settings and the checkpoint's training seed, written
+as soon as it is measured: a killed comparison resumes where it stopped, and several
+processes (one per checkpoint, say) can fill the same folder. ``--render`` (or the end of
+every run) writes ``--out/<grid>.md``: score +- standard error between training seeds,
+success, decisions per second, and which rows used the true simulator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from vdiff.config import ConfigError, load_config
+from vdiff.config.loading import conf_dir
+from vdiff.config.schema import EvalConfig, PlannerConfig
+from vdiff.evaluation.scores import summarize, summarize_seeds
+
+
+@dataclasses.dataclass(frozen=True)
+class Row:
+    label: str
+    planner: PlannerConfig
+
+    @property
+    def key(self) -> str:
+        """A file-name-safe id of the settings (the label is free text)."""
+        blob = json.dumps(dataclasses.asdict(self.planner), sort_keys=True)
+        return f"{self.planner.scorer}-{self.planner.combine}-{self.planner.replan}-" \
+               f"{hashlib.sha1(blob.encode()).hexdigest()[:10]}"
+
+
+def load_grid(name: str, root: Path | None = None) -> list[Row]:
+    """The rows of ``conf/compare/<name>.yaml``, each validated; errors name the row."""
+    path = (root or conf_dir()) / "compare" / f"{name}.yaml"
+    if not path.is_file():
+        raise ConfigError(f"grid {name!r}: no {path}")
+    rows = []
+    for i, spec in enumerate(OmegaConf.to_container(OmegaConf.load(path))["rows"]):
+        unknown = set(spec) - {"label", "preset", "set"}
+        if unknown:
+            raise ConfigError(f"{path.name} row {i}: unknown keys {sorted(unknown)}")
+        base = load_config([f"planner={spec.get('preset', 'open_loop')}"]).eval.planner
+        try:
+            planner = dataclasses.replace(base, **(spec.get("set") or {}))
+        except TypeError as err:
+            raise ConfigError(f"{path.name} row {i} ({spec.get('label')}): {err}") from None
+        rows.append(Row(str(spec.get("label", planner.name)), planner.validate()))
+    return rows
+
+
+def _result_path(out: Path, row: Row, train_seed: int) -> Path:
+    return out / f"{row.key}-seed{train_seed}.json"
+
+
+def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
+             episodes: int, seed: int = 0, force: bool = False, progress: bool = True) -> None:
+    """Evaluate every (row, checkpoint) not yet on disk; each result is written at once."""
+    from vdiff.training.evaluate import evaluate_system
+    from vdiff.training.loading import load_system
+
+    out.mkdir(parents=True, exist_ok=True)
+    for ckpt in checkpoints:
+        system = load_system(ckpt)
+        for i, row in enumerate(rows):
+            path = _result_path(out, row, system.cfg.seed)
+            if path.is_file() and not force:
+                done = json.loads(path.read_text())
+                if done.get("episodes") == episodes and done.get("eval_seed") == seed:
+                    continue
+            print(f"[{i + 1}/{len(rows)}] {row.label} <- {ckpt}", file=sys.stderr, flush=True)
+            eval_cfg = EvalConfig(planner=row.planner)
+            report = evaluate_system(system, episodes=episodes, seed=seed, progress=progress,
+                                     eval_cfg=eval_cfg)
+            data = {k: v for k, v in report.to_json().items() if k != "config"}
+            data.update(label=row.label, checkpoint=str(ckpt),
+                        checkpoint_step=system.checkpoint_meta.get("global_step"))
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(data, indent=1))
+            tmp.replace(path)
+
+
+def summarize_row(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Between-seed summary of one row's per-checkpoint results."""
+    maze = results[0]["maze"]
+    returns = [r["returns"] for r in results]
+    s = summarize_seeds(returns, maze) if len(results) > 1 else summarize(returns[0], maze)
+    dps = [r["decisions_per_second"] for r in results]
+    return {**s, "seeds": len(results), "seed_scores": [summarize(r, maze)["score_mean"] for r in returns],
+            "decisions_per_second": sum(dps) / len(dps),
+            "privileged": any(r.get("privileged") for r in results)}
+
+
+def render(rows: Sequence[Row], out: Path, grid: str) -> str:
+    """Markdown table of every row that has results in ``out``."""
+    lines = ["| planner | score ± SE | per seed | success | decisions/s | episodes |",
+             "|---|---|---|---|---|---|"]
+    commits, steps = set(), set()
+    for row in rows:
+        results = [json.loads(p.read_text()) for p in sorted(out.glob(f"{row.key}-seed*.json"))]
+        if not results:
+            lines.append(f"| {row.label} | not run | | | | |")
+            continue
+        commits.update(r.get("commit") for r in results)
+        steps.update(r.get("checkpoint_step") for r in results)
+        s = summarize_row(results)
+        mark = " †" if s["privileged"] else ""
+        per = " / ".join(f"{v:.3f}" for v in s["seed_scores"])
+        lines.append(f"| {row.label}{mark} | {s['score_mean']:.3f} ± {s['score_se']:.3f} | {per} "
+                     f"| {100 * s['success_rate']:.0f}% | {s['decisions_per_second']:.1f} "
+                     f"| {s['episodes']} ({s['seeds']} seeds) |")
+    lines += ["", "† uses the true simulator to score candidates (privileged information).",
+              "SE is between training seeds when there are several (else over episodes).",
+              f"Grid: conf/compare/{grid}.yaml; per-result JSON in {out}/; "
+              f"commits {sorted(c for c in commits if c)}; checkpoint steps {sorted(s for s in steps if s is not None)}."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m vdiff.evaluation.compare", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("checkpoint", nargs="*", help="checkpoints (one per training seed)")
+    p.add_argument("--grid", default="planners", help="conf/compare/<grid>.yaml")
+    p.add_argument("--episodes", type=int, default=50, help="episodes per checkpoint and row")
+    p.add_argument("--seed", type=int, default=0, help="evaluation seed (same episodes for all)")
+    p.add_argument("--out", default="results/planners", help="folder of results")
+    p.add_argument("--rows", default=None, help="comma-separated row indices (default: all)")
+    p.add_argument("--force", action="store_true", help="re-measure results already on disk")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads, as `vdiff` does
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    try:
+        rows = load_grid(args.grid)
+    except ConfigError as err:
+        p.exit(2, f"error: {err}\n")
+    chosen = rows
+    if args.rows:
+        try:
+            chosen = [rows[int(i)] for i in args.rows.split(",")]
+        except (ValueError, IndexError):
+            p.exit(2, f"error: --rows: indices in 0..{len(rows) - 1}, got {args.rows!r}\n")
+    out = Path(args.out) / args.grid
+    if args.checkpoint:
+        run_grid(args.checkpoint, chosen, out, episodes=args.episodes, seed=args.seed,
+                 force=args.force, progress=not args.no_progress)
+    table = render(rows, out, args.grid)
+    Path(args.out, f"{args.grid}.md").write_text(table)
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
