@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -59,8 +60,10 @@ def _timer(minutes: float | None) -> Timer:
                  verbose=False)
 
 
-def train(cfg: RunConfig) -> dict[str, Any]:
-    """Train (or resume) the run described by ``cfg``; returns the final metrics."""
+def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[str, Any]:
+    """Train (or resume) the run described by ``cfg``; returns the final metrics.
+    ``extra_callbacks`` run after vdiff's own (e.g. a sweep's pruning callback, which reads
+    the eval/score that ``PlanningEvalCallback`` logs at each validation)."""
     out = run_dir(cfg)
     ckpt_dir = out / "checkpoints"
     last = ckpt_dir / "last.ckpt"
@@ -93,6 +96,7 @@ def train(cfg: RunConfig) -> dict[str, Any]:
         checkpointing,
         LearningRateMonitor(logging_interval="step"),
         _timer(t.max_minutes),
+        *extra_callbacks,
     ]
     trainer = L.Trainer(
         accelerator=t.accelerator, devices=t.devices, strategy=t.strategy, precision=t.precision,

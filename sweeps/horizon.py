@@ -1,0 +1,535 @@
+"""The halved-horizon study: how few diffusion steps T and how short a horizon H does each
+parameterization (eps, x0, v) need, and what does the posterior variance eta change?
+
+    python sweeps/horizon.py --maze umaze --budget cpu --trials 40
+    python sweeps/horizon.py --maze umaze --budget smoke --trials 4 --study try train.max_steps=30
+    python sweeps/horizon.py --study NAME --report-only      # rewrite the report only
+
+Each trial draws a parameterization, T (training and sampling), H and eta in [0, 1]
+(optionally a fraction of T to sample with), trains the model those settings describe (or
+reuses it: eta and sampling steps do not change the weights, so models are found by the hash
+of their training config, under ``--models-dir/<hash>/``), evaluates it with vdiff's
+evaluator (``evaluate_system``: normalized score over ``--episodes`` episodes) and times one
+planning decision. The objective is the normalized score; ``--multi-objective`` adds the
+planning cost (minimised) and reports the Pareto front. Trials are pruned on the in-training
+evaluation scores (eval/score at each validation) by the median pruner.
+
+The study lives in an RDB: ``sqlite:///sweeps/results/<study>.db`` unless ``--storage`` names
+another SQLAlchemy URL (PostgreSQL, MySQL) shared by several workers running the same
+command. ``--trials`` is the study's total of finished trials, so rerunning a killed command
+continues where it stopped. ``key=value`` arguments go to vdiff's config (as for
+``vdiff train``). At the end ``sweeps/results/<study>.md`` (and PNG plots beside it) is
+written from the storage. See sweeps/README.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import optuna
+from optuna.trial import TrialState
+
+from vdiff.config import ConfigError, load_config
+
+HERE = Path(__file__).resolve().parent
+PARAMETERIZATIONS = ("eps", "x0", "v")
+FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
+COSTS = {
+    "seconds": "decision_seconds",  # measured wall time of one planning decision
+    "rows": "denoiser_rows",  # trajectory rows the denoiser processes per decision: S * K * H
+}
+log = logging.getLogger("sweeps.horizon")
+
+
+# ------------------------------------------------------------------------ command line
+def _ints(text: str) -> list[int]:
+    return sorted({int(v) for v in text.split(",") if v.strip()})
+
+
+def _floats(text: str) -> list[float]:
+    return sorted({float(v) for v in text.split(",") if v.strip()})
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("overrides", nargs="*", metavar="key=value",
+                   help="vdiff config overrides, e.g. train.max_steps=2000 eval.episodes=10")
+    p.add_argument("--maze", default="umaze")
+    p.add_argument("--budget", default="cpu", help="conf/budget/<name>.yaml")
+    p.add_argument("--trials", type=int, default=20,
+                   help="finished (complete or pruned) trials the study should have in all")
+    p.add_argument("--study", default=None, help="study name (default horizon-<maze>-<budget>)")
+    p.add_argument("--storage", default=None,
+                   help="SQLAlchemy URL (default sqlite:///<results-dir>/<study>.db)")
+    p.add_argument("--results-dir", type=Path, default=HERE / "results")
+    p.add_argument("--models-dir", type=Path, default=Path("runs/sweeps"),
+                   help="trained models, one folder per training-config hash")
+    p.add_argument("--params", default=",".join(PARAMETERIZATIONS),
+                   help="parameterizations to draw from (comma-separated)")
+    p.add_argument("--T", dest="t_choices", type=_ints, default=None,
+                   help="diffusion steps to draw from (default: Diffuser's T of the maze /4, /2, x1)")
+    p.add_argument("--H", dest="h_choices", type=_ints, default=None,
+                   help="horizons to draw from (default: the budget's horizon /4, /2, x1)")
+    p.add_argument("--eta", default="0:1", help="eta range LO:HI (default 0:1)")
+    p.add_argument("--eta-grid", type=_floats, default=[0.0, 0.5],
+                   help="eta values of --sampler grid (default 0,0.5: the paper's columns)")
+    p.add_argument("--sampling-fractions", type=_floats, default=[1.0],
+                   help="fractions of T to sample with (default 1: all T steps)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="evaluation episodes per trial (default: the budget's eval.final_episodes)")
+    p.add_argument("--eval-seed", type=int, default=0)
+    p.add_argument("--latency-reps", type=int, default=5,
+                   help="timed planning decisions per trial (median)")
+    p.add_argument("--multi-objective", action="store_true",
+                   help="maximise the score and minimise the planning cost (Pareto front)")
+    p.add_argument("--cost", choices=sorted(COSTS), default="seconds",
+                   help="planning cost of --multi-objective: measured seconds per decision, or "
+                        "denoiser rows per decision (steps x candidates x H, machine-free)")
+    p.add_argument("--sampler", choices=("tpe", "random", "grid"), default="tpe")
+    p.add_argument("--pruner", choices=("median", "none"), default="median")
+    p.add_argument("--startup-trials", type=int, default=4,
+                   help="trials the median pruner lets finish before it prunes")
+    p.add_argument("--seed", type=int, default=None,
+                   help="sampler seed (leave unset when several workers share a study)")
+    p.add_argument("--device", default="cpu", help="torch device of the evaluation")
+    p.add_argument("--heartbeat", type=int, default=60,
+                   help="seconds between heartbeats; a trial silent for 3x that is failed "
+                        "and retried (a killed worker's trial)")
+    p.add_argument("--report-only", action="store_true", help="only write the report")
+    args = p.parse_args(argv)
+    args.study = args.study or f"horizon-{args.maze}-{args.budget}"
+    args.params = [v for v in args.params.split(",") if v]
+    bad = sorted(set(args.params) - set(PARAMETERIZATIONS))
+    if bad:
+        p.error(f"--params: unknown {bad}, choose from {PARAMETERIZATIONS}")
+    lo, _, hi = args.eta.partition(":")
+    args.eta_range = (float(lo), float(hi or lo))
+    if not 0.0 <= args.eta_range[0] <= args.eta_range[1] <= 1.0:
+        p.error(f"--eta: need 0 <= LO <= HI <= 1, got {args.eta}")
+    if not all(0 < f <= 1 for f in args.sampling_fractions):
+        p.error("--sampling-fractions: each must be in (0, 1]")
+    if args.trials < 1:
+        p.error("--trials must be >= 1")
+    return args
+
+
+def base_overrides(args: argparse.Namespace) -> list[str]:
+    return [f"maze={args.maze}", f"budget={args.budget}", "train.progress=false",
+            *args.overrides]
+
+
+def search_space(args: argparse.Namespace) -> dict[str, Any]:
+    """The choices of T and H (defaults from the maze and budget) and the other ranges,
+    each value checked against vdiff's config validation before any trial runs."""
+    base = base_overrides(args)
+    cfg = load_config(base)
+    full_t = load_config(["variant=diffuser", *base]).diffusion.n_timesteps  # Diffuser's T
+    full_h = cfg.maze.horizon
+    t_choices = args.t_choices or sorted({max(1, full_t // 4), max(1, full_t // 2), full_t})
+    h_choices = args.h_choices or sorted({full_h // 4, full_h // 2, full_h} - {0})
+    for t in t_choices:
+        load_config([*base, f"diffusion.n_timesteps={t}"])
+    for h in h_choices:
+        load_config([*base, f"maze.horizon={h}"])
+    return {"parameterization": list(args.params), "T": t_choices, "H": h_choices,
+            "eta": list(args.eta_range), "eta_grid": args.eta_grid,
+            "sampling_fraction": args.sampling_fractions}
+
+
+def study_setup(args: argparse.Namespace, space: dict[str, Any]) -> dict[str, Any]:
+    """What a study is: a rerun with other values would mix incomparable trials."""
+    return {"maze": args.maze, "budget": args.budget, "overrides": list(args.overrides),
+            "space": space, "episodes": args.episodes, "eval_seed": args.eval_seed,
+            "multi_objective": args.multi_objective,
+            "cost": args.cost if args.multi_objective else None}
+
+
+# ------------------------------------------------------------------------ the study
+def storage_url(args: argparse.Namespace) -> str:
+    return args.storage or f"sqlite:///{args.results_dir / args.study}.db"
+
+
+def shown_url(url: str) -> str:
+    """The URL for the report: without its password; a SQLite file relative to the working
+    directory when it lies below it."""
+    from sqlalchemy.engine import make_url
+
+    parsed = make_url(url)
+    if parsed.drivername.startswith("sqlite") and parsed.database:
+        path = Path(parsed.database).resolve()
+        if path.is_relative_to(Path.cwd()):
+            return f"sqlite:///{path.relative_to(Path.cwd())}"
+    return parsed.render_as_string(hide_password=True)
+
+
+def grid_space(space: dict[str, Any]) -> dict[str, list]:
+    """The cells of ``--sampler grid``: eta takes the values of ``--eta-grid``."""
+    grid = {"parameterization": space["parameterization"], "T": space["T"], "H": space["H"],
+            "eta": space["eta_grid"]}
+    if len(space["sampling_fraction"]) > 1:
+        grid["sampling_fraction"] = space["sampling_fraction"]
+    return grid
+
+
+def make_sampler(kind: str, space: dict[str, Any], seed: int | None) -> optuna.samplers.BaseSampler:
+    if kind == "grid":
+        return optuna.samplers.GridSampler(grid_space(space), seed=seed)
+    if kind == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    return optuna.samplers.TPESampler(seed=seed, multivariate=True)
+
+
+def open_study(args: argparse.Namespace, setup: dict[str, Any] | None) -> optuna.Study:
+    """Create or load the study (``load_if_exists``); ``setup=None`` loads an existing one."""
+    args.results_dir.mkdir(parents=True, exist_ok=True)
+    url = storage_url(args)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        # A trial whose worker was killed stops beating; the next trial start fails it and
+        # enqueues it again with the same parameters (its model resumes from its checkpoint).
+        retry = optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=2)
+        storage = optuna.storages.RDBStorage(
+            url, heartbeat_interval=args.heartbeat, grace_period=3 * args.heartbeat,
+            heartbeat_stale_trial_callback=retry)
+    if setup is None:
+        return optuna.load_study(study_name=args.study, storage=storage)
+    sampler = make_sampler(args.sampler, setup["space"], args.seed)
+    pruner: optuna.pruners.BasePruner = optuna.pruners.NopPruner()
+    if args.pruner == "median" and not args.multi_objective:  # Optuna prunes single objectives
+        pruner = optuna.pruners.MedianPruner(n_startup_trials=args.startup_trials)
+    directions = ["maximize", "minimize"] if args.multi_objective else ["maximize"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        study = optuna.create_study(storage=storage, study_name=args.study, sampler=sampler,
+                                    pruner=pruner, directions=directions, load_if_exists=True)
+    if args.seed is not None and study.trials:
+        # A seeded sampler would start its sequence again and repeat the first trials.
+        study.sampler = make_sampler(args.sampler, setup["space"], args.seed + len(study.trials))
+    known = study.user_attrs.get("setup")
+    if known is None:
+        study.set_user_attr("setup", setup)
+    elif known != setup:
+        diff = sorted(k for k in set(known) | set(setup) if known.get(k) != setup.get(k))
+        raise SystemExit(f"study {args.study!r} in {shown_url(url)} was made with other settings "
+                         f"({', '.join(diff)}: {[known.get(k) for k in diff]}); "
+                         "use those, or another --study")
+    return study
+
+
+def trial_config(args: argparse.Namespace, values: dict[str, Any]):
+    """The run config of one trial: the base, then the trial's values."""
+    t = values["T"]
+    steps = max(1, round(values["sampling_fraction"] * t))
+    extra = [f"param={values['parameterization']}", f"diffusion.n_timesteps={t}",
+             f"maze.horizon={values['H']}", f"diffusion.eta={values['eta']}"]
+    if steps != t:
+        extra.append(f"eval.sampling_steps={steps}")
+    return load_config([*base_overrides(args), *extra])
+
+
+def suggest(trial: optuna.Trial, space: dict[str, Any]) -> dict[str, Any]:
+    values = {
+        "parameterization": trial.suggest_categorical("parameterization",
+                                                      space["parameterization"]),
+        "T": trial.suggest_categorical("T", space["T"]),
+        "H": trial.suggest_categorical("H", space["H"]),
+        "eta": trial.suggest_float("eta", *space["eta"]),
+    }
+    fractions = space["sampling_fraction"]
+    values["sampling_fraction"] = (trial.suggest_categorical("sampling_fraction", fractions)
+                                   if len(fractions) > 1 else fractions[0])
+    return values
+
+
+def make_objective(args: argparse.Namespace, space: dict[str, Any]):
+    import torch
+
+    from vdiff.training.evaluate import evaluate_system
+    from vdiff.training.loading import load_system
+    from vdiff.training.sweep import ModelCache, OptunaPruning, decision_seconds, with_eta
+
+    cache = ModelCache(args.models_dir)
+    pruning = args.pruner != "none" and not args.multi_objective
+
+    def objective(trial: optuna.Trial):
+        values = suggest(trial, space)
+        cfg = trial_config(args, values)
+        episodes = args.episodes or cfg.eval.final_episodes
+        trial.set_user_attr("model", cache.folder(cfg).name)
+        callbacks = [OptunaPruning(trial)] if pruning else []
+        try:
+            model = cache.get(cfg, callbacks)
+        except optuna.TrialPruned:
+            trial.set_user_attr("trained", True)
+            raise
+        trial.set_user_attr("trained", model.trained)
+        trial.set_user_attr("train_seconds", model.record["metrics"].get("train_seconds"))
+        system = with_eta(load_system(model.checkpoint).to(args.device), values["eta"])
+        report = evaluate_system(system, episodes=episodes, seed=args.eval_seed,
+                                 task=cfg.maze.task, progress=False, eval_cfg=cfg.eval)
+        with torch.inference_mode():
+            latency = decision_seconds(system, cfg.eval, reps=args.latency_reps)
+        s = report.summary
+        steps = cfg.eval.sampling_steps or cfg.diffusion.n_timesteps
+        attrs = {
+            "score_se": float(s["score_se"]), "success_rate": float(s["success_rate"]),
+            "return_mean": float(s["return_mean"]), "episodes": episodes,
+            "sampling_steps": steps, "decision_seconds": round(latency, 5),
+            "denoiser_rows": steps * cfg.eval.planner.k * cfg.maze.horizon,
+            "decisions_per_second": report.meta["decisions_per_second"],
+            "plan_stats": report.meta["plan_stats"], "planner": report.meta["planner"],
+            "privileged": report.meta["privileged"], "eval_seconds": round(report.wall_seconds, 2),
+        }
+        for key, value in attrs.items():
+            trial.set_user_attr(key, value)
+        score = float(s["score_mean"])
+        log.info("trial %d: %s T=%d H=%d eta=%.2f -> score %.3f +- %.3f (%s model %s), "
+                 "%.3f s per decision", trial.number, values["parameterization"], values["T"],
+                 values["H"], values["eta"], score, attrs["score_se"],
+                 "trained" if model.trained else "reused", model.key, latency)
+        if args.multi_objective:
+            return score, float(attrs[COSTS[args.cost]])
+        return score
+
+    return objective
+
+
+def run_study(args: argparse.Namespace) -> Path:
+    from vdiff.training.system import NonFiniteLossError
+
+    if args.report_only:
+        try:
+            study = open_study(args, None)
+        except KeyError:
+            raise SystemExit(f"no study {args.study!r} in {shown_url(storage_url(args))}") from None
+        return write_report(study, args.results_dir, storage_url(args))
+    space = search_space(args)
+    study = open_study(args, study_setup(args, space))
+    done = len(study.get_trials(deepcopy=False, states=FINISHED))
+    todo = args.trials - done
+    if args.sampler == "grid":  # an exhausted grid would only re-run a cell
+        todo = min(todo, math.prod(len(v) for v in grid_space(space).values()) - done)
+    try:
+        if todo > 0:
+            log.info("study %s: %d finished trials, running up to %d more", args.study, done, todo)
+            study.optimize(make_objective(args, space), n_trials=todo, catch=(NonFiniteLossError,),
+                           callbacks=[optuna.study.MaxTrialsCallback(args.trials, states=FINISHED)])
+        else:
+            grid = " or a finished grid" if args.sampler == "grid" else ""
+            log.info("study %s: nothing to run, %d finished trials (--trials %d%s)", args.study,
+                     done, args.trials, grid)
+    finally:
+        path = write_report(study, args.results_dir, storage_url(args))
+    return path
+
+
+# ------------------------------------------------------------------------ the report
+def _rows(study: optuna.Study) -> list[dict[str, Any]]:
+    rows = []
+    for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+        if t.values is None:
+            continue
+        rows.append({"number": t.number, **t.params, "score": t.values[0],
+                     "cost": t.values[1] if len(t.values) > 1 else None, **t.user_attrs})
+    return rows
+
+
+def best_by_cell(rows: list[dict[str, Any]]) -> dict[tuple[str, int, int], dict[str, Any]]:
+    """The best trial (over eta and sampling steps: knobs that need no retraining) of each
+    (parameterization, T, H)."""
+    best: dict[tuple[str, int, int], dict[str, Any]] = {}
+    for r in rows:
+        key = (r["parameterization"], r["T"], r["H"])
+        if key not in best or r["score"] > best[key]["score"]:
+            best[key] = r
+    return best
+
+
+def smallest_reaching(rows: list[dict[str, Any]], space: dict[str, Any],
+                      fraction: float = 0.95) -> dict[str, dict[str, Any]]:
+    """For each parameterization: the full-budget score (the best at the largest T and H of
+    the study), and the smallest T (at the full H), the smallest H (at the full T) and the
+    cheapest (T, H) by T * H whose best score reaches ``fraction`` of it, against its own
+    full-budget score ("own") and against the best full-budget score of all ("common")."""
+    cells = best_by_cell(rows)
+    t_full, h_full = max(space["T"]), max(space["H"])
+    full = {p: cells[(p, t_full, h_full)]["score"] for p in space["parameterization"]
+            if (p, t_full, h_full) in cells}
+    common = max(full.values()) if full else None
+    answer: dict[str, dict[str, Any]] = {}
+    for p in space["parameterization"]:
+        tried = {(t, h): c["score"] for (q, t, h), c in cells.items() if q == p}
+        entry: dict[str, Any] = {"full": full.get(p), "tried": tried}
+        for bar_name, ref in (("own", full.get(p)), ("common", common)):
+            if ref is None or ref <= 0:
+                entry[bar_name] = None
+                continue
+            bar = fraction * ref
+            ok = {th: s for th, s in tried.items() if s >= bar}
+            t_ok = sorted(t for (t, h) in ok if h == h_full)
+            h_ok = sorted(h for (t, h) in ok if t == t_full)
+            entry[bar_name] = {
+                "bar": bar,
+                "T": t_ok[0] if t_ok else None,
+                "T_untried_below": [t for t in space["T"] if t_ok and t < t_ok[0]
+                                    and (t, h_full) not in tried],
+                "H": h_ok[0] if h_ok else None,
+                "H_untried_below": [h for h in space["H"] if h_ok and h < h_ok[0]
+                                    and (t_full, h) not in tried],
+                "cheapest": min(ok, key=lambda th: (th[0] * th[1], th)) if ok else None,
+            }
+        answer[p] = entry
+    return answer
+
+
+def _plot(rows: list[dict[str, Any]], space: dict[str, Any], axis: str, path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.5, 3.8), layout="constrained")
+    ax = fig.add_subplot()
+    other = "H" if axis == "T" else "T"
+    for i, p in enumerate(space["parameterization"]):
+        mine = [r for r in rows if r["parameterization"] == p]
+        if not mine:
+            continue
+        color = f"C{i}"
+        ax.scatter([r[axis] for r in mine], [r["score"] for r in mine], color=color, alpha=0.35,
+                   s=18)
+        xs = sorted({r[axis] for r in mine})
+        best = [max((r for r in mine if r[axis] == x), key=lambda r: r["score"]) for x in xs]
+        ax.errorbar(xs, [r["score"] for r in best], yerr=[r.get("score_se") or 0 for r in best],
+                    fmt="-o", capsize=3, color=color, label=f"{p} (best over {other}, eta; +- SE)")
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(space[axis], [str(v) for v in space[axis]])
+    ax.set_xlabel({"T": "diffusion steps T (training and sampling)", "H": "horizon H"}[axis])
+    ax.set_ylabel("normalized score")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+
+
+def _fmt(value: Any, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def _trial_line(r: dict[str, Any]) -> str:
+    return (f"| {r['number']} | {r['parameterization']} | {r['T']} | {r['H']} | "
+            f"{r['eta']:.2f} | {r.get('sampling_steps', '-')} | {r['score']:.3f} +- "
+            f"{_fmt(r.get('score_se'))} | {_fmt(r.get('success_rate'), 2)} | "
+            f"{_fmt(r.get('decision_seconds'), 4)} | "
+            f"{'trained' if r.get('trained') else 'reused'} |")
+
+
+TRIAL_HEADER = ("| trial | param | T | H | eta | sampling steps | score +- SE | success | "
+                "s / decision | model |\n|---|---|---|---|---|---|---|---|---|---|")
+
+
+def _answer_lines(answer: dict[str, dict[str, Any]], space: dict[str, Any]) -> list[str]:
+    t_full, h_full = max(space["T"]), max(space["H"])
+    lines = []
+    for bar_name, title in (("own", "95% of its own full-budget score"),
+                            ("common", "95% of the best full-budget score of any parameterization")):
+        lines += [f"Against {title}:", "",
+                  f"| param | full-budget score | bar | smallest T (H = {h_full}) | smallest H "
+                  f"(T = {t_full}) | cheapest (T, H) by T x H |", "|---|---|---|---|---|---|"]
+        for p, entry in answer.items():
+            res = entry[bar_name]
+            if entry["full"] is None:
+                why = f"not determined: no completed trial at T = {t_full}, H = {h_full}"
+                lines.append(f"| {p} | - | - | {why} | | |")
+                continue
+            if res is None:
+                lines.append(f"| {p} | {entry['full']:.3f} | - | not determined: the reference "
+                             "score is <= 0 | | |")
+                continue
+
+            def smallest(key: str, res=res) -> str:
+                if res[key] is None:
+                    return "not reached"
+                untried = res[f"{key}_untried_below"]
+                note = f" (not determined below: {untried} untried)" if untried else ""
+                return f"{res[key]}{note}"
+
+            cheap = res["cheapest"]
+            lines.append(f"| {p} | {entry['full']:.3f} | {res['bar']:.3f} | {smallest('T')} | "
+                         f"{smallest('H')} | {cheap if cheap else 'not reached'} |")
+        lines.append("")
+    return lines
+
+
+def write_report(study: optuna.Study, out_dir: Path, url: str) -> Path:
+    """``<out_dir>/<study>.md`` with the best trials, the answer and two PNG plots beside it."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    setup = study.user_attrs.get("setup", {})
+    space = setup.get("space")
+    rows = _rows(study)
+    name = study.study_name
+    counts = {s.name.lower(): len(study.get_trials(deepcopy=False, states=(s,)))
+              for s in TrialState}
+    lines = [f"# Halved-horizon study `{name}`", "",
+             f"Maze `{setup.get('maze')}`, budget `{setup.get('budget')}`, overrides "
+             f"`{' '.join(setup.get('overrides', [])) or 'none'}`; evaluation "
+             f"{setup.get('episodes') or 'the budget default of'} episodes per trial, eval seed "
+             f"{setup.get('eval_seed')}. Trials: "
+             + ", ".join(f"{v} {k}" for k, v in counts.items() if v) + ".", "",
+             "Search space: " + (json.dumps({k: v for k, v in space.items()}) if space else "?"),
+             "", f"Storage `{shown_url(url)}`; this page is rewritten at the end of every run "
+             f"(`python sweeps/horizon.py --study {name} --report-only` rewrites it alone); "
+             f"watch the study live with `optuna-dashboard {shown_url(url)}`.", ""]
+    if not rows or not space:
+        lines.append("No completed trials yet.")
+    else:
+        multi = setup.get("multi_objective")
+        if multi:
+            cost = setup.get("cost")
+            lines += [f"## Pareto front (score max, {cost} per decision min)", "", TRIAL_HEADER]
+            front = sorted(study.best_trials, key=lambda t: t.values[1])
+            by_number = {r["number"]: r for r in rows}
+            lines += [_trial_line(by_number[t.number]) for t in front if t.number in by_number]
+            lines.append("")
+        lines += ["## Best trials", "", TRIAL_HEADER]
+        lines += [_trial_line(r) for r in sorted(rows, key=lambda r: -r["score"])[:10]]
+        lines += ["", "## Smallest T and H reaching 95% of the full-budget score", "",
+                  f"Full budget: T = {max(space['T'])}, H = {max(space['H'])} (the largest in the "
+                  "study). Each (param, T, H) counts with its best trial over eta and sampling "
+                  "steps (they need no retraining); scores are means over the episodes, compare "
+                  "them with their SE in the tables above. A (T, H) that was never tried cannot "
+                  "be ruled in or out.", ""]
+        answer = smallest_reaching(rows, space)
+        lines += _answer_lines(answer, space)
+        for axis in ("T", "H"):
+            png = out_dir / f"{name}_score_vs_{axis}.png"
+            _plot(rows, space, axis, png)
+            lines += [f"![score against {axis}]({png.name})", ""]
+    path = out_dir / f"{name}.md"
+    path.write_text("\n".join(lines).rstrip() + "\n")
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    args = parse_args(argv)
+    try:
+        path = run_study(args)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,201 @@
+"""What a hyper-parameter sweep needs from training (``sweeps/horizon.py`` uses it).
+
+- ``training_hash(cfg)``: the hash of the config sections that change the trained weights,
+  so that trials which differ only in how they sample (eta, sampling steps, the planner,
+  evaluation episodes) share one trained model.
+- ``ModelCache``: trained models under ``<root>/<hash>/``, trained on first use (a file lock
+  makes several workers on one machine wait for each other instead of training twice).
+- ``OptunaPruning``: reports the in-training evaluation score to an Optuna trial at each
+  validation and stops the run when the trial's pruner says so.
+- ``with_eta(system, eta)``: the same trained system sampling with another posterior
+  variance (eta is a constructor argument of ``GaussianDiffusion``, not of the network).
+- ``decision_seconds(...)``: the wall time of one planning decision for one episode.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import fcntl
+import hashlib
+import json
+import os
+import statistics
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import optuna
+
+from vdiff.config import RunConfig, config_to_dict
+from vdiff.config.schema import EvalConfig
+from vdiff.training.system import DiffuserSystem, build_diffusion
+
+# Resolved-config keys that do not change the trained weights: evaluation and sampling, labels
+# whose values are already resolved elsewhere (variant's T table into diffusion.n_timesteps,
+# param into diffusion.parameterization, budget's values into train/model/data) and
+# bookkeeping. None drops the whole section. Everything else is hashed.
+UNHASHED: dict[str, tuple[str, ...] | None] = {
+    "eval": None,
+    "variant": None,
+    "param": None,
+    "budget": None,
+    "resume": None,
+    "run_dir": None,
+    "maze": ("task",),  # training windows come from the dataset, whatever the eval task
+    "train": ("progress", "num_threads", "log_every", "ckpt_every", "val_batches"),
+    "data": ("num_workers",),
+}
+MODEL_RECORD = "model.json"
+
+
+def training_config(cfg: RunConfig) -> dict[str, Any]:
+    """The resolved config less what only sampling, evaluation or bookkeeping reads.
+    ``diffusion.eta`` stays when ``diffusion.vlb_term`` is on: the paper's VLB weights
+    w_t = beta_t^2 / (2 sigma_t^2 (1 - abar_t) alpha_t) depend on it through sigma_t."""
+    d = config_to_dict(cfg)
+    for section, keys in UNHASHED.items():
+        if keys is None:
+            d.pop(section, None)
+        else:
+            for key in keys:
+                d[section].pop(key, None)
+    if not cfg.diffusion.vlb_term:
+        d["diffusion"].pop("eta")
+    return d
+
+
+def training_hash(cfg: RunConfig) -> str:
+    blob = json.dumps(training_config(cfg), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+@dataclass
+class CachedModel:
+    key: str
+    checkpoint: Path
+    trained: bool  # True: this call trained it; False: an earlier trial's model was reused
+    record: dict[str, Any]
+
+
+@contextlib.contextmanager
+def _file_lock(path: Path) -> Iterator[None]:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+class ModelCache:
+    """Trained models by training hash: ``<root>/<hash>/model.json`` marks a finished run
+    (it holds the hashed config, the training metrics and the checkpoint's relative path).
+    A folder without it is a run that was pruned or killed: the next trial that needs the
+    same model resumes it from its last checkpoint."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+
+    def folder(self, cfg: RunConfig) -> Path:
+        return self.root / training_hash(cfg)
+
+    def lookup(self, cfg: RunConfig) -> CachedModel | None:
+        folder = self.folder(cfg)
+        record_path = folder / MODEL_RECORD
+        if not record_path.is_file():
+            return None
+        record = json.loads(record_path.read_text())
+        return CachedModel(folder.name, folder / record["checkpoint"], False, record)
+
+    def get(self, cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> CachedModel:
+        """The trained model of ``cfg``: found, or trained now (``extra_callbacks`` go to
+        ``train``; an exception from them, such as ``optuna.TrialPruned``, leaves the folder
+        unfinished)."""
+        from vdiff.training.train import train
+
+        folder = self.folder(cfg)
+        with _file_lock(self.root / f"{folder.name}.lock"):
+            found = self.lookup(cfg)
+            if found is not None:
+                return found
+            run_cfg = copy.deepcopy(cfg)
+            run_cfg.run_dir, run_cfg.resume = str(folder), True
+            run_cfg.eval.final_episodes = 0  # the sweep evaluates with each trial's settings
+            metrics = train(run_cfg, extra_callbacks=extra_callbacks)
+            checkpoint = Path(metrics["checkpoint"])
+            record = {"key": folder.name, "checkpoint": str(checkpoint.relative_to(folder)),
+                      "training_config": training_config(cfg),
+                      "metrics": {k: v for k, v in metrics.items() if k != "eval"}}
+            partial = folder / f"{MODEL_RECORD}.partial"
+            partial.write_text(json.dumps(record, indent=2))
+            os.replace(partial, folder / MODEL_RECORD)
+            return CachedModel(folder.name, checkpoint, True, record)
+
+
+class OptunaPruning(L.Callback):
+    """Report ``monitor`` (``eval/score``, which ``PlanningEvalCallback`` logs at the end of
+    each validation) to ``trial`` at the current training step, and raise
+    ``optuna.TrialPruned`` when the trial's pruner prunes it.
+
+    optuna-integration's ``PyTorchLightningPruningCallback`` (5.0.0 installs beside optuna
+    5.1.0 and lightning 2.6.6) reports at ``step=current_epoch``; vdiff validates every
+    ``train.val_every`` optimizer steps, often several times in one epoch, and Optuna keeps
+    only the first value reported for a step. Single process only (no DDP).
+    """
+
+    def __init__(self, trial: optuna.Trial, monitor: str = "eval/score") -> None:
+        self.trial, self.monitor = trial, monitor
+        self.reported: list[tuple[int, float]] = []
+
+    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.sanity_checking:
+            return
+        value = trainer.callback_metrics.get(self.monitor)
+        if value is None:
+            return
+        step, score = trainer.global_step, float(value)
+        self.trial.report(score, step=step)
+        self.reported.append((step, score))
+        if self.trial.should_prune():
+            raise optuna.TrialPruned(f"pruned at step {step}: {self.monitor} = {score:.3f}")
+
+
+def with_eta(system: DiffuserSystem, eta: float) -> DiffuserSystem:
+    """``system`` sampling with posterior variance ``eta`` (in place; returns it). Only the
+    diffusion's schedule buffers change (non-persistent, derived from T and eta); the
+    network and the normalizer stay. The system's config records the new eta, so the
+    evaluation's metadata says what was sampled."""
+    if not 0.0 <= eta <= 1.0:
+        raise ValueError(f"eta must be in [0, 1], got {eta}")
+    system.cfg.diffusion.eta = float(eta)
+    system.hparams["config"]["diffusion"]["eta"] = float(eta)
+    system.diffusion = build_diffusion(system.cfg, system.action_dim).to(system.device)
+    return system
+
+
+def decision_seconds(system: DiffuserSystem, eval_cfg: EvalConfig, reps: int = 5,
+                     seed: int = 0) -> float:
+    """Median wall seconds of one planning decision (sample the K candidates, score and
+    combine them) for one episode, from a reset of the maze, after one warm-up decision."""
+    from vdiff.envs.maze2d import Maze2DEnv
+    from vdiff.training.evaluate import build_policy
+
+    if reps < 1:
+        raise ValueError(f"reps must be >= 1, got {reps}")
+    policy = build_policy(system, eval_cfg, seed=seed)
+    env = Maze2DEnv(system.cfg.maze.name)
+    obs, _ = env.reset(seed=seed)
+    goal = np.asarray(env.unwrapped.goal, dtype=np.float64)[None]
+    policy.bind_envs([env])
+    times = []
+    for _ in range(reps + 1):
+        start = time.perf_counter()
+        policy.reset(obs[None], goal)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times[1:])
