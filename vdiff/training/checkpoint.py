@@ -9,6 +9,7 @@ is therefore plain data.
 
 from __future__ import annotations
 
+import functools
 import os
 import subprocess
 from pathlib import Path
@@ -44,8 +45,11 @@ def load_checkpoint_dict(path, map_location="cpu") -> dict[str, Any]:
                          f"{str(err).splitlines()[0] if str(err) else ''})") from None
 
 
+@functools.cache
 def git_commit(cwd: Path | None = None) -> str:
-    """The commit of the working tree (``+dirty`` when it has uncommitted changes), or 'unknown'."""
+    """The commit of the working tree (``+dirty`` when it has uncommitted changes), or
+    'unknown'. Cached: the answer of the first call in a process, so a long run that asks
+    again after someone commits still names the code it started with (`train` asks first)."""
     cwd = cwd or Path(__file__).resolve().parents[2]
     try:
         sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True,

@@ -64,6 +64,7 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
     """Train (or resume) the run described by ``cfg``; returns the final metrics.
     ``extra_callbacks`` run after vdiff's own (e.g. a sweep's pruning callback, which reads
     the eval/score that ``PlanningEvalCallback`` logs at each validation)."""
+    git_commit()  # pins the commit this process records to the code it started with
     out = run_dir(cfg)
     ckpt_dir = out / "checkpoints"
     last = ckpt_dir / "last.ckpt"
