@@ -18,8 +18,16 @@ ARGS ?=
 TRAIN_ARGS := maze=$(MAZE) budget=$(BUDGET) variant=$(VARIANT) seed=$(SEED) \
 	$(if $(PARAM),param=$(PARAM)) $(if $(ETA),diffusion.eta=$(ETA)) $(ARGS)
 
+# Table I: make reproduce-table MAZES=umaze BUDGET=cpu SEEDS=3 FORCE=1 (docs/usage.md)
+MAZES ?= umaze medium large
+SEEDS ?= 3
+FORCE ?=
+TABLE_ARGS := $(ARGS) --mazes $(MAZES) --budget $(BUDGET) --seeds $(SEEDS) \
+	$(if $(filter 1 true yes,$(FORCE)),--force)
+
 .DEFAULT_GOAL := help
-.PHONY: help install train data refscores test test-all lint bench tensorboard clean
+.PHONY: help install train data refscores test test-all lint bench tensorboard clean \
+	reproduce-table gpu-table
 
 help: ## List the targets
 	@awk 'BEGIN {FS = ":.*## "} /^[a-zA-Z_-]+:.*## / {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}' $(MAKEFILE_LIST)
@@ -44,6 +52,12 @@ data: install ## Generate the Maze2D dataset of MAZE (D4RL's procedure, 1M/2M/4M
 
 refscores: install ## Measure random / expert / oracle returns of MAZE (100 episodes)
 	$(VDIFF) refscores $(MAZE)
+
+reproduce-table: install ## Train and evaluate every column of Table I (cached; MAZES SEEDS FORCE=1)
+	$(VDIFF) reproduce-table $(TABLE_ARGS)
+
+gpu-table: install ## Table I's U-Maze columns on one GPU in under 15 minutes (results/gpu/)
+	scripts/gpu_table.sh
 
 test: install ## Run the test suite (fast; CI runs exactly this)
 	$(PY) -m pytest -q

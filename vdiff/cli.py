@@ -6,6 +6,7 @@
     vdiff eval CHECKPOINT [--episodes N]   evaluate a trained planner in the environment
     vdiff plan CHECKPOINT --start X,Y --goal X,Y --out plan.png   draw one MPPI decision
     vdiff refscores MAZE                   random / expert / oracle reference returns
+    vdiff reproduce-table [--mazes ...]    train and evaluate every column of Table I
 """
 
 from __future__ import annotations
@@ -235,6 +236,9 @@ def build_parser() -> argparse.ArgumentParser:
     from vdiff.baselines.cli import add_parser as add_baseline_parser
 
     add_baseline_parser(sub)  # vdiff baseline mppi|cql|iql MAZE
+    from vdiff.reproduce import add_parser as add_reproduce_parser
+
+    add_reproduce_parser(sub)  # vdiff reproduce-table [--mazes ...] [--budget ...]
     return parser
 
 

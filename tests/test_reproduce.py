@@ -1,0 +1,149 @@
+"""`vdiff reproduce-table`: the whole Table I on the smoke budget, then served from the cache;
+what the cache key ignores; adopting finished runs; runs busy elsewhere; the GPU script's
+failure without a GPU."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from vdiff import reproduce
+from vdiff.reproduce import COLUMN_KEYS, COLUMNS, Options, reproduce_table, resolve_cell
+
+ROOT = Path(__file__).resolve().parents[1]
+# The smoke budget, shorter still: 20 training steps, 2 episodes per evaluation.
+PLANNER = ("train.max_steps=20", "eval.enabled=false", "eval.final_episodes=2")
+BASELINE = ("train.steps=20", "eval.episodes=2")
+
+
+def _opts(tmp_path: Path, seeds: int = 1) -> Options:
+    return Options(budget="smoke", seeds=seeds, run_dir=str(tmp_path / "runs"), overrides=PLANNER,
+                   baseline_overrides=BASELINE, progress=False)
+
+
+def _column(key: str):
+    return next(c for c in COLUMNS if c.key == key)
+
+
+def test_smoke_table_end_to_end_then_from_the_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("VDIFF_DATA_DIR", str(tmp_path / "data"))
+    out = tmp_path / "results"
+    table = reproduce_table(["umaze"], opts=_opts(tmp_path), out_dir=out, command="test")
+    rows = {r["column"]: r for r in table["rows"] if r["maze"] == "umaze"}
+    assert set(rows) == set(COLUMN_KEYS)
+    for key, row in rows.items():
+        assert row["status"] == "ok" and row["seeds_done"] == 1, (key, row["statuses"])
+        assert math.isfinite(row["score_mean"]) and math.isfinite(row["score_se"])
+        assert row["episodes_per_seed"] == [2]
+    assert rows["vd_mppi"]["paper"] == 1.379 and rows["mppi"]["privileged"]
+    md = (out / "table.md").read_text()
+    line = next(line for line in md.splitlines() if line.startswith("| U-Maze |"))
+    assert "(paper 1.341)" in line and "not run" not in line
+    link = md.split("[seed0](")[1].split(")")[0]
+    assert (out / link).resolve().is_file()  # a relative link to a run's config.yaml
+    assert "| Medium | not run (paper 0.102) |" in md  # the mazes not run say so
+    assert (out / "table.csv").read_text().count("\n") == 1 + 3 * len(COLUMNS)
+    assert len(json.loads((out / "table.json").read_text())["cells"]) == 3 * len(COLUMNS)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the second invocation must not train or evaluate")
+
+    monkeypatch.setattr("vdiff.training.train.train", refuse)
+    monkeypatch.setattr("vdiff.baselines.run.run_baseline", refuse)
+    monkeypatch.setattr("vdiff.training.evaluate.evaluate_system", refuse)
+    from vdiff.cli import main
+
+    rc = main(["reproduce-table", *PLANNER, *(f"baseline.{o}" for o in BASELINE), "--quiet",
+               "--mazes", "umaze", "--budget", "smoke", "--seeds", "1",
+               "--run-dir", str(tmp_path / "runs"), "--out-dir", str(out)])
+    assert rc == 0  # a refused call would have failed its cell
+    again = json.loads((out / "table.json").read_text())
+    umaze = [r for r in again["rows"] if r["maze"] == "umaze"]
+    assert all(s == "cached" for r in umaze for s in r["statuses"].values())
+    assert [r["score_mean"] for r in umaze] == [r["score_mean"] for r in rows.values()]
+
+
+def test_the_cache_key_ignores_where_and_how_fast_a_run_goes(tmp_path):
+    base = resolve_cell(_column("vd"), "umaze", 0, _opts(tmp_path))
+    same = resolve_cell(_column("vd"), "umaze", 0, Options(
+        budget="smoke", seeds=1, run_dir=str(tmp_path / "elsewhere"),
+        overrides=(*PLANNER, "train.num_threads=1", "train.ckpt_every=5"),
+        baseline_overrides=BASELINE, progress=True))
+    assert same.config_hash == base.config_hash
+    more = resolve_cell(_column("vd"), "umaze", 0, _opts(tmp_path, seeds=2))
+    assert more.config_hash == base.config_hash  # the seed count is not the seed
+    other = resolve_cell(_column("vd"), "umaze", 1, _opts(tmp_path))
+    assert other.config_hash != base.config_hash
+    mppi = resolve_cell(_column("vd_mppi"), "umaze", 0, _opts(tmp_path))
+    assert mppi.folder == base.folder and mppi.config_hash != base.config_hash
+    assert mppi.eval_cfg.planner.name == "mppi"
+
+
+def test_a_finished_baseline_run_is_adopted_when_its_config_matches(tmp_path):
+    """E.g. runs/umaze/mppi-cpu/seed0, evaluated with one MuJoCo thread where the budget now
+    says two: the thread count does not change the result, so its eval.json is reused."""
+    from vdiff.baselines.config import baseline_config_to_dict, load_baseline_config
+
+    cell = resolve_cell(_column("mppi"), "umaze", 0, _opts(tmp_path))
+    old = load_baseline_config("mppi", "umaze", ["budget=smoke", "mppi.num_threads=1",
+                                                 "eval.progress=false", *BASELINE])
+    data = {"returns": [0.0, 30.0], "episodes": 2, "score_mean": 0.1, "score_se": 0.1,
+            "commit": "abc1234", "config": baseline_config_to_dict(old)}
+    cell.folder.mkdir(parents=True)
+    (cell.folder / "eval.json").write_text(json.dumps(data))
+    record = reproduce.adoptable(cell)
+    assert record is not None and record["commit"] == "abc1234"
+    data["config"]["mppi"]["samples"] += 1
+    (cell.folder / "eval.json").write_text(json.dumps(data))
+    assert reproduce.adoptable(cell) is None
+
+
+def test_a_folder_with_another_training_is_refused_but_not_another_evaluation(tmp_path):
+    from vdiff.config import config_to_yaml, load_config
+
+    cell = resolve_cell(_column("vd"), "umaze", 0, _opts(tmp_path))
+    cell.folder.mkdir(parents=True)
+    base = ["budget=smoke", f"run_dir={tmp_path / 'runs'}", *PLANNER]
+    (cell.folder / "config.yaml").write_text(config_to_yaml(load_config(
+        [*base, "eval.final_episodes=7", "train.num_threads=1"])))
+    reproduce._check_folder(cell)  # evaluation and machine settings may differ
+    (cell.folder / "config.yaml").write_text(config_to_yaml(load_config([*base, "train.lr=1e-4"])))
+    with pytest.raises(reproduce.ConfigError, match="train.lr"):
+        reproduce._check_folder(cell)
+
+
+def test_a_run_another_process_writes_is_left_alone(tmp_path):
+    folder = tmp_path / "run"
+    (folder / "tensorboard").mkdir(parents=True)
+    proc = subprocess.Popen([sys.executable, "-c", "print('up', flush=True); import time; "
+                             "time.sleep(60)"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline() == "up\n"  # exec'd: its cmdline names python
+        name = f"events.out.tfevents.1.{socket.gethostname()}.{proc.pid}.0"
+        (folder / "tensorboard" / name).write_bytes(b"")
+        assert str(proc.pid) in reproduce._writer_elsewhere(folder)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert reproduce._writer_elsewhere(folder) is None  # its writer is gone: a killed run
+
+
+def test_gpu_script_stops_at_once_without_a_gpu(tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("a GPU is there")
+    env = {**os.environ, "RUN_DIR": str(tmp_path / "runs"), "OUT_DIR": str(tmp_path / "out"),
+           "PY": sys.executable}
+    proc = subprocess.run([str(ROOT / "scripts" / "gpu_table.sh")], env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "needs a CUDA GPU" in proc.stderr and "before any work" in proc.stderr
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "out").exists()
