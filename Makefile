@@ -26,7 +26,7 @@ TABLE_ARGS := $(ARGS) --mazes $(MAZES) --budget $(BUDGET) --seeds $(SEEDS) \
 	$(if $(filter 1 true yes,$(FORCE)),--force)
 
 .DEFAULT_GOAL := help
-.PHONY: help install train data refscores test test-all lint bench tensorboard clean \
+.PHONY: help install train data refscores test test-all lint bench tensorboard clean sweep compare-planners notebook-strip \
 	reproduce-table gpu-table
 
 help: ## List the targets
@@ -59,11 +59,21 @@ reproduce-table: install ## Train and evaluate every column of Table I (cached; 
 gpu-table: install ## Table I's U-Maze columns on one GPU in under 15 minutes (results/gpu/)
 	scripts/gpu_table.sh
 
+STUDY ?= horizon-$(MAZE)-$(BUDGET)
+sweep: install ## The halved-horizon Optuna study on MAZE/BUDGET (grid; resumable; STUDY=name)
+	$(PY) sweeps/horizon.py --maze $(MAZE) --budget $(BUDGET) --sampler grid --study $(STUDY) $(ARGS)
+
+compare-planners: install ## Issue 4's planner grid on the cpu U-Maze seeds -> results/planners.md
+	$(PY) -m vdiff.evaluation.compare runs/$(MAZE)/vd-v-T32-eta0-$(BUDGET)/seed*/checkpoints/last.ckpt --episodes 50
+
+notebook-strip: install ## Strip outputs from notebooks/*.ipynb before committing
+	$(PY) notebooks/strip_outputs.py
+
 test: install ## Run the test suite (fast; CI runs exactly this)
 	$(PY) -m pytest -q
 
 lint: install ## Ruff over the package, tests and scripts
-	$(VENV)/bin/ruff check vdiff tests benchmarks $(wildcard sweeps/*.py)
+	$(VENV)/bin/ruff check vdiff tests benchmarks notebooks $(wildcard sweeps/*.py)
 
 bench: install ## Speed benchmarks (data generation, model step, planning); not tests
 	$(PY) benchmarks/run_all.py

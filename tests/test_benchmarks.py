@@ -39,3 +39,14 @@ def test_bench_eval_quick(tmp_path, capsys):
     for part in ("one_at_a_time", "batched"):
         assert tput[part]["episodes_per_minute"] > 0 and tput[part]["decisions_per_second"] > 0
     assert tput["speedup"] > 0 and data["target"]["best_k16"] > 0
+
+
+def test_plan_arrival_finds_the_first_step_within_the_goal_radius():
+    import numpy as np
+
+    first_within = _load("plan_arrival").first_within
+    goals = np.zeros((3, 2))
+    xy = np.ones((3, 10, 2))
+    xy[0, 4:] = 0.1  # arrives at step 4
+    xy[1, 0] = 0.0  # starts at the goal
+    assert first_within(xy, goals, missing=10).tolist() == [4, 0, 10]  # the third never arrives

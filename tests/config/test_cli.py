@@ -9,7 +9,8 @@ from vdiff.cli import build_parser
 def test_every_documented_subcommand_is_registered():
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    assert {"train", "config", "data", "eval", "plan", "refscores", "baseline"} <= set(sub.choices)
+    assert {"train", "config", "data", "eval", "plan", "refscores", "baseline",
+            "reproduce-table"} <= set(sub.choices)
 
 
 def test_train_overrides_reach_the_config():

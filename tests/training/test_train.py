@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -53,7 +54,8 @@ def test_smoke_training_writes_checkpoint_logs_and_eval(tmp_path, data_dir):
     ev = metrics["eval"]
     assert ev["episodes"] == cfg.eval.final_episodes
     assert 0.0 <= ev["success_rate"] <= 1.0
-    assert (run / "eval.json").is_file()
+    saved = json.loads((run / "eval.json").read_text())
+    assert saved["train_steps"] == cfg.train.max_steps and saved["train_seconds"] > 0
     # A second run into the same folder refuses instead of overwriting.
     with pytest.raises(RunExistsError):
         train(cfg)

@@ -126,6 +126,10 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
 
         result = evaluate_checkpoint(last, episodes=cfg.eval.final_episodes, seed=cfg.eval.seed,
                                      task=cfg.maze.task, progress=t.progress)
-        metrics["eval"] = result.to_json()
+        # the training's own cost beside the evaluation's: Timer sums over resumed segments
+        timer = next((c for c in trainer.callbacks if isinstance(c, Timer)), None)
+        metrics["eval"] = {**result.to_json(), "train_steps": trainer.global_step,
+                           "train_seconds": round(timer.time_elapsed("train"), 1) if timer
+                           else metrics["train_seconds"]}
         (out / "eval.json").write_text(json.dumps(metrics["eval"], indent=2))
     return metrics
