@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 # _one_line: the planners' one-line rendering of an OmegaConf error, shared on purpose.
-from vdiff.config.loading import _one_line, conf_dir
+from vdiff.config.loading import _one_line, conf_dir, to_validated
 from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, ConfigError
 
 BASELINE_NAMES = ("mppi", "cql", "iql")
@@ -259,13 +259,7 @@ def load_baseline_config(name: str, maze: str, overrides: Iterable[str] = (),
 
 def _to_baseline(cfg: DictConfig) -> BaselineConfig:
     """The dataclass of a merged config, range-checked; ConfigError (one line) otherwise."""
-    try:
-        obj = OmegaConf.to_object(cfg)
-    except OmegaConfBaseException as err:
-        raise ConfigError(_one_line(err)) from None
-    if not isinstance(obj, BaselineConfig):  # pragma: no cover - the schema guarantees it
-        raise ConfigError(f"config: expected a BaselineConfig, got {type(obj).__name__}")
-    return obj.validate()
+    return to_validated(cfg, BaselineConfig)
 
 
 def config_from_dict(data: dict[str, Any]) -> BaselineConfig:

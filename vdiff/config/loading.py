@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -20,6 +20,8 @@ from omegaconf.errors import OmegaConfBaseException
 from vdiff.config.schema import ConfigError, RunConfig
 
 GROUPS = ("variant", "maze", "param", "budget", "planner")  # merge order: later override earlier
+
+T = TypeVar("T")
 
 
 def conf_dir() -> Path:
@@ -87,17 +89,23 @@ def compose(overrides: Iterable[str] = (), root: Path | None = None) -> DictConf
         raise ConfigError(_one_line(err)) from None
 
 
-def to_run_config(cfg: DictConfig | Mapping[str, Any]) -> RunConfig:
-    """Resolve interpolations, build the dataclasses and validate ranges."""
+def to_validated(cfg: DictConfig | Mapping[str, Any], schema: type[T]) -> T:
+    """Resolve interpolations, build the ``schema`` dataclasses (a plain mapping is merged
+    onto the schema first) and validate ranges; any failure is a one-line ConfigError."""
     try:
         if not isinstance(cfg, DictConfig):
-            cfg = OmegaConf.merge(OmegaConf.structured(RunConfig), OmegaConf.create(dict(cfg)))
+            cfg = OmegaConf.merge(OmegaConf.structured(schema), OmegaConf.create(dict(cfg)))
         obj = OmegaConf.to_object(cfg)
     except OmegaConfBaseException as err:
         raise ConfigError(_one_line(err)) from None
-    if not isinstance(obj, RunConfig):  # pragma: no cover - the schema guarantees it
-        raise ConfigError(f"config: expected a RunConfig, got {type(obj).__name__}")
+    if not isinstance(obj, schema):  # pragma: no cover - the schema guarantees it
+        raise ConfigError(f"config: expected a {schema.__name__}, got {type(obj).__name__}")
     return obj.validate()
+
+
+def to_run_config(cfg: DictConfig | Mapping[str, Any]) -> RunConfig:
+    """Resolve interpolations, build the dataclasses and validate ranges."""
+    return to_validated(cfg, RunConfig)
 
 
 def load_config(overrides: Iterable[str] = (), root: Path | None = None) -> RunConfig:
