@@ -116,6 +116,7 @@ def run_baseline(cfg: BaselineConfig) -> dict[str, Any]:
     from vdiff.training.checkpoint import git_commit
     from vdiff.training.evaluate import EvalReport
 
+    git_commit()  # pins the commit this process records to the code it started with
     out = run_dir(cfg)
     out.mkdir(parents=True, exist_ok=True)
     prepared = BASELINES[cfg.name](cfg, out)
