@@ -487,7 +487,7 @@ def _short(commit: str | None) -> str:
 
 def summarize_column(maze: str, column: Column, cells: Sequence[Cell], seeds: int) -> dict[str, Any]:
     """One (maze, column) entry of the table from its cells."""
-    from vdiff.evaluation.scores import summarize, summarize_seeds
+    from vdiff.evaluation.scores import summarize_runs
 
     done = [c.record for c in cells if c.record is not None]
     row: dict[str, Any] = {
@@ -499,12 +499,8 @@ def summarize_column(maze: str, column: Column, cells: Sequence[Cell], seeds: in
         problems = sorted({c.status for c in cells if c.status not in ("not run", "pending")})
         row["status"] = problems[0] if problems else "not run"
         return row
-    if len(done) > 1:
-        s = summarize_seeds([r["returns"] for r in done], maze)
-        se_over = "seeds"
-    else:
-        s = summarize(done[0]["returns"], maze)
-        se_over = "episodes"
+    s = summarize_runs([r["returns"] for r in done], maze)
+    se_over = s["se_over"]
     row.update({
         "status": "ok" if len(done) == seeds else f"{len(done)} of {seeds} seeds",
         "score_mean": s["score_mean"], "score_se": s["score_se"], "se_over": se_over,

@@ -45,3 +45,16 @@ def test_summarize_seeds_reports_between_seed_error():
     assert s["score_mean"] == pytest.approx(scores.mean())
     assert s["score_se"] == pytest.approx(np.std(scores, ddof=1) / np.sqrt(3))
     assert s["seeds"] == 3 and s["episodes"] == 30 and s["success_rate"] == 1.0
+
+
+def test_summarize_runs_uses_the_between_seed_error_only_with_several_seeds():
+    from vdiff.evaluation.scores import summarize_runs
+
+    one = summarize_runs([[23.85, 161.86]], "umaze")  # scores 0 and 1
+    assert one["se_over"] == "episodes" and one["seeds"] == 1
+    assert one["score_mean"] == pytest.approx(0.5) and one["score_se"] == pytest.approx(0.5)
+    two = summarize_runs([[161.86, 161.86], [23.85, 23.85]], "umaze")  # seed means 1 and 0
+    assert two["se_over"] == "seeds" and two["seeds"] == 2
+    assert two["score_mean"] == pytest.approx(0.5) and two["score_se"] == pytest.approx(0.5)
+    with pytest.raises(ValueError):
+        summarize_runs([], "umaze")

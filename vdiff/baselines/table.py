@@ -31,14 +31,10 @@ def collect_results(run_dir: str | Path = "runs") -> list[dict[str, Any]]:
 
 
 def _row(results: list[dict[str, Any]]) -> dict[str, Any]:
-    from vdiff.evaluation.scores import summarize, summarize_seeds
+    from vdiff.evaluation.scores import summarize_runs
 
     first = results[0]
-    if len(results) > 1:
-        s = summarize_seeds([r["returns"] for r in results], first["maze"])
-    else:
-        s = summarize(first["returns"], first["maze"])
-    return {**s, "seeds": len(results), "first": first}
+    return {**summarize_runs([r["returns"] for r in results], first["maze"]), "first": first}
 
 
 def format_table(results: Sequence[dict[str, Any]]) -> str:

@@ -29,7 +29,7 @@ from omegaconf import OmegaConf
 from vdiff.config import ConfigError, load_config
 from vdiff.config.loading import conf_dir
 from vdiff.config.schema import EvalConfig, PlannerConfig
-from vdiff.evaluation.scores import summarize, summarize_seeds
+from vdiff.evaluation.scores import summarize, summarize_runs
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,9 +99,9 @@ def summarize_row(results: list[dict[str, Any]]) -> dict[str, Any]:
     """Between-seed summary of one row's per-checkpoint results."""
     maze = results[0]["maze"]
     returns = [r["returns"] for r in results]
-    s = summarize_seeds(returns, maze) if len(results) > 1 else summarize(returns[0], maze)
+    s = summarize_runs(returns, maze)
     dps = [r["decisions_per_second"] for r in results]
-    return {**s, "seeds": len(results), "seed_scores": [summarize(r, maze)["score_mean"] for r in returns],
+    return {**s, "seed_scores": [summarize(r, maze)["score_mean"] for r in returns],
             "decisions_per_second": sum(dps) / len(dps),
             "privileged": any(r.get("privileged") for r in results)}
 

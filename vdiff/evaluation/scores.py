@@ -74,3 +74,16 @@ def summarize_seeds(
         "seeds": len(per_seed),
         "episodes": pooled["episodes"],
     }
+
+
+def summarize_runs(
+    returns_per_seed: Sequence[np.ndarray | Sequence[float]], spec: MazeSpec | str
+) -> dict[str, float]:
+    """A table cell over one or more training seeds: `summarize_seeds` (SE between seeds)
+    when there are several, else `summarize` (SE over episodes); ``se_over`` says which,
+    ``seeds`` how many."""
+    if len(returns_per_seed) > 1:
+        return {**summarize_seeds(returns_per_seed, spec), "se_over": "seeds"}
+    if len(returns_per_seed) == 0:
+        raise ValueError("summarize_runs needs at least one seed")
+    return {**summarize(returns_per_seed[0], spec), "seeds": 1, "se_over": "episodes"}
