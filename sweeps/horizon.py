@@ -254,8 +254,8 @@ def make_objective(args: argparse.Namespace, space: dict[str, Any]):
     import torch
 
     from vdiff.training.evaluate import evaluate_system
-    from vdiff.training.loading import load_system
-    from vdiff.training.sweep import ModelCache, OptunaPruning, decision_seconds, with_eta
+    from vdiff.training.loading import load_system, with_eta
+    from vdiff.training.sweep import ModelCache, OptunaPruning, decision_seconds
 
     cache = ModelCache(args.models_dir)
     pruning = args.pruner != "none" and not args.multi_objective

@@ -83,7 +83,22 @@ def test_the_cache_key_ignores_where_and_how_fast_a_run_goes(tmp_path):
     assert other.config_hash != base.config_hash
     mppi = resolve_cell(_column("vd_mppi"), "umaze", 0, _opts(tmp_path))
     assert mppi.folder == base.folder and mppi.config_hash != base.config_hash
-    assert mppi.eval_cfg.planner.name == "mppi"
+    assert mppi.evaluated.eval.planner.name == "mppi"
+
+
+def test_eta_05_samples_the_eta_0_model_unless_eta_weighs_the_loss(tmp_path):
+    """eta only sets the sampler's posterior variance, so VD eta=0.5 evaluates VD eta=0's
+    checkpoint; with the VLB term on, eta weighs the loss and the column trains its own."""
+    vd = resolve_cell(_column("vd"), "umaze", 0, _opts(tmp_path))
+    eta = resolve_cell(_column("vd_eta05"), "umaze", 0, _opts(tmp_path))
+    assert eta.column.depends == "vd" and eta.folder == vd.folder
+    assert eta.evaluated.diffusion.eta == 0.5 and eta.config["diffusion"]["eta"] == 0.5
+    assert eta.cfg.diffusion.eta == 0.0 and eta.config_hash != vd.config_hash
+    vlb = Options(**{**_opts(tmp_path).__dict__,
+                     "overrides": (*PLANNER, "diffusion.vlb_term=true")})
+    own = resolve_cell(_column("vd_eta05"), "umaze", 0, vlb)
+    assert own.column.depends is None and own.evaluated is None
+    assert own.cfg.diffusion.eta == 0.5 and own.folder != vd.folder
 
 
 def test_a_finished_baseline_run_is_adopted_when_its_config_matches(tmp_path):

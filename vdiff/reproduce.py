@@ -3,11 +3,15 @@
     vdiff reproduce-table [--mazes umaze ...] [--budget cpu] [--seeds 3] [--force] [key=value ...]
     make reproduce-table MAZES=umaze BUDGET=cpu SEEDS=3 FORCE=1
 
-A *cell* is one (column, maze, seed). Diffuser, VD eta=0 and VD eta=0.5 are trainings
+A *cell* is one (column, maze, seed). Diffuser and VD eta=0 are trainings
 (``vdiff.training.train.train``; their ``eval.json`` is the final open-loop evaluation over
-the budget's ``eval.final_episodes``); VD+MPPI+Replan evaluates the VD eta=0 checkpoint with
-the ``mppi`` planner preset (conf/planner/mppi.yaml: model scorer, no simulator); MPPI, CQL
-and IQL are ``vdiff.baselines.run.run_baseline`` (MPPI's seed is its sampling seed).
+the budget's ``eval.final_episodes``). VD eta=0.5 and VD+MPPI+Replan evaluate the VD eta=0
+checkpoint of the same seed: eta=0.5 samples it with the other posterior variance (eta
+is read by the sampler only, so a training with eta=0.5 would give the same weights; with
+``diffusion.vlb_term`` on it weighs the loss, and the column then trains its own model),
+VD+MPPI+Replan plans with the ``mppi`` preset (conf/planner/mppi.yaml: model scorer, no
+simulator). MPPI, CQL and IQL are ``vdiff.baselines.run.run_baseline`` (MPPI's seed is its
+sampling seed).
 
 Each finished cell is cached in ``<run_dir>/table/<budget>/<maze>/<column>/seed<k>.json``
 with the sha256 of its resolved config (``config_hash``) and the commit that made it. A
@@ -61,7 +65,7 @@ class Column:
     label: str
     paper: Mapping[str, float | None]  # the paper's score per maze (None: the paper has none)
     train: tuple[str, ...] = ()  # overrides of the training run (diffusion columns)
-    planner: str | None = None  # conf/planner/ preset on the trained checkpoint; None: eval.json
+    evaluate: tuple[str, ...] = ()  # overrides of how ``depends``'s checkpoint is evaluated
     baseline: str | None = None  # vdiff.baselines name (mppi, cql, iql)
     depends: str | None = None  # the column whose training this one evaluates
 
@@ -81,9 +85,9 @@ COLUMNS: tuple[Column, ...] = (
     Column("vd", "VD eta=0", {"umaze": 1.341, "medium": 1.232, "large": 1.244},
            train=("variant=vd",)),
     Column("vd_eta05", "VD eta=0.5", {"umaze": 1.355, "medium": 1.322, "large": 1.094},
-           train=("variant=vd", "diffusion.eta=0.5")),
+           train=("variant=vd",), evaluate=("diffusion.eta=0.5",), depends="vd"),
     Column("vd_mppi", "VD+MPPI+Replan", {"umaze": 1.379, "medium": 1.391, "large": None},
-           train=("variant=vd",), planner="mppi", depends="vd"),
+           train=("variant=vd",), evaluate=("planner=mppi",), depends="vd"),
 )
 COLUMN_KEYS = tuple(c.key for c in COLUMNS)
 _BY_KEY = {c.key: c for c in COLUMNS}
@@ -134,7 +138,7 @@ class Cell:
     config_hash: str
     folder: Path  # the run folder (training or baseline)
     cache: Path
-    eval_cfg: Any = None  # EvalConfig of the column's planner preset (vd_mppi)
+    evaluated: Any = None  # RunConfig the dependency's checkpoint is evaluated with
     status: str = "pending"
     record: dict[str, Any] | None = None
 
@@ -198,11 +202,17 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
                  f"run_dir={opts.run_dir}", "resume=true",
                  *(() if opts.progress else ("train.progress=false",)), *opts.overrides]
     cfg = load_config(overrides)
-    evaluated = load_config([*overrides, f"planner={column.planner}"]) if column.planner else cfg
-    config = comparable(config_to_dict(evaluated), "planner")
+    evaluated = load_config([*overrides, *column.evaluate]) if column.evaluate else None
+    if evaluated is not None:
+        from vdiff.training.sweep import training_hash
+
+        if training_hash(evaluated) != training_hash(cfg):  # e.g. eta with vlb_term on
+            column = dataclasses.replace(column, train=(*column.train, *column.evaluate),
+                                         evaluate=(), depends=None)
+            return resolve_cell(column, maze, seed, opts)
+    config = comparable(config_to_dict(evaluated or cfg), "planner")
     return Cell(column, maze, seed, cfg, config, config_hash(config),
-                Path(cfg.run_dir) / cfg.run_name, cache,
-                eval_cfg=evaluated.eval if column.planner else None)
+                Path(cfg.run_dir) / cfg.run_name, cache, evaluated=evaluated)
 
 
 def resolve_cells(mazes: Sequence[str], columns: Sequence[str], opts: Options) -> list[Cell]:
@@ -274,7 +284,7 @@ def make_record(cell: Cell, data: Mapping[str, Any], source: str) -> dict[str, A
 def adoptable(cell: Cell) -> dict[str, Any] | None:
     """The ``eval.json`` a finished run left in its folder, when made with the cell's config
     (only for the columns whose result that file is)."""
-    if cell.column.planner is not None:
+    if cell.column.depends is not None:
         return None
     path = cell.folder / "eval.json"
     data = _read_json(path) if path.is_file() else None
@@ -361,24 +371,27 @@ def _train_cell(cell: Cell) -> dict[str, Any]:
 
 
 def _evaluate_cell(cell: Cell, dependency: Cell) -> dict[str, Any]:
-    """The column's planner preset on the dependency's trained checkpoint, on the GPU when
-    there is one (sampling K candidates per replan is nearly all of its cost)."""
+    """The dependency's trained checkpoint evaluated with the column's overrides (planner,
+    eta), on the GPU when there is one (sampling K candidates per replan is nearly all of
+    the cost of MPPI)."""
     import torch
 
     from vdiff.training.evaluate import evaluate_system
-    from vdiff.training.loading import load_system
+    from vdiff.training.loading import load_system, with_eta
 
     obtain(dependency, force=False)
     if dependency.record is None:
         raise CellBusy(f"needs {dependency.name}: {dependency.status}")
-    c = cell.cfg
+    c = cell.evaluated
     path = cell.folder / "checkpoints" / "last.ckpt"
     device = "cuda" if torch.cuda.is_available() else "cpu"
-    log.info("%s: evaluating %s with the %s planner on %s", cell.name, path, cell.column.planner,
-             device)
+    log.info("%s: evaluating %s with %s on %s", cell.name, path,
+             " ".join(cell.column.evaluate), device)
     system = load_system(path).to(device)
+    if system.cfg.diffusion.eta != c.diffusion.eta:
+        with_eta(system, c.diffusion.eta)
     report = evaluate_system(system, episodes=c.eval.final_episodes, seed=c.eval.seed,
-                             task=c.maze.task, progress=c.train.progress, eval_cfg=cell.eval_cfg)
+                             task=c.maze.task, progress=c.train.progress, eval_cfg=c.eval)
     data = {**report.to_json(), "checkpoint": str(path), "device": device,
             "checkpoint_step": system.checkpoint_meta.get("global_step"),
             "checkpoint_commit": system.checkpoint_meta.get("commit")}
@@ -745,7 +758,7 @@ def _plan(cell: Cell, opts: Options, force: bool) -> str:
         return f"adopt {cell.folder / 'eval.json'}"
     if cell.column.depends:
         dependency = _dependency(cell, opts)
-        return (f"evaluate {cell.folder} with planner={cell.column.planner} after "
+        return (f"evaluate {cell.folder} with {' '.join(cell.column.evaluate)} after "
                 f"{dependency.column.key}: {_plan(dependency, opts, False)}")
     busy = _writer_elsewhere(cell.folder)
     return f"running elsewhere ({busy})" if busy else f"run in {cell.folder}"

@@ -16,7 +16,7 @@ from optuna.trial import TrialState
 from vdiff.config import load_config
 from vdiff.training import sweep
 from vdiff.training import train as train_mod
-from vdiff.training.loading import load_system
+from vdiff.training.loading import load_system, with_eta
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -136,7 +136,7 @@ def test_pruning_stops_training_and_the_next_trial_resumes_it(workdir):
     system = load_system(model.checkpoint)
     weights = {k: v.clone() for k, v in system.model.state_dict().items()}
     variance = system.diffusion.posterior_variance.clone()
-    assert sweep.with_eta(system, 1.0) is system
+    assert with_eta(system, 1.0) is system
     assert system.diffusion.eta == 1.0 and system.cfg.diffusion.eta == 1.0
     assert not torch.equal(system.diffusion.posterior_variance, variance)
     assert all(torch.equal(v, weights[k]) for k, v in system.model.state_dict().items())

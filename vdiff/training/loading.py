@@ -1,4 +1,5 @@
-"""Rebuild a trained system from a checkpoint alone (no dataset needed)."""
+"""Rebuild a trained system from a checkpoint alone (no dataset needed), and sample it with
+another posterior variance (``with_eta``)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ from pathlib import Path
 
 from vdiff.data.normalizers import normalizer_from_state
 from vdiff.training.checkpoint import load_checkpoint_dict
-from vdiff.training.system import DiffuserSystem
+from vdiff.training.system import DiffuserSystem, build_diffusion
 
 
 def load_system(path: str | Path, map_location: str = "cpu") -> DiffuserSystem:
@@ -24,3 +25,16 @@ def load_system(path: str | Path, map_location: str = "cpu") -> DiffuserSystem:
     system.load_state_dict(state)
     system.checkpoint_meta = {**meta, "global_step": ckpt.get("global_step"), "path": str(path)}
     return system.eval().requires_grad_(False)
+
+
+def with_eta(system: DiffuserSystem, eta: float) -> DiffuserSystem:
+    """``system`` sampling with posterior variance ``eta`` (in place; returns it). Only the
+    diffusion's schedule buffers change (non-persistent, derived from T and eta); the
+    network and the normalizer stay. The system's config records the new eta, so the
+    evaluation's metadata says what was sampled."""
+    if not 0.0 <= eta <= 1.0:
+        raise ValueError(f"eta must be in [0, 1], got {eta}")
+    system.cfg.diffusion.eta = float(eta)
+    system.hparams["config"]["diffusion"]["eta"] = float(eta)
+    system.diffusion = build_diffusion(system.cfg, system.action_dim).to(system.device)
+    return system

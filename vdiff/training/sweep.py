@@ -7,8 +7,6 @@
   makes several workers on one machine wait for each other instead of training twice).
 - ``OptunaPruning``: reports the in-training evaluation score to an Optuna trial at each
   validation and stops the run when the trial's pruner says so.
-- ``with_eta(system, eta)``: the same trained system sampling with another posterior
-  variance (eta is a constructor argument of ``GaussianDiffusion``, not of the network).
 - ``decision_seconds(...)``: the wall time of one planning decision for one episode.
 """
 
@@ -33,7 +31,7 @@ import optuna
 
 from vdiff.config import RunConfig, config_to_dict
 from vdiff.config.schema import EvalConfig
-from vdiff.training.system import DiffuserSystem, build_diffusion
+from vdiff.training.system import DiffuserSystem
 
 # Resolved-config keys that do not change the trained weights: evaluation and sampling, labels
 # whose values are already resolved elsewhere (variant's T table into diffusion.n_timesteps,
@@ -164,19 +162,6 @@ class OptunaPruning(L.Callback):
         self.reported.append((step, score))
         if self.trial.should_prune():
             raise optuna.TrialPruned(f"pruned at step {step}: {self.monitor} = {score:.3f}")
-
-
-def with_eta(system: DiffuserSystem, eta: float) -> DiffuserSystem:
-    """``system`` sampling with posterior variance ``eta`` (in place; returns it). Only the
-    diffusion's schedule buffers change (non-persistent, derived from T and eta); the
-    network and the normalizer stay. The system's config records the new eta, so the
-    evaluation's metadata says what was sampled."""
-    if not 0.0 <= eta <= 1.0:
-        raise ValueError(f"eta must be in [0, 1], got {eta}")
-    system.cfg.diffusion.eta = float(eta)
-    system.hparams["config"]["diffusion"]["eta"] = float(eta)
-    system.diffusion = build_diffusion(system.cfg, system.action_dim).to(system.device)
-    return system
 
 
 def decision_seconds(system: DiffuserSystem, eval_cfg: EvalConfig, reps: int = 5,
