@@ -64,7 +64,7 @@ def _print_eval(report: dict) -> None:
 
 # command-line flag -> eval.planner field; a flag left out keeps the preset's value
 _PLANNER_FLAGS = ("k", "scorer", "combine", "temperature", "replan", "replan_every",
-                  "num_segments", "warm_start", "keep_previous")
+                  "num_segments", "warm_start", "keep_previous", "arrival_fractions")
 
 
 def _eval_config(args: argparse.Namespace):
@@ -78,6 +78,13 @@ def _eval_config(args: argparse.Namespace):
     given = {f: getattr(args, f) for f in _PLANNER_FLAGS if getattr(args, f) is not None}
     planner = dataclasses.replace(planner, **given).validate()
     return EvalConfig(sampling_steps=args.sampling_steps, sampler=args.sampler, planner=planner)
+
+
+def _fractions(text: str) -> list[float]:
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
 def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None:
@@ -99,6 +106,10 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
     p.add_argument("--keep-previous", action=argparse.BooleanOptionalAction, default=None,
                    dest="keep_previous",
                    help="a replan scores the plan being followed beside the K new ones")
+    p.add_argument("--arrival-fractions", type=_fractions, default=None, dest="arrival_fractions",
+                   metavar="F,F,...",
+                   help="candidate j puts the goal on row round(f (H - 1)), f cycled over "
+                        "the list, and stays (default: all on row H - 1)")
     p.add_argument("--sampling-steps", type=int, default=None,
                    help="denoising steps (default: the model's T)")
     p.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddpm")

@@ -76,3 +76,20 @@ def test_schema_names_match_the_diffusion_registry():
     from vdiff.diffusion import TIMESTEP_WEIGHTINGS as registry
 
     assert set(TIMESTEP_WEIGHTINGS) == set(registry)
+
+
+def test_unset_later_settings_stay_out_of_a_configs_plain_form():
+    """A setting added after results were recorded (schema.OMITTED_WHEN_UNSET) is left out of
+    config_to_dict while unset, so older configs hash the same; once set it is kept, and the
+    YAML loads back either way."""
+    from omegaconf import OmegaConf
+
+    from vdiff.config import config_to_yaml
+
+    plain = config_to_dict(load_config([]))
+    assert "arrival_fractions" not in plain["eval"]["planner"]
+    assert "keep_previous" in plain["eval"]["planner"]  # the others stay, unset or not
+    cfg = load_config(["eval.planner.arrival_fractions=[1.0,0.5]"])
+    assert config_to_dict(cfg)["eval"]["planner"]["arrival_fractions"] == [1.0, 0.5]
+    back = OmegaConf.create(config_to_yaml(cfg))
+    assert list(back.eval.planner.arrival_fractions) == [1.0, 0.5]

@@ -117,3 +117,30 @@ def test_real_unet_end_to_end_and_errors():
         Planner(diffusion, model, LimitsNormalizer(5), 12, A, S)
     with pytest.raises(ValueError, match="goal_xy"):
         planner.plan(START, np.zeros((3, 3)))
+
+
+def test_goal_rows_move_each_candidates_goal_and_hold_it():
+    """Candidate j arrives on goal_rows[j] (the goal state there, exactly) and stays: every
+    later row is the goal at rest with zero action; a candidate left on row H - 1 is the
+    plain plan of the same noise."""
+    planner, _ = make_planner(horizon=16)
+    H = planner.horizon
+    goal_state = planner.goal_state(GOAL)
+    states = {0: START, H - 1: goal_state}
+    plain = planner.plan_conditioned(states, k=3, generator=torch.Generator().manual_seed(0))
+    plans = planner.plan_conditioned(states, k=3, generator=torch.Generator().manual_seed(0),
+                                     goal_rows=[H - 1, 7, 3])
+    np.testing.assert_allclose(plans[:, 0], plain[:, 0], atol=1e-12)
+    for j, g in ((1, 7), (2, 3)):
+        np.testing.assert_allclose(plans[:, j, 0, A:], START, atol=1e-5)
+        np.testing.assert_allclose(plans[:, j, g:, A:], np.repeat(goal_state[:, None], H - g, 1),
+                                   atol=1e-5)
+        assert np.all(plans[:, j, g + 1:, :A] == 0.0)
+        # before arriving the plan is free: not already at the goal one row early
+        assert np.abs(plans[:, j, g - 1, A:A + 2] - GOAL).max() > 1e-3
+    with pytest.raises(ValueError, match="one row per candidate"):
+        planner.plan_conditioned(states, k=3, goal_rows=[3, 4])
+    with pytest.raises(ValueError, match=r"goal_rows must lie in \[1, 15\]"):
+        planner.plan_conditioned(states, k=2, goal_rows=[0, 15])
+    with pytest.raises(ValueError, match=r"goal_rows must lie in \[6, 15\]"):
+        planner.plan_conditioned({0: START, 5: START, H - 1: goal_state}, k=1, goal_rows=[5])

@@ -42,10 +42,11 @@ class RecordingPlanner:
         self.calls.append({"rows": [0, H - 1], "n": len(start), "k": k, "x_init": None})
         return self._plans(len(start), k)
 
-    def plan_conditioned(self, states, k=1, generator=None, x_init=None, t_start=None):
+    def plan_conditioned(self, states, k=1, generator=None, x_init=None, t_start=None,
+                         **extra):
         n = len(next(iter(states.values())))
         self.calls.append({"rows": sorted(states), "n": n, "k": k, "x_init": x_init,
-                           "t_start": t_start, "states": states})
+                           "t_start": t_start, "states": states, **extra})
         return self._plans(n, k)
 
 
@@ -176,3 +177,20 @@ def test_keep_previous_carries_on_with_the_followed_plan_when_it_scores_best():
     assert tracked == [min(t + 1, H - 1) for t in range(12)]  # as if never replanned
     with pytest.raises(ValueError, match="scorer"):
         PlannerPolicy(RecordingPlanner(), keep_previous=True)
+
+
+def test_arrival_fractions_give_each_candidate_a_goal_row_after_the_current_state():
+    """k = 5 over fractions (1, 0.5, 0.25): goal rows 15, 8, 4, 15, 8 (round(f * 15), cycled);
+    an anchored replan at t = 8 moves the rows before t + 1 = 9 up to 9; warm replans too."""
+    mppi = MPPI(lambda states, ctx: np.zeros(states.shape[:2]), k=5, combine="select")
+    planner, policy, _ = run_policy(build_replanning("anchored", H, every=8), steps=9,
+                                    mppi=mppi, arrival_fractions=[1.0, 0.5, 0.25])
+    assert [c["rows"] for c in planner.calls] == [[0, H - 1], [0, 8, H - 1]]
+    assert planner.calls[0]["goal_rows"].tolist() == [15, 8, 4, 15, 8]
+    assert planner.calls[1]["goal_rows"].tolist() == [15, 9, 9, 15, 9]
+    planner, _, _ = run_policy(build_replanning("receding", H, every=4), steps=5, mppi=mppi,
+                               warm_start=WarmStart(0.5), arrival_fractions=[0.5])
+    assert planner.calls[1]["x_init"] is not None
+    assert all(c["goal_rows"].tolist() == [8] * 5 for c in planner.calls)
+    with pytest.raises(ValueError, match="arrival_fractions"):
+        PlannerPolicy(RecordingPlanner(), arrival_fractions=[0.0, 1.0])

@@ -17,7 +17,7 @@ from typing import Any, TypeVar
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from vdiff.config.schema import ConfigError, RunConfig
+from vdiff.config.schema import ConfigError, RunConfig, omit_unset
 
 GROUPS = ("variant", "maze", "param", "budget", "planner")  # merge order: later override earlier
 
@@ -114,9 +114,11 @@ def load_config(overrides: Iterable[str] = (), root: Path | None = None) -> RunC
 
 
 def config_to_dict(cfg: RunConfig) -> dict[str, Any]:
-    """Plain, resolved containers (safe for ``torch.load(weights_only=True)`` and YAML)."""
-    return OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)  # type: ignore[return-value]
+    """Plain, resolved containers (safe for ``torch.load(weights_only=True)`` and YAML),
+    without the unset settings of ``schema.OMITTED_WHEN_UNSET``."""
+    plain = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
+    return omit_unset(plain)  # type: ignore[arg-type]
 
 
 def config_to_yaml(cfg: RunConfig) -> str:
-    return OmegaConf.to_yaml(OmegaConf.structured(cfg))
+    return OmegaConf.to_yaml(config_to_dict(cfg))

@@ -33,6 +33,27 @@ def _check(ok: bool, key: str, message: str, value: Any) -> None:
         raise ConfigError(f"{key}: {message}, got {value!r}")
 
 
+#: Settings added after results were recorded with the configs they extend. A config's
+#: plain form (``config_to_dict``, and so every config hash and file) leaves each out while
+#: it is unset (None): results recorded before the setting existed keep matching.
+OMITTED_WHEN_UNSET = ("eval.planner.arrival_fractions",)
+
+
+def omit_unset(plain: dict[str, Any], root: str = "") -> dict[str, Any]:
+    """``plain`` (a config as plain dicts, rooted at the dotted path ``root``) without the
+    unset ``OMITTED_WHEN_UNSET`` keys; the dict is changed in place and returned."""
+    for dotted in OMITTED_WHEN_UNSET:
+        if root and not dotted.startswith(root + "."):
+            continue
+        *path, last = dotted[len(root) + 1 if root else 0:].split(".")
+        node: Any = plain
+        for key in path:
+            node = node.get(key) if isinstance(node, dict) else None
+        if isinstance(node, dict) and last in node and node[last] is None:
+            del node[last]
+    return plain
+
+
 @dataclass
 class MazeConfig:
     name: str = "umaze"
@@ -131,6 +152,9 @@ class PlannerConfig:
     num_segments: int = 4  # the paper's segments of the horizon
     warm_start: float = 0.0  # replans re-noise the previous plan to this fraction of T; 0: from noise
     keep_previous: bool = False  # a replan scores the plan being followed beside the new ones
+    # candidates that arrive early: candidate j puts the goal on row round(f * (H - 1)) for
+    # f = arrival_fractions[j % len] and stays there; null: all on row H - 1 (Diffuser)
+    arrival_fractions: list[float] | None = None
 
     def validate(self) -> PlannerConfig:
         _check(self.k >= 1, "eval.planner.k", "must be >= 1", self.k)
@@ -148,6 +172,11 @@ class PlannerConfig:
                self.num_segments)
         _check(0 <= self.warm_start <= 1, "eval.planner.warm_start", "must be in [0, 1]",
                self.warm_start)
+        if self.arrival_fractions is not None:
+            _check(len(self.arrival_fractions) > 0
+                   and all(0 < f <= 1 for f in self.arrival_fractions),
+                   "eval.planner.arrival_fractions", "must be a non-empty list of fractions in "
+                   "(0, 1], or null", self.arrival_fractions)
         return self
 
 

@@ -3,13 +3,14 @@
 A plan is H rows `[action, state]` (Diffuser's layout, D = action_dim + obs_dim).
 Diffuser's Maze2D planning condition is the current state on row 0 and the goal state
 `[gx, gy, 0, 0]` (at rest on the goal) on row H - 1; `plan_conditioned` takes any rows,
-so replanning anchored in absolute time (current state at row t) reuses it.
+so replanning anchored in absolute time (current state at row t) reuses it, and
+`goal_rows` lets each candidate arrive on its own row (earlier than H - 1) and stay.
 
 All N episodes and their k candidates are sampled in ONE batched reverse-diffusion call
 (N * k trajectories), which is what makes evaluating 100 episodes affordable on a CPU.
 """
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import torch
@@ -135,11 +136,15 @@ class Planner:
         generator: torch.Generator | None = None,
         x_init=None,
         t_start: int | None = None,
+        goal_rows: Sequence[int] | None = None,
     ) -> np.ndarray:
         """Plans with the state part of any rows fixed: {row: states [N, obs_dim]}.
 
         Negative rows count from the end. x_init (optional, raw [N, k, H, D] plans) with
         t_start warm-starts the sampler from previous plans re-noised to step t_start.
+        goal_rows (optional, k rows): candidate j's goal, the states given for row H - 1,
+        is conditioned on row goal_rows[j] instead, and every row after it is that state
+        with zero action: the plan arrives there and stays.
         Returns [N, k, H, D] unnormalized numpy float64. One batched `sample` call of
         N * k trajectories, candidate j of episode n at flat index n * k + j.
         """
@@ -159,6 +164,9 @@ class Planner:
         cond = Conditioning.from_states(values, self.horizon, self.action_dim, self.obs_dim)
         if k > 1:
             cond = cond.repeat_interleave(k)
+        rows = self._goal_rows(goal_rows, k, normed)
+        if rows is not None:
+            cond = self._move_goal(cond, n, k, rows)
         shape = (n * k, self.horizon, self.transition_dim)
 
         init = None
@@ -175,5 +183,39 @@ class Planner:
                 x_init=init,
                 t_start=t_start,
             )  # [N * k, H, D] normalized
-        plans = self.unnormalize_plans(x).reshape(n, k, self.horizon, self.transition_dim)
-        return plans.numpy()
+        plans = self.unnormalize_plans(x).reshape(n, k, self.horizon, self.transition_dim).numpy()
+        if rows is not None:  # arrived: the goal at rest, no action
+            for j in np.flatnonzero(rows < self.horizon - 1):
+                g = rows[j]
+                plans[:, j, g + 1:, self.action_dim:] = plans[:, j, g:g + 1, self.action_dim:]
+                plans[:, j, g + 1:, :self.action_dim] = 0.0
+        return plans
+
+    def _goal_rows(self, goal_rows, k: int, normed: Mapping[int, torch.Tensor]):
+        """goal_rows as a [k] int array, or None when every candidate keeps row H - 1."""
+        if goal_rows is None:
+            return None
+        rows = np.asarray(goal_rows, dtype=np.int64).reshape(-1)
+        last = self.horizon - 1
+        if rows.shape != (k,):
+            raise ValueError(f"goal_rows must give one row per candidate (k={k}), got {rows.shape}")
+        if last not in normed and -1 not in normed:
+            raise ValueError("goal_rows moves the goal of row H - 1, and no states were given for it")
+        others = [r % self.horizon for r in normed if r % self.horizon != last]
+        low = max(others, default=-1) + 1
+        if ((rows < low) | (rows > last)).any():
+            raise ValueError(f"goal_rows must lie in [{low}, {last}] (after every other "
+                             f"conditioned row), got {rows.tolist()}")
+        return None if (rows == last).all() else rows
+
+    def _move_goal(self, cond: Conditioning, n: int, k: int, rows: np.ndarray) -> Conditioning:
+        """cond [N * k, H, D] with candidate j's row H - 1 condition moved to rows[j]."""
+        a, last = self.action_dim, self.horizon - 1
+        mask = cond.mask.clone().view(n, k, self.horizon, -1)
+        values = cond.values.clone().view(n, k, self.horizon, -1)
+        for j in np.flatnonzero(rows != last):
+            g = int(rows[j])
+            values[:, j, g, a:] = values[:, j, last, a:]
+            mask[:, j, g, a:] = True
+            mask[:, j, last] = False
+        return Conditioning(mask.view_as(cond.mask), values.view_as(cond.values))

@@ -110,6 +110,10 @@ class PlannerPolicy:
     generator: torch.Generator of the sampler (reproducible plans).
     keep_history: keep every followed plan, for figures (`plan_history`).
     episode_steps: the episodes' length, when known: scorers then see the steps left.
+    arrival_fractions: candidates that arrive early: candidate j puts the goal on row
+        round(f * (H - 1)), f = arrival_fractions[j % len] (at least one row after the
+        current state's), and stays there (None: every candidate on row H - 1, Diffuser's
+        condition). Without it every plan takes the whole horizon to arrive.
 
     Every episode due for a plan at a step is planned in one batched sampling call of
     (episodes due) x K trajectories; in `evaluate` the episodes step in lockstep, so all
@@ -129,10 +133,12 @@ class PlannerPolicy:
         keep_history: bool = False,
         episode_steps: int | None = None,
         keep_previous: bool = False,
+        arrival_fractions=None,
     ):
         self.planner = planner
         self.episode_steps = episode_steps
         self.mppi = mppi or MPPI(None, k=1)
+        self.arrival_rows = _arrival_rows(arrival_fractions, self.mppi.k, planner.horizon)
         if keep_previous and self.mppi.scorer is None:
             raise ValueError("keep_previous needs a scorer to compare the plans")
         self.keep_previous = keep_previous
@@ -218,19 +224,22 @@ class PlannerPolicy:
         return shift_plans(self.plans[idx], shift)
 
     def _sample(self, states: dict, idx: np.ndarray, current: np.ndarray,
-                previous: np.ndarray | None) -> tuple[np.ndarray, int, bool]:
+                previous: np.ndarray | None, row: int) -> tuple[np.ndarray, int, bool]:
         """(candidates [M, K, H, D], denoising steps, warm) from one batched sampling call."""
         p, k = self.planner, self.mppi.k
+        extra = {} if self.arrival_rows is None else {  # the earliest row after "now"
+            "goal_rows": np.maximum(self.arrival_rows, row + 1)}
         if previous is not None and self.warm_start is not None:
             init = np.repeat(previous[:, None], k, axis=1)
             t_start = self.warm_start.t_start(p.diffusion.n_timesteps)
             candidates = self._warm_planner.plan_conditioned(
-                states, k=k, generator=self.generator, x_init=init, t_start=t_start)
+                states, k=k, generator=self.generator, x_init=init, t_start=t_start, **extra)
             return candidates, self._warm_planner.sampling_steps, True
-        if sorted(states) == [0, p.horizon - 1]:  # Diffuser's own call (stub planners have it)
+        if not extra and sorted(states) == [0, p.horizon - 1]:
+            # Diffuser's own call (stub planners have it)
             candidates = p.plan(current, self._goals[idx], k=k, generator=self.generator)
         else:
-            candidates = p.plan_conditioned(states, k=k, generator=self.generator)
+            candidates = p.plan_conditioned(states, k=k, generator=self.generator, **extra)
         return candidates, _denoise_steps(p), False
 
     def _plan_group(self, idx: np.ndarray, row: int, obs: np.ndarray, replan: bool) -> None:
@@ -240,7 +249,7 @@ class PlannerPolicy:
                                  p.goal_state(self._goals[idx]), p.horizon)
         previous = self._previous(idx, row) if replan else None
         start = time.perf_counter()
-        candidates, steps, warm = self._sample(states, idx, current, previous)
+        candidates, steps, warm = self._sample(states, idx, current, previous, row)
         if previous is not None and self.keep_previous:
             # the plan being followed competes with the new ones: a replan only switches
             # to a candidate that scores better than carrying on
@@ -263,6 +272,16 @@ class PlannerPolicy:
         self._plan_step[idx] = self.steps[idx]
         if self.keep_history:
             self.history.append((int(self.steps[idx[0]]), idx, decision))
+
+
+def _arrival_rows(fractions, k: int, horizon: int) -> np.ndarray | None:
+    """[k] goal rows round(f * (H - 1)) of the candidates, fractions cycled (None: none)."""
+    if fractions is None:
+        return None
+    fractions = np.asarray(fractions, dtype=np.float64).reshape(-1)
+    if not len(fractions) or ((fractions <= 0) | (fractions > 1)).any():
+        raise ValueError(f"arrival_fractions must be fractions in (0, 1], got {fractions.tolist()}")
+    return np.rint(fractions[np.arange(k) % len(fractions)] * (horizon - 1)).astype(np.int64)
 
 
 def _denoise_steps(planner) -> int:

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from vdiff import __version__
-from vdiff.config.schema import EvalConfig
+from vdiff.config.schema import EvalConfig, omit_unset
 from vdiff.envs.maps import get_maze
 from vdiff.evaluation.runner import evaluate
 from vdiff.evaluation.scores import summarize_seeds
@@ -87,12 +87,13 @@ def build_policy(system: DiffuserSystem, eval_cfg: EvalConfig | None = None, see
     return PlannerPolicy(planner, mppi, replanning, warm, generator=generator,
                          keep_history=keep_history,
                          episode_steps=get_maze(system.cfg.maze.name).max_episode_steps,
-                         keep_previous=scored and p.keep_previous)
+                         keep_previous=scored and p.keep_previous,
+                         arrival_fractions=p.arrival_fractions)
 
 
 def planner_meta(policy: PlannerPolicy, eval_cfg: EvalConfig) -> dict[str, Any]:
     """The planner settings a result must carry; ``privileged`` when the simulator scored."""
-    return {"planner": eval_cfg.planner.name, "planner_settings": asdict(eval_cfg.planner),
+    return {"planner": eval_cfg.planner.name, "planner_settings": omit_unset(asdict(eval_cfg.planner), "eval.planner"),
             "sampling_steps": eval_cfg.sampling_steps, "sampler": eval_cfg.sampler,
             "replan_every": getattr(policy.replanning, "every", None),
             "privileged": policy.privileged}
