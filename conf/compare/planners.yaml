@@ -18,9 +18,10 @@ rows:
   - {label: "plan + select, anchored", preset: paper, set: {scorer: plan, combine: select}}
   - {label: "plan + select, receding", preset: paper, set: {scorer: plan, combine: select, replan: receding, replan_every: 32, keep_previous: true}}
   - {label: "plan + select, receding, warm 0.25", preset: paper, set: {scorer: plan, combine: select, replan: receding, replan_every: 32, warm_start: 0.25, keep_previous: true}}
-  - {label: "model + select, anchored", preset: mppi, set: {replan: anchored, replan_every: null, warm_start: 0.0, keep_previous: false}}
-  - {label: "model + select, receding", preset: mppi, set: {warm_start: 0.0}}
-  - {label: "model + select, receding, warm 0.25 (the mppi preset)", preset: mppi}
-  # candidates that arrive early: candidate j puts the goal on row (1, 3/4, 1/2, 1/4)[j % 4] x (H - 1)
-  - {label: "model + select, receding, warm 0.25, arrival 1/.75/.5/.25", preset: mppi, set: {arrival_fractions: [1.0, 0.75, 0.5, 0.25]}}
+  # the model scorer (no simulator); "arrival": candidate j puts the goal on row
+  # (1, 3/4, 1/2, 1/4)[j % 4] x (H - 1) and holds it (the mppi preset's arrival_fractions)
+  - {label: "model + select, anchored, arrival", preset: mppi, set: {replan: anchored, replan_every: null, warm_start: 0.0, keep_previous: false}}
+  - {label: "model + select, receding, arrival", preset: mppi, set: {warm_start: 0.0}}
+  - {label: "model + select, receding, warm 0.25", preset: mppi, set: {arrival_fractions: null}}
+  - {label: "model + select, receding, warm 0.25, arrival (the mppi preset)", preset: mppi}
   - {label: "sim + select, receding, warm 0.25, arrival 1/.75/.5/.25", preset: paper, set: {combine: select, replan: receding, replan_every: 32, warm_start: 0.25, keep_previous: true, arrival_fractions: [1.0, 0.75, 0.5, 0.25]}}

@@ -2,10 +2,12 @@
 # equations and the maze map (the `model` scorer), the best one followed, receding-horizon
 # replanning for the whole episode, each replan warm-started from the last plan (a quarter
 # of the denoising steps) with the plan being followed kept as a candidate (without it,
-# receding plans that end on row H-1 never arrive). Pilot on 20 U-Maze episodes (step-5500
-# cpu model, K=8): 1.30 against 1.04 open loop; warm 0.25 vs from noise: 1.30 vs 1.28 at
-# 3x the decisions per second.
+# receding plans that end on row H-1 never arrive). The candidates arrive at different
+# rows: candidate j conditions the goal on row (1, 3/4, 1/2, 1/4)[j % 4] x (H - 1) and
+# holds it, so a start near the goal need not take the whole horizon to get there.
+# U-Maze cpu models, 2 seeds x 50 episodes (results/planners/): 1.314 +- 0.003 with
+# arrival rows, 1.284 +- 0.004 without, 1.205 open loop.
 eval:
   planner: {name: mppi, k: 16, scorer: model, combine: select, temperature: 1.0,
             replan: receding, replan_every: 32, num_segments: 4, warm_start: 0.25,
-            keep_previous: true}
+            keep_previous: true, arrival_fractions: [1.0, 0.75, 0.5, 0.25]}

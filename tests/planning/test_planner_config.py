@@ -20,6 +20,7 @@ def test_presets():
     mppi = load_config(["planner=mppi", "eval.planner.k=4"]).eval.planner
     assert (mppi.name, mppi.scorer, mppi.replan, mppi.k) == ("mppi", "model", "receding", 4)
     assert mppi.keep_previous and 0 < mppi.warm_start < 1
+    assert mppi.arrival_fractions == [1.0, 0.75, 0.5, 0.25]  # candidates that arrive early
 
 
 @pytest.mark.parametrize("override", ["eval.planner.k=0", "eval.planner.scorer=oracle",
