@@ -80,8 +80,10 @@ def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
     data = json.loads(capsys.readouterr().out)
     assert data["planner"] == "mppi" and data["planner_settings"]["k"] == 2
     assert data["planner_settings"]["replan_every"] == 150 and data["privileged"] is False
+    assert data["planner_settings"]["arrival_fractions"] == [1.0, 0.75, 0.5, 0.25]  # the preset's
     assert data["video"]["backend"] == "matplotlib" and gif.stat().st_size > 1000
     assert main(["eval", str(checkpoint), "--k", "0", "--episodes", "1"]) == 2  # one-line error
+    assert main(["eval", str(checkpoint), "--arrival-fractions", "1,1.5", "--episodes", "1"]) == 2
     # several checkpoints (training seeds): one summary, the SE between seeds
     assert main(["eval", str(checkpoint), str(checkpoint), "--episodes", "2", "--json"]) == 0
     pooled = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
