@@ -5,10 +5,10 @@
 #   scripts/gpu_table.sh                  # or: make gpu-table
 #   SEEDS=2 JOB_MINUTES=13 scripts/gpu_table.sh
 #
-# It stops at once, before any work, when torch sees no CUDA GPU. Then it runs six jobs
-# side by side: Diffuser, VD eta=0 followed by VD+MPPI+Replan on its checkpoint, VD eta=0.5
-# (the `gpu` budget, conf/budget/gpu.yaml: 7-minute training cap), MPPI, CQL and IQL (their
-# `cpu` settings on the GPU and the machine's cores; CQL / IQL capped at 8 minutes). The
+# It stops at once, before any work, when torch sees no CUDA GPU. Then it runs five jobs
+# side by side: Diffuser, VD eta=0 (the `gpu` budget, conf/budget/gpu.yaml: 7-minute
+# training cap) followed by VD eta=0.5 and VD+MPPI+Replan on its checkpoint, MPPI, CQL and
+# IQL (their `cpu` settings on the GPU and the machine's cores; CQL / IQL capped at 8 minutes). The
 # first job to need the U-Maze dataset generates it (about 30 s) while the others wait.
 # Each job is killed after JOB_MINUTES; a column it did not finish says "not run" in the
 # table, and a rerun picks up what is cached. Logs: results/gpu/logs/<job>.log.
@@ -36,8 +36,9 @@ if ! table --dry-run --out-dir "$OUT_DIR"; then
 fi
 mkdir -p "$OUT_DIR/logs"
 
-# 2. The columns side by side; the cache makes them one table (VD+MPPI waits for VD).
-declare -A jobs=([diffuser]="diffuser" [vd]="vd vd_mppi" [vd_eta05]="vd_eta05"
+# 2. The columns side by side; the cache makes them one table (VD's job evaluates its
+#    checkpoint for VD eta=0.5 and VD+MPPI after training it).
+declare -A jobs=([diffuser]="diffuser" [vd]="vd vd_eta05 vd_mppi"
                  [mppi]="mppi" [cql]="cql" [iql]="iql")
 declare -A pids=()
 for name in "${!jobs[@]}"; do

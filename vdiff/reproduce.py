@@ -594,13 +594,15 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
     lines += [
         "",
         "- MPPI plans on the true simulator (privileged); CQL and IQL are d3rlpy on our "
-        "generated datasets. VD+MPPI+Replan is the VD eta=0 checkpoint under the `mppi` preset "
-        "(conf/planner/mppi.yaml: 16 candidates scored on the point mass's equations and the "
-        "map, no simulator, receding replanning); the paper scored candidates in the simulator "
-        "(our `paper` preset).",
+        "generated datasets. VD eta=0.5 is the VD eta=0 checkpoint sampled with eta=0.5 (eta "
+        "is read by the sampler only; its config link is the training's, eta=0). "
+        "VD+MPPI+Replan is the VD eta=0 checkpoint under the `mppi` preset "
+        "(conf/planner/mppi.yaml: 16 candidates arriving on rows (1, 3/4, 1/2, 1/4) x (H-1), "
+        "scored on the point mass's equations and the map, no simulator, receding "
+        "replanning); the paper scored candidates in the simulator (our `paper` preset).",
         "- Train and eval minutes are wall time summed over seeds, on whatever machine ran them "
-        "(training: Lightning's Timer / d3rlpy's clock; MPPI has no training). VD+MPPI's "
-        "training is VD eta=0's.",
+        "(training: Lightning's Timer / d3rlpy's clock; MPPI has no training). VD eta=0.5's "
+        "and VD+MPPI's training is VD eta=0's.",
         f"- Made by `{table['command']}` at commit {_short(table['commit'])}; "
         f"this invocation took {table['wall_seconds'] / 60:.1f} minutes. Cached cells: "
         f"`{table['cache_dir']}`.",

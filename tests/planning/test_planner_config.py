@@ -1,6 +1,8 @@
 """eval.planner: the schema's names match the registries; presets compose; bad values fail
 in one line naming the key."""
 
+from dataclasses import replace
+
 import pytest
 
 from vdiff.config import ConfigError, load_config, schema
@@ -29,3 +31,25 @@ def test_presets():
 def test_bad_values_name_the_key(override):
     with pytest.raises(ConfigError, match=override.split("=")[0].replace(".", r"\.")):
         load_config([override])
+
+
+def test_arrival_fractions_are_checked_and_a_grid_error_names_its_row(tmp_path):
+    from vdiff.evaluation.compare import load_grid
+
+    mppi = load_config(["planner=mppi"]).eval.planner
+    for bad in ([], [0.0, 1.0], [1.5], 0.5, ["a"]):
+        with pytest.raises(ConfigError, match="eval.planner.arrival_fractions"):
+            replace(mppi, arrival_fractions=bad).validate()
+    with pytest.raises(ConfigError, match="eval.planner.combine: mean averages"):
+        replace(mppi, combine="mean").validate()
+    (tmp_path / "compare").mkdir()
+    (tmp_path / "compare" / "g.yaml").write_text(
+        "rows:\n  - {label: ok, preset: mppi, set: {arrival_fractions: [1, 0.5]}}\n"
+        "  - {label: bad, preset: mppi, set: {arrival_fractions: 0.5}}\n")
+    with pytest.raises(ConfigError, match=r"g.yaml row 1 \(bad\): eval.planner.arrival_fractions"):
+        load_grid("g", root=tmp_path)
+    (tmp_path / "compare" / "g.yaml").write_text(
+        "rows:\n  - {label: ints, preset: mppi, set: {arrival_fractions: [1, 0.5]}}\n"
+        "  - {label: floats, preset: mppi, set: {arrival_fractions: [1.0, 0.5]}}\n")
+    ints, floats = load_grid("g", root=tmp_path)
+    assert ints.key == floats.key  # one setting, one result file

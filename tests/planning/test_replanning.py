@@ -181,13 +181,15 @@ def test_keep_previous_carries_on_with_the_followed_plan_when_it_scores_best():
 
 def test_arrival_fractions_give_each_candidate_a_goal_row_after_the_current_state():
     """k = 5 over fractions (1, 0.5, 0.25): goal rows 15, 8, 4, 15, 8 (round(f * 15), cycled);
-    an anchored replan at t = 8 moves the rows before t + 1 = 9 up to 9; warm replans too."""
+    an anchored replan at t = 8 spreads them over what is left: 8 + round(f * 7) = 15, 12,
+    10 (at least t + 1); warm replans too."""
     mppi = MPPI(lambda states, ctx: np.zeros(states.shape[:2]), k=5, combine="select")
     planner, policy, _ = run_policy(build_replanning("anchored", H, every=8), steps=9,
                                     mppi=mppi, arrival_fractions=[1.0, 0.5, 0.25])
     assert [c["rows"] for c in planner.calls] == [[0, H - 1], [0, 8, H - 1]]
     assert planner.calls[0]["goal_rows"].tolist() == [15, 8, 4, 15, 8]
-    assert planner.calls[1]["goal_rows"].tolist() == [15, 9, 9, 15, 9]
+    assert planner.calls[1]["goal_rows"].tolist() == [15, 12, 10, 15, 12]
+    assert policy.goal_rows(14).tolist() == [15] * 5  # never on or before the current row
     planner, _, _ = run_policy(build_replanning("receding", H, every=4), steps=5, mppi=mppi,
                                warm_start=WarmStart(0.5), arrival_fractions=[0.5])
     assert planner.calls[1]["x_init"] is not None

@@ -173,10 +173,16 @@ class PlannerConfig:
         _check(0 <= self.warm_start <= 1, "eval.planner.warm_start", "must be in [0, 1]",
                self.warm_start)
         if self.arrival_fractions is not None:
-            _check(len(self.arrival_fractions) > 0
-                   and all(0 < f <= 1 for f in self.arrival_fractions),
+            fractions = self.arrival_fractions
+            _check(isinstance(fractions, list | tuple) and len(fractions) > 0
+                   and all(isinstance(f, int | float) and not isinstance(f, bool) and 0 < f <= 1
+                           for f in fractions),
                    "eval.planner.arrival_fractions", "must be a non-empty list of fractions in "
-                   "(0, 1], or null", self.arrival_fractions)
+                   "(0, 1], or null", fractions)
+            # a weighted mean of plans that arrive on different rows neither arrives nor holds
+            _check(self.combine != "mean", "eval.planner.combine",
+                   "mean averages plans that arrive on different rows: use select or sample "
+                   "with eval.planner.arrival_fractions", self.combine)
         return self
 
 

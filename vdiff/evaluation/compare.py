@@ -58,10 +58,13 @@ def load_grid(name: str, root: Path | None = None) -> list[Row]:
             raise ConfigError(f"{path.name} row {i}: unknown keys {sorted(unknown)}")
         base = load_config([f"planner={spec.get('preset', 'open_loop')}"]).eval.planner
         try:
-            planner = dataclasses.replace(base, **(spec.get("set") or {}))
-        except TypeError as err:
+            planner = dataclasses.replace(base, **(spec.get("set") or {})).validate()
+        except (TypeError, ConfigError) as err:
             raise ConfigError(f"{path.name} row {i} ({spec.get('label')}): {err}") from None
-        rows.append(Row(str(spec.get("label", planner.name)), planner.validate()))
+        if planner.arrival_fractions is not None:  # [1, 0.5] and [1.0, 0.5]: one key
+            planner = dataclasses.replace(
+                planner, arrival_fractions=[float(f) for f in planner.arrival_fractions])
+        rows.append(Row(str(spec.get("label", planner.name)), planner))
     return rows
 
 

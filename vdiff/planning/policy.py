@@ -110,10 +110,11 @@ class PlannerPolicy:
     generator: torch.Generator of the sampler (reproducible plans).
     keep_history: keep every followed plan, for figures (`plan_history`).
     episode_steps: the episodes' length, when known: scorers then see the steps left.
-    arrival_fractions: candidates that arrive early: candidate j puts the goal on row
-        round(f * (H - 1)), f = arrival_fractions[j % len] (at least one row after the
-        current state's), and stays there (None: every candidate on row H - 1, Diffuser's
-        condition). Without it every plan takes the whole horizon to arrive.
+    arrival_fractions: candidates that arrive early: with the current state on row r,
+        candidate j puts the goal on row r + round(f (H - 1 - r)), f =
+        arrival_fractions[j % len] (at least r + 1), and stays there (None: every
+        candidate on row H - 1, Diffuser's condition). Without it every plan takes the
+        whole horizon to arrive.
 
     Every episode due for a plan at a step is planned in one batched sampling call of
     (episodes due) x K trajectories; in `evaluate` the episodes step in lockstep, so all
@@ -138,7 +139,7 @@ class PlannerPolicy:
         self.planner = planner
         self.episode_steps = episode_steps
         self.mppi = mppi or MPPI(None, k=1)
-        self.arrival_rows = _arrival_rows(arrival_fractions, self.mppi.k, planner.horizon)
+        self.arrival = _arrival_fractions(arrival_fractions, self.mppi.k)
         if keep_previous and self.mppi.scorer is None:
             raise ValueError("keep_previous needs a scorer to compare the plans")
         self.keep_previous = keep_previous
@@ -163,6 +164,13 @@ class PlannerPolicy:
         """True when a simulator-peeking scorer chooses plans (k > 1 or keep_previous)."""
         scored = self.mppi.k > 1 or self.keep_previous
         return scored and bool(getattr(self.mppi.scorer, "privileged", False))
+
+    def goal_rows(self, row: int) -> np.ndarray:
+        """[K] the candidates' goal rows for a plan with the current state on ``row``:
+        row + round(f (H - 1 - row)), at least row + 1 (receding, row 0: round(f (H - 1)))."""
+        last = self.planner.horizon - 1
+        rows = row + np.rint(self.arrival * (last - row)).astype(np.int64)
+        return np.clip(rows, row + 1, last)
 
     def bind_envs(self, envs) -> None:
         """The episodes' unwrapped envs (same order as `reset`'s rows), for the `sim` scorer."""
@@ -227,8 +235,7 @@ class PlannerPolicy:
                 previous: np.ndarray | None, row: int) -> tuple[np.ndarray, int, bool]:
         """(candidates [M, K, H, D], denoising steps, warm) from one batched sampling call."""
         p, k = self.planner, self.mppi.k
-        extra = {} if self.arrival_rows is None else {  # the earliest row after "now"
-            "goal_rows": np.maximum(self.arrival_rows, row + 1)}
+        extra = {} if self.arrival is None else {"goal_rows": self.goal_rows(row)}
         if previous is not None and self.warm_start is not None:
             init = np.repeat(previous[:, None], k, axis=1)
             t_start = self.warm_start.t_start(p.diffusion.n_timesteps)
@@ -274,14 +281,14 @@ class PlannerPolicy:
             self.history.append((int(self.steps[idx[0]]), idx, decision))
 
 
-def _arrival_rows(fractions, k: int, horizon: int) -> np.ndarray | None:
-    """[k] goal rows round(f * (H - 1)) of the candidates, fractions cycled (None: none)."""
+def _arrival_fractions(fractions, k: int) -> np.ndarray | None:
+    """[k] arrival fractions of the candidates, the list cycled (None: none)."""
     if fractions is None:
         return None
     fractions = np.asarray(fractions, dtype=np.float64).reshape(-1)
     if not len(fractions) or ((fractions <= 0) | (fractions > 1)).any():
         raise ValueError(f"arrival_fractions must be fractions in (0, 1], got {fractions.tolist()}")
-    return np.rint(fractions[np.arange(k) % len(fractions)] * (horizon - 1)).astype(np.int64)
+    return fractions[np.arange(k) % len(fractions)]
 
 
 def _denoise_steps(planner) -> int:
