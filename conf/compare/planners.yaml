@@ -24,4 +24,4 @@ rows:
   - {label: "model + select, receding, arrival", preset: mppi, set: {warm_start: 0.0}}
   - {label: "model + select, receding, warm 0.25", preset: mppi, set: {arrival_fractions: null}}
   - {label: "model + select, receding, warm 0.25, arrival (the mppi preset)", preset: mppi}
-  - {label: "sim + select, receding, warm 0.25, arrival 1/.75/.5/.25", preset: paper, set: {combine: select, replan: receding, replan_every: 32, warm_start: 0.25, keep_previous: true, arrival_fractions: [1.0, 0.75, 0.5, 0.25]}}
+  - {label: "sim + select, receding, warm 0.25, arrival", preset: paper, set: {combine: select, replan: receding, replan_every: 32, warm_start: 0.25, keep_previous: true, arrival_fractions: [1.0, 0.75, 0.5, 0.25]}}

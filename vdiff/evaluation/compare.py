@@ -105,31 +105,38 @@ def summarize_row(results: list[dict[str, Any]]) -> dict[str, Any]:
     returns = [r["returns"] for r in results]
     s = summarize_runs(returns, maze)
     dps = [r["decisions_per_second"] for r in results]
+    calls = [r.get("plan_stats", {}).get("denoise_steps") for r in results]
     return {**s, "seed_scores": [summarize(r, maze)["score_mean"] for r in returns],
             "decisions_per_second": sum(dps) / len(dps),
+            "denoise_steps": None if None in calls else sum(calls) / len(calls),
             "privileged": any(r.get("privileged") for r in results)}
 
 
 def render(rows: Sequence[Row], out: Path, grid: str) -> str:
     """Markdown table of every row that has results in ``out``."""
-    lines = ["| planner | score ± SE | per seed | success | decisions/s | episodes |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| planner | score ± SE | per seed | success | decisions/s | model calls | episodes |",
+             "|---|---|---|---|---|---|---|"]
     commits, steps = set(), set()
     for row in rows:
         results = [json.loads(p.read_text()) for p in sorted(out.glob(f"{row.key}-seed*.json"))]
         if not results:
-            lines.append(f"| {row.label} | not run | | | | |")
+            lines.append(f"| {row.label} | not run | | | | | |")
             continue
         commits.update(r.get("commit") for r in results)
         steps.update(r.get("checkpoint_step") for r in results)
         s = summarize_row(results)
         mark = " †" if s["privileged"] else ""
         per = " / ".join(f"{v:.3f}" for v in s["seed_scores"])
+        calls = "" if s["denoise_steps"] is None else f"{s['denoise_steps']:.0f}"
         lines.append(f"| {row.label}{mark} | {s['score_mean']:.3f} ± {s['score_se']:.3f} | {per} "
                      f"| {100 * s['success_rate']:.0f}% | {s['decisions_per_second']:.1f} "
-                     f"| {s['episodes']} ({s['seeds']} seeds) |")
+                     f"| {calls} | {s['episodes']} ({s['seeds']} seeds) |")
     lines += ["", "† uses the true simulator to score candidates (privileged information).",
               "SE is between training seeds when there are several (else over episodes).",
+              "decisions/s: environment actions per second of one process (all its episodes "
+              "step and plan together), on the machine as it was; model calls: batched "
+              "denoiser calls per episode (every episode plans in the same calls), the "
+              "machine-free cost.",
               f"Grid: conf/compare/{grid}.yaml; per-result JSON in {out}/; "
               f"commits {sorted(c for c in commits if c)}; checkpoint steps {sorted(s for s in steps if s is not None)}."]
     return "\n".join(lines) + "\n"
