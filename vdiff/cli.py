@@ -108,8 +108,9 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
                    help="a replan scores the plan being followed beside the K new ones")
     p.add_argument("--arrival-fractions", type=_fractions, default=None, dest="arrival_fractions",
                    metavar="F,F,...",
-                   help="candidate j puts the goal on row round(f (H - 1)), f cycled over "
-                        "the list, and stays (default: all on row H - 1)")
+                   help="candidate j puts the goal on row r + round(f (H - 1 - r)) (r: the "
+                        "current state's row), f cycled over the list, and stays (default: "
+                        "all on row H - 1)")
     p.add_argument("--sampling-steps", type=int, default=None,
                    help="denoising steps (default: the model's T)")
     p.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddpm")

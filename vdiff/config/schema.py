@@ -152,8 +152,9 @@ class PlannerConfig:
     num_segments: int = 4  # the paper's segments of the horizon
     warm_start: float = 0.0  # replans re-noise the previous plan to this fraction of T; 0: from noise
     keep_previous: bool = False  # a replan scores the plan being followed beside the new ones
-    # candidates that arrive early: candidate j puts the goal on row round(f * (H - 1)) for
-    # f = arrival_fractions[j % len] and stays there; null: all on row H - 1 (Diffuser)
+    # candidates that arrive early: with the current state on row r, candidate j puts the
+    # goal on row r + round(f (H - 1 - r)), f = arrival_fractions[j % len], and stays there
+    # (PlannerPolicy.goal_rows); null: all on row H - 1 (Diffuser)
     arrival_fractions: list[float] | None = None
 
     def validate(self) -> PlannerConfig:
