@@ -25,6 +25,7 @@ written from the storage. See sweeps/README.md.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import logging
 import math
@@ -94,7 +95,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--cost", choices=sorted(COSTS), default="seconds",
                    help="planning cost of --multi-objective: measured seconds per decision, or "
                         "denoiser rows per decision (steps x candidates x H, machine-free)")
-    p.add_argument("--sampler", choices=("tpe", "random", "grid"), default="tpe")
+    p.add_argument("--sampler", choices=("tpe", "random", "grid", "cross"), default="tpe",
+                   help="tpe searches, random samples, grid runs every (param, T, H, eta) "
+                        "once; cross runs only the cells the answer needs: every T at the "
+                        "largest H and every H at the largest T (fewer models than grid)")
     p.add_argument("--pruner", choices=("median", "none"), default="median")
     p.add_argument("--startup-trials", type=int, default=4,
                    help="trials the median pruner lets finish before it prunes")
@@ -180,10 +184,41 @@ def grid_space(space: dict[str, Any]) -> dict[str, list]:
     return grid
 
 
+def cross_cells(space: dict[str, Any]) -> list[dict[str, Any]]:
+    """The cells of ``--sampler cross``: the grid's cells on the two lines through the full
+    budget (every T at the largest H, every H at the largest T), which are all that the
+    "smallest T and H" answer reads; the full-budget cell once."""
+    grid = grid_space(space)
+    t_full, h_full = max(space["T"]), max(space["H"])
+    lines = sorted({(t, h_full) for t in space["T"]} | {(t_full, h) for h in space["H"]})
+    rest = {k: v for k, v in grid.items() if k not in ("T", "H")}
+    return [{**dict(zip(rest, values, strict=True)), "T": t, "H": h}
+            for values in itertools.product(*rest.values()) for t, h in lines]
+
+
+def _same_cell(params: dict[str, Any], cell: dict[str, Any]) -> bool:
+    return all(params.get(k) == v for k, v in cell.items())
+
+
+def enqueue_cross(study: optuna.Study, space: dict[str, Any]) -> int:
+    """Enqueue every cross cell that no trial (finished, running or waiting) has; return the
+    number of waiting cells. A failed trial's cell is enqueued again."""
+    live = (*FINISHED, TrialState.RUNNING, TrialState.WAITING)
+    have = [{**t.system_attrs.get("fixed_params", {}), **t.params} for t in study.get_trials(deepcopy=False, states=live)]
+    for cell in cross_cells(space):
+        if not any(_same_cell(params, cell) for params in have):
+            study.enqueue_trial(cell)
+    return len(study.get_trials(deepcopy=False, states=(TrialState.WAITING,)))
+
+
+class NoCellLeft(Exception):
+    """A cross-design worker found no enqueued cell to run (another worker took it)."""
+
+
 def make_sampler(kind: str, space: dict[str, Any], seed: int | None) -> optuna.samplers.BaseSampler:
     if kind == "grid":
         return optuna.samplers.GridSampler(grid_space(space), seed=seed)
-    if kind == "random":
+    if kind in ("random", "cross"):  # cross: every trial is an enqueued cell
         return optuna.samplers.RandomSampler(seed=seed)
     return optuna.samplers.TPESampler(seed=seed, multivariate=True)
 
@@ -259,9 +294,12 @@ def make_objective(args: argparse.Namespace, space: dict[str, Any]):
 
     cache = ModelCache(args.models_dir)
     pruning = args.pruner != "none" and not args.multi_objective
+    cells = cross_cells(space)
 
     def objective(trial: optuna.Trial):
         values = suggest(trial, space)
+        if args.sampler == "cross" and not any(_same_cell(values, c) for c in cells):
+            raise NoCellLeft("every cross cell is taken")  # a sampled, not an enqueued, trial
         cfg = trial_config(args, values)
         episodes = args.episodes or cfg.eval.final_episodes
         trial.set_user_attr("model", cache.folder(cfg).name)
@@ -318,13 +356,19 @@ def run_study(args: argparse.Namespace) -> Path:
     todo = args.trials - done
     if args.sampler == "grid":  # an exhausted grid would only re-run a cell
         todo = min(todo, math.prod(len(v) for v in grid_space(space).values()) - done)
+    if args.sampler == "cross":
+        todo = min(todo, enqueue_cross(study, space))
     try:
         if todo > 0:
             log.info("study %s: %d finished trials, running up to %d more", args.study, done, todo)
-            study.optimize(make_objective(args, space), n_trials=todo, catch=(NonFiniteLossError,),
-                           callbacks=[optuna.study.MaxTrialsCallback(args.trials, states=FINISHED)])
+            with warnings.catch_warnings():  # a trial that found no cell left is failed, quietly
+                warnings.filterwarnings("ignore", message=".*NoCellLeft.*")
+                study.optimize(make_objective(args, space), n_trials=todo,
+                               catch=(NonFiniteLossError, NoCellLeft),
+                               callbacks=[optuna.study.MaxTrialsCallback(args.trials,
+                                                                         states=FINISHED)])
         else:
-            grid = " or a finished grid" if args.sampler == "grid" else ""
+            grid = " or a finished grid" if args.sampler in ("grid", "cross") else ""
             log.info("study %s: nothing to run, %d finished trials (--trials %d%s)", args.study,
                      done, args.trials, grid)
     finally:

@@ -184,3 +184,26 @@ def test_smallest_reaching_says_not_determined_without_the_points():
     assert answer["eps"]["full"] is None and answer["eps"]["own"] is None
     lines = "\n".join(horizon._answer_lines(answer, space))
     assert "not determined: no completed trial at T = 32, H = 128" in lines
+
+
+def test_cross_design_enqueues_the_two_lines_once_for_every_worker():
+    space = {"parameterization": ["eps", "v"], "T": [16, 32, 64], "H": [64, 128],
+             "eta": [0.0, 1.0], "eta_grid": [0.0], "sampling_fraction": [1.0]}
+    cells = horizon.cross_cells(space)
+    # every T at H = 128 and H = 64 at T = 64, for each parameterization: 4 of the grid's 6
+    assert sorted((c["parameterization"], c["T"], c["H"]) for c in cells) == sorted(
+        (p, t, h) for p in ("eps", "v") for t, h in ((16, 128), (32, 128), (64, 128), (64, 64)))
+    assert all(c["eta"] == 0.0 for c in cells)
+
+    study = optuna.create_study(direction="maximize")
+    assert horizon.enqueue_cross(study, space) == 8
+    assert horizon.enqueue_cross(study, space) == 8  # a second worker adds nothing
+    trial = study.ask()  # a worker takes one cell; the others still wait
+    taken = {k: trial.suggest_categorical(k, space[k]) for k in ("parameterization", "T", "H")}
+    study.tell(trial, 1.0)
+    assert horizon.enqueue_cross(study, space) == 7
+    assert sum(horizon._same_cell(c, taken) for c in cells) == 1  # it was one of them
+    # a failed cell is enqueued again
+    failed = study.ask()
+    study.tell(failed, state=TrialState.FAIL)
+    assert horizon.enqueue_cross(study, space) == 7
