@@ -60,8 +60,9 @@ gpu-table: install ## Table I's U-Maze columns on one GPU in under 15 minutes (r
 	scripts/gpu_table.sh
 
 STUDY ?= horizon-$(MAZE)-$(BUDGET)
-sweep: install ## The halved-horizon Optuna study on MAZE/BUDGET (grid; resumable; STUDY=name)
-	$(PY) sweeps/horizon.py --maze $(MAZE) --budget $(BUDGET) --sampler grid --study $(STUDY) $(ARGS)
+SAMPLER ?= grid
+sweep: install ## The halved-horizon Optuna study on MAZE/BUDGET (SAMPLER=grid|cross|tpe; resumable; STUDY=name)
+	$(PY) sweeps/horizon.py --maze $(MAZE) --budget $(BUDGET) --sampler $(SAMPLER) --study $(STUDY) $(ARGS)
 
 compare-planners: install ## Issue 4's planner grid on the cpu U-Maze seeds -> results/planners.md
 	$(PY) -m vdiff.evaluation.compare runs/$(MAZE)/vd-v-T32-eta0-$(BUDGET)/seed*/checkpoints/last.ckpt --episodes 50

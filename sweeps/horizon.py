@@ -215,6 +215,13 @@ class NoCellLeft(Exception):
     """A cross-design worker found no enqueued cell to run (another worker took it)."""
 
 
+def stop_when_no_cell_waits(study: optuna.Study, _trial) -> None:
+    """A cross-design worker stops once no cell waits (the others are running elsewhere),
+    instead of starting trials that could only fail."""
+    if not study.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
+        study.stop()
+
+
 def make_sampler(kind: str, space: dict[str, Any], seed: int | None) -> optuna.samplers.BaseSampler:
     if kind == "grid":
         return optuna.samplers.GridSampler(grid_space(space), seed=seed)
@@ -366,7 +373,9 @@ def run_study(args: argparse.Namespace) -> Path:
                 study.optimize(make_objective(args, space), n_trials=todo,
                                catch=(NonFiniteLossError, NoCellLeft),
                                callbacks=[optuna.study.MaxTrialsCallback(args.trials,
-                                                                         states=FINISHED)])
+                                                                         states=FINISHED),
+                                          *([stop_when_no_cell_waits]
+                                            if args.sampler == "cross" else [])])
         else:
             grid = " or a finished grid" if args.sampler in ("grid", "cross") else ""
             log.info("study %s: nothing to run, %d finished trials (--trials %d%s)", args.study,

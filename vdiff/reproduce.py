@@ -603,6 +603,8 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
         "- Train and eval minutes are wall time summed over seeds, on whatever machine ran them "
         "(training: Lightning's Timer / d3rlpy's clock; MPPI has no training). VD eta=0.5's "
         "and VD+MPPI's training is VD eta=0's.",
+        *([f"- Where our numbers differ from the paper's, and what we believe causes it: "
+           f"[{NOTES.name}]({os.path.relpath(NOTES, out_dir)})."] if NOTES.is_file() else []),
         f"- Made by `{table['command']}` at commit {_short(table['commit'])}; "
         f"this invocation took {table['wall_seconds'] / 60:.1f} minutes. Cached cells: "
         f"`{table['cache_dir']}`.",
@@ -653,6 +655,9 @@ def write_table(table: Mapping[str, Any], out_dir: Path) -> list[Path]:
     for path, text in zip(paths, texts, strict=True):
         _write_atomic(path, text)
     return paths
+
+
+NOTES = Path("results") / "table_notes.md"  # hand-written: why our numbers differ
 
 
 def default_out_dir(budget: str) -> Path:

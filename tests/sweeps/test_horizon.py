@@ -207,3 +207,15 @@ def test_cross_design_enqueues_the_two_lines_once_for_every_worker():
     failed = study.ask()
     study.tell(failed, state=TrialState.FAIL)
     assert horizon.enqueue_cross(study, space) == 7
+
+
+def test_a_cross_worker_stops_when_no_cell_waits():
+    study = optuna.create_study(direction="maximize")
+    study.enqueue_trial({"T": 4})
+
+    def objective(trial):
+        return float(trial.suggest_categorical("T", [4, 8]))
+
+    # n_trials=5, but only one cell waits: the worker runs it and stops
+    study.optimize(objective, n_trials=5, callbacks=[horizon.stop_when_no_cell_waits])
+    assert [t.params for t in study.trials] == [{"T": 4}]
