@@ -128,9 +128,13 @@ def test_pruning_stops_training_and_the_next_trial_resumes_it(workdir):
         cache.get(cfg, [sweep.OptunaPruning(trial)])
     assert [step for step, _ in trial.reports] == [30]
     assert cache.lookup(cfg) is None  # unfinished: not reused as a trained model
-    model = cache.get(cfg)  # resumes the pruned run from its last checkpoint
+    # The next trial samples with another eta (the same model): it resumes the pruned run
+    # from its last checkpoint instead of training again in a folder of its own eta.
+    model = cache.get(_changed(cfg, diffusion__eta=0.5))
     assert model.trained and model.record["metrics"]["global_step"] == 30
     assert cache.lookup(cfg).checkpoint == model.checkpoint
+    runs = sorted(cache.folder(cfg).glob("*/*/seed*"))
+    assert [r.parent.name for r in runs] == ["vd-v-T2-eta0-smoke"], runs
 
     # Sampling with another eta: new posterior variances, the same network.
     system = load_system(model.checkpoint)

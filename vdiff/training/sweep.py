@@ -111,6 +111,21 @@ class ModelCache:
         record = json.loads(record_path.read_text())
         return CachedModel(folder.name, folder / record["checkpoint"], False, record)
 
+    @staticmethod
+    def _unfinished_eta(folder: Path) -> float | None:
+        """The eta of an unfinished run in ``folder``, whose checkpoint the next training of
+        the same model resumes. The run folder's name holds the eta of the trial that began
+        it; eta does not change the weights (without ``vlb_term``), but another eta would be
+        another folder and the training would begin again."""
+        from omegaconf import OmegaConf
+
+        runs = folder.glob("*/*/seed*/checkpoints/last.ckpt")
+        for ckpt in sorted(runs, key=lambda p: p.stat().st_mtime, reverse=True):  # newest
+            saved = ckpt.parents[1] / "config.yaml"
+            if saved.is_file():
+                return float(OmegaConf.load(saved).diffusion.eta)
+        return None
+
     def get(self, cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> CachedModel:
         """The trained model of ``cfg``: found, or trained now (``extra_callbacks`` go to
         ``train``; an exception from them, such as ``optuna.TrialPruned``, leaves the folder
@@ -124,6 +139,8 @@ class ModelCache:
                 return found
             run_cfg = copy.deepcopy(cfg)
             run_cfg.run_dir, run_cfg.resume = str(folder), True
+            if not cfg.diffusion.vlb_term and (eta := self._unfinished_eta(folder)) is not None:
+                run_cfg.diffusion.eta = eta  # resume the killed run, whatever eta it was for
             run_cfg.eval.final_episodes = 0  # the sweep evaluates with each trial's settings
             metrics = train(run_cfg, extra_callbacks=extra_callbacks)
             checkpoint = Path(metrics["checkpoint"])
