@@ -523,6 +523,21 @@ def _answer_lines(answer: dict[str, dict[str, Any]], space: dict[str, Any]) -> l
     return lines
 
 
+def _cell_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """Every (param, T, H) tried: its best trial and the scores of all its trials."""
+    lines = ["## Every (param, T, H) tried", "",
+             "| param | T | H | best score +- SE | its eta | success | s / decision | "
+             "every trial (eta: score) |", "|---|---|---|---|---|---|---|---|"]
+    for (p, t, h), best in sorted(best_by_cell(rows).items()):
+        mine = sorted((r for r in rows if (r["parameterization"], r["T"], r["H"]) == (p, t, h)),
+                      key=lambda r: r["eta"])
+        every = ", ".join(f"{r['eta']:.2f}: {r['score']:.3f}" for r in mine)
+        lines.append(f"| {p} | {t} | {h} | {best['score']:.3f} +- {_fmt(best.get('score_se'))} | "
+                     f"{best['eta']:.2f} | {_fmt(best.get('success_rate'), 2)} | "
+                     f"{_fmt(best.get('decision_seconds'), 4)} | {every} |")
+    return [*lines, ""]
+
+
 def write_report(study: optuna.Study, out_dir: Path, url: str) -> Path:
     """``<out_dir>/<study>.md`` with the best trials, the answer and two PNG plots beside it."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -563,6 +578,7 @@ def write_report(study: optuna.Study, out_dir: Path, url: str) -> Path:
                   "be ruled in or out.", ""]
         answer = smallest_reaching(rows, space)
         lines += _answer_lines(answer, space)
+        lines += _cell_lines(rows)
         for axis in ("T", "H"):
             png = out_dir / f"{name}_score_vs_{axis}.png"
             _plot(rows, space, axis, png)
