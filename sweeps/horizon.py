@@ -66,8 +66,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                    help="vdiff config overrides, e.g. train.max_steps=2000 eval.episodes=10")
     p.add_argument("--maze", default="umaze")
     p.add_argument("--budget", default="cpu", help="conf/budget/<name>.yaml")
-    p.add_argument("--trials", type=int, default=20,
-                   help="finished (complete or pruned) trials the study should have in all")
+    p.add_argument("--trials", type=int, default=None,
+                   help="finished (complete or pruned) trials the study should have in all "
+                        "(default 20; grid and cross: every cell)")
     p.add_argument("--study", default=None, help="study name (default horizon-<maze>-<budget>)")
     p.add_argument("--storage", default=None,
                    help="SQLAlchemy URL (default sqlite:///<results-dir>/<study>.db)")
@@ -121,7 +122,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         p.error(f"--eta: need 0 <= LO <= HI <= 1, got {args.eta}")
     if not all(0 < f <= 1 for f in args.sampling_fractions):
         p.error("--sampling-fractions: each must be in (0, 1]")
-    if args.trials < 1:
+    if args.trials is not None and args.trials < 1:
         p.error("--trials must be >= 1")
     return args
 
@@ -190,21 +191,33 @@ def cross_cells(space: dict[str, Any]) -> list[dict[str, Any]]:
     "smallest T and H" answer reads; the full-budget cell once."""
     grid = grid_space(space)
     t_full, h_full = max(space["T"]), max(space["H"])
-    lines = sorted({(t, h_full) for t in space["T"]} | {(t_full, h) for h in space["H"]})
-    rest = {k: v for k, v in grid.items() if k not in ("T", "H")}
-    return [{**dict(zip(rest, values, strict=True)), "T": t, "H": h}
-            for values in itertools.product(*rest.values()) for t, h in lines]
+    # the full budget first (every answer is measured against it), then the dearest cells;
+    # every parameterization at each before the next, so a cut-short study still compares
+    lines = sorted({(t, h_full) for t in space["T"]} | {(t_full, h) for h in space["H"]},
+                   key=lambda th: (-th[0] * th[1], th))
+    rest = {k: v for k, v in grid.items() if k not in ("T", "H", "parameterization")}
+    return [{"parameterization": p, **dict(zip(rest, values, strict=True)), "T": t, "H": h}
+            for values in itertools.product(*rest.values()) for t, h in lines
+            for p in grid["parameterization"]]
 
 
 def _same_cell(params: dict[str, Any], cell: dict[str, Any]) -> bool:
     return all(params.get(k) == v for k, v in cell.items())
 
 
+LIVE = (*FINISHED, TrialState.RUNNING, TrialState.WAITING)
+
+
+def _cell_params(trial: optuna.trial.FrozenTrial) -> dict[str, Any]:
+    return {**trial.system_attrs.get("fixed_params", {}), **trial.params}
+
+
 def enqueue_cross(study: optuna.Study, space: dict[str, Any]) -> int:
     """Enqueue every cross cell that no trial (finished, running or waiting) has; return the
-    number of waiting cells. A failed trial's cell is enqueued again."""
-    live = (*FINISHED, TrialState.RUNNING, TrialState.WAITING)
-    have = [{**t.system_attrs.get("fixed_params", {}), **t.params} for t in study.get_trials(deepcopy=False, states=live)]
+    number of waiting cells. A failed trial's cell is enqueued again, and so is the cell of a
+    trial whose worker died (no heartbeat for 3 beats: ``fail_stale_trials``)."""
+    optuna.storages.fail_stale_trials(study)
+    have = [_cell_params(t) for t in study.get_trials(deepcopy=False, states=LIVE)]
     for cell in cross_cells(space):
         if not any(_same_cell(params, cell) for params in have):
             study.enqueue_trial(cell)
@@ -212,12 +225,37 @@ def enqueue_cross(study: optuna.Study, space: dict[str, Any]) -> int:
 
 
 class NoCellLeft(Exception):
-    """A cross-design worker found no enqueued cell to run (another worker took it)."""
+    """A cross-design trial that has no cell of its own: sampled because another worker took
+    the last waiting cell, or a duplicate that two workers enqueued at the same moment."""
+
+
+def check_cross_cell(study: optuna.Study, number: int, values: dict[str, Any],
+                     cells: Sequence[dict[str, Any]]) -> None:
+    """Raise NoCellLeft unless ``values`` is a cross cell that no earlier live trial has."""
+    cell = next((c for c in cells if _same_cell(values, c)), None)
+    if cell is None:
+        raise NoCellLeft("every cross cell is taken")
+    for t in study.get_trials(deepcopy=False, states=LIVE):
+        if t.number < number and _same_cell(_cell_params(t), cell):
+            raise NoCellLeft(f"trial {t.number} has this cell")
+
+
+class _QuietNoCellLeft(logging.Filter):
+    """Optuna logs a caught exception with its traceback; a NoCellLeft is routine."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        if isinstance(exc, NoCellLeft):
+            log.info("a trial without a cell of its own was dropped: %s", exc)
+            return False
+        return True
 
 
 def stop_when_no_cell_waits(study: optuna.Study, _trial) -> None:
     """A cross-design worker stops once no cell waits (the others are running elsewhere),
-    instead of starting trials that could only fail."""
+    instead of starting trials that could only fail. A dead worker's trial is retried by
+    the next run of the command (``enqueue_cross``)."""
+    optuna.storages.fail_stale_trials(study)
     if not study.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
         study.stop()
 
@@ -305,8 +343,8 @@ def make_objective(args: argparse.Namespace, space: dict[str, Any]):
 
     def objective(trial: optuna.Trial):
         values = suggest(trial, space)
-        if args.sampler == "cross" and not any(_same_cell(values, c) for c in cells):
-            raise NoCellLeft("every cross cell is taken")  # a sampled, not an enqueued, trial
+        if args.sampler == "cross":
+            check_cross_cell(trial.study, trial.number, values, cells)
         cfg = trial_config(args, values)
         episodes = args.episodes or cfg.eval.final_episodes
         trial.set_user_attr("model", cache.folder(cfg).name)
@@ -360,6 +398,9 @@ def run_study(args: argparse.Namespace) -> Path:
     space = search_space(args)
     study = open_study(args, study_setup(args, space))
     done = len(study.get_trials(deepcopy=False, states=FINISHED))
+    if args.trials is None:
+        args.trials = {"grid": math.prod(len(v) for v in grid_space(space).values()),
+                       "cross": len(cross_cells(space))}.get(args.sampler, 20)
     todo = args.trials - done
     if args.sampler == "grid":  # an exhausted grid would only re-run a cell
         todo = min(todo, math.prod(len(v) for v in grid_space(space).values()) - done)
@@ -368,14 +409,17 @@ def run_study(args: argparse.Namespace) -> Path:
     try:
         if todo > 0:
             log.info("study %s: %d finished trials, running up to %d more", args.study, done, todo)
-            with warnings.catch_warnings():  # a trial that found no cell left is failed, quietly
-                warnings.filterwarnings("ignore", message=".*NoCellLeft.*")
+            quiet = _QuietNoCellLeft()
+            logging.getLogger("optuna.study._optimize").addFilter(quiet)  # where it logs
+            try:
                 study.optimize(make_objective(args, space), n_trials=todo,
                                catch=(NonFiniteLossError, NoCellLeft),
                                callbacks=[optuna.study.MaxTrialsCallback(args.trials,
                                                                          states=FINISHED),
                                           *([stop_when_no_cell_waits]
                                             if args.sampler == "cross" else [])])
+            finally:
+                logging.getLogger("optuna.study._optimize").removeFilter(quiet)
         else:
             grid = " or a finished grid" if args.sampler in ("grid", "cross") else ""
             log.info("study %s: nothing to run, %d finished trials (--trials %d%s)", args.study,
@@ -525,13 +569,18 @@ def _answer_lines(answer: dict[str, dict[str, Any]], space: dict[str, Any]) -> l
 
 def _cell_lines(rows: list[dict[str, Any]]) -> list[str]:
     """Every (param, T, H) tried: its best trial and the scores of all its trials."""
-    lines = ["## Every (param, T, H) tried", "",
+    lines = ["## Every (param, T, H) completed", "",
              "| param | T | H | best score +- SE | its eta | success | s / decision | "
-             "every trial (eta: score) |", "|---|---|---|---|---|---|---|---|"]
+             "every trial (eta [sampling steps]: score) |", "|---|---|---|---|---|---|---|---|"]
     for (p, t, h), best in sorted(best_by_cell(rows).items()):
         mine = sorted((r for r in rows if (r["parameterization"], r["T"], r["H"]) == (p, t, h)),
                       key=lambda r: r["eta"])
-        every = ", ".join(f"{r['eta']:.2f}: {r['score']:.3f}" for r in mine)
+        several = len({r.get("sampling_steps") for r in mine}) > 1
+
+        def label(r: dict[str, Any], several: bool = several) -> str:
+            return f"{r['eta']:.2f}" + (f" ({r.get('sampling_steps')} steps)" if several else "")
+
+        every = ", ".join(f"{label(r)}: {r['score']:.3f}" for r in mine)
         lines.append(f"| {p} | {t} | {h} | {best['score']:.3f} +- {_fmt(best.get('score_se'))} | "
                      f"{best['eta']:.2f} | {_fmt(best.get('success_rate'), 2)} | "
                      f"{_fmt(best.get('decision_seconds'), 4)} | {every} |")

@@ -49,6 +49,7 @@ def test_smoke_table_end_to_end_then_from_the_cache(tmp_path, monkeypatch):
     link = md.split("[seed0](")[1].split(")")[0]
     assert (out / link).resolve().is_file()  # a relative link to a run's config.yaml
     assert "| Medium | not run (paper 0.102) |" in md  # the mazes not run say so
+    assert "table_notes.md" not in md  # the notes are about the committed cpu table only
     assert (out / "table.csv").read_text().count("\n") == 1 + 3 * len(COLUMNS)
     assert len(json.loads((out / "table.json").read_text())["cells"]) == 3 * len(COLUMNS)
 
@@ -162,3 +163,14 @@ def test_gpu_script_stops_at_once_without_a_gpu(tmp_path):
     assert proc.returncode == 2
     assert "needs a CUDA GPU" in proc.stderr and "before any work" in proc.stderr
     assert not (tmp_path / "runs").exists() and not (tmp_path / "out").exists()
+
+
+def test_the_cpu_table_links_its_notes_from_anywhere(tmp_path):
+    out = tmp_path / "elsewhere"
+    table = reproduce_table(["umaze"], ["vd"], Options(budget="cpu", seeds=1,
+                            run_dir=str(tmp_path / "runs"), progress=False),
+                            out_dir=out, run=False, command="test")
+    assert table["rows"][0]["status"] != "ok"  # nothing ran
+    md = (out / "table.md").read_text()
+    link = md.split("[table_notes.md](")[1].split(")")[0]
+    assert (out / link).resolve() == (ROOT / "results" / "table_notes.md").resolve()

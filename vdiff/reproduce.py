@@ -604,7 +604,8 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
         "(training: Lightning's Timer / d3rlpy's clock; MPPI has no training). VD eta=0.5's "
         "and VD+MPPI's training is VD eta=0's.",
         *([f"- Where our numbers differ from the paper's, and what we believe causes it: "
-           f"[{NOTES.name}]({os.path.relpath(NOTES, out_dir)})."] if NOTES.is_file() else []),
+           f"[{NOTES.name}]({os.path.relpath(NOTES, out_dir)})."]
+          if budget == "cpu" and NOTES.is_file() else []),
         f"- Made by `{table['command']}` at commit {_short(table['commit'])}; "
         f"this invocation took {table['wall_seconds'] / 60:.1f} minutes. Cached cells: "
         f"`{table['cache_dir']}`.",
@@ -657,7 +658,8 @@ def write_table(table: Mapping[str, Any], out_dir: Path) -> list[Path]:
     return paths
 
 
-NOTES = Path("results") / "table_notes.md"  # hand-written: why our numbers differ
+# hand-written, about the committed `cpu` table: why our numbers differ from the paper's
+NOTES = Path(__file__).resolve().parents[1] / "results" / "table_notes.md"
 
 
 def default_out_dir(budget: str) -> Path:

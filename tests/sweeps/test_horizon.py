@@ -212,6 +212,26 @@ def test_cross_design_enqueues_the_two_lines_once_for_every_worker():
     failed = study.ask()
     study.tell(failed, state=TrialState.FAIL)
     assert horizon.enqueue_cross(study, space) == 7
+    # the full-budget cell comes first, every parameterization before the next cell
+    assert [(c["parameterization"], c["T"], c["H"]) for c in cells[:3]] == [
+        ("eps", 64, 128), ("v", 64, 128), ("eps", 32, 128)]
+
+
+def test_a_cell_enqueued_twice_runs_once():
+    # Two workers that start together may both enqueue a cell: the later trial is dropped.
+    space = {"parameterization": ["v"], "T": [4], "H": [16], "eta": [0.0, 1.0],
+             "eta_grid": [0.0], "sampling_fraction": [1.0]}
+    cells = horizon.cross_cells(space)
+    study = optuna.create_study(direction="maximize")
+    for _ in range(2):
+        study.enqueue_trial(cells[0], skip_if_exists=False)
+    first, second = study.ask(), study.ask()
+    values = {**cells[0], "sampling_fraction": 1.0}
+    horizon.check_cross_cell(study, first.number, values, cells)
+    with pytest.raises(horizon.NoCellLeft, match=f"trial {first.number} has this cell"):
+        horizon.check_cross_cell(study, second.number, values, cells)
+    with pytest.raises(horizon.NoCellLeft, match="taken"):  # a sampled, not a cross, cell
+        horizon.check_cross_cell(study, 99, {**values, "T": 8}, cells)
 
 
 def test_a_cross_worker_stops_when_no_cell_waits():

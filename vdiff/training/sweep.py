@@ -113,18 +113,22 @@ class ModelCache:
 
     @staticmethod
     def _unfinished_eta(folder: Path) -> float | None:
-        """The eta of an unfinished run in ``folder``, whose checkpoint the next training of
-        the same model resumes. The run folder's name holds the eta of the trial that began
+        """The eta of the furthest unfinished run in ``folder``, whose checkpoint the next
+        training of the same model resumes. The run folder's name holds the eta of the trial that began
         it; eta does not change the weights (without ``vlb_term``), but another eta would be
         another folder and the training would begin again."""
         from omegaconf import OmegaConf
 
-        runs = folder.glob("*/*/seed*/checkpoints/last.ckpt")
-        for ckpt in sorted(runs, key=lambda p: p.stat().st_mtime, reverse=True):  # newest
-            saved = ckpt.parents[1] / "config.yaml"
-            if saved.is_file():
-                return float(OmegaConf.load(saved).diffusion.eta)
-        return None
+        def steps(run: Path) -> int:  # the run's latest numbered checkpoint, step00001500.ckpt
+            return max((int(c.stem[4:]) for c in (run / "checkpoints").glob("step*.ckpt")
+                        if c.stem[4:].isdigit()), default=0)
+
+        runs = [c.parents[1] for c in folder.glob("*/*/seed*/checkpoints/last.ckpt")
+                if (c.parents[1] / "config.yaml").is_file()]
+        if not runs:
+            return None
+        furthest = max(runs, key=lambda r: (steps(r), str(r)))
+        return float(OmegaConf.load(furthest / "config.yaml").diffusion.eta)
 
     def get(self, cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> CachedModel:
         """The trained model of ``cfg``: found, or trained now (``extra_callbacks`` go to
