@@ -90,7 +90,7 @@ def test_sweep_resumes_reuses_the_model_and_writes_the_report(workdir, count_tra
 
     md = (workdir / "results" / "smoke.md").read_text()
     assert "## Best trials" in md and "95% of its own full-budget score" in md
-    assert "| v | 4 | 16 |" in md.split("## Every (param, T, H) tried")[1]  # the one cell
+    assert "| v | 4 | 16 |" in md.split("## Every (param, T, H) completed")[1]  # the one cell
     assert "optuna-dashboard sqlite:///" in md
     for axis in ("T", "H"):
         assert (workdir / "results" / f"smoke_score_vs_{axis}.png").stat().st_size > 0
