@@ -398,12 +398,13 @@ def run_study(args: argparse.Namespace) -> Path:
     space = search_space(args)
     study = open_study(args, study_setup(args, space))
     done = len(study.get_trials(deepcopy=False, states=FINISHED))
+    grid_size = math.prod(len(v) for v in grid_space(space).values())
     if args.trials is None:
-        args.trials = {"grid": math.prod(len(v) for v in grid_space(space).values()),
+        args.trials = {"grid": grid_size,
                        "cross": len(cross_cells(space))}.get(args.sampler, 20)
     todo = args.trials - done
     if args.sampler == "grid":  # an exhausted grid would only re-run a cell
-        todo = min(todo, math.prod(len(v) for v in grid_space(space).values()) - done)
+        todo = min(todo, grid_size - done)
     if args.sampler == "cross":
         todo = min(todo, enqueue_cross(study, space))
     try:

@@ -111,25 +111,6 @@ class ModelCache:
         record = json.loads(record_path.read_text())
         return CachedModel(folder.name, folder / record["checkpoint"], False, record)
 
-    @staticmethod
-    def _unfinished_eta(folder: Path) -> float | None:
-        """The eta of the furthest unfinished run in ``folder``, whose checkpoint the next
-        training of the same model resumes. The run folder's name holds the eta of the trial that began
-        it; eta does not change the weights (without ``vlb_term``), but another eta would be
-        another folder and the training would begin again."""
-        from omegaconf import OmegaConf
-
-        def steps(run: Path) -> int:  # the run's latest numbered checkpoint, step00001500.ckpt
-            return max((int(c.stem[4:]) for c in (run / "checkpoints").glob("step*.ckpt")
-                        if c.stem[4:].isdigit()), default=0)
-
-        runs = [c.parents[1] for c in folder.glob("*/*/seed*/checkpoints/last.ckpt")
-                if (c.parents[1] / "config.yaml").is_file()]
-        if not runs:
-            return None
-        furthest = max(runs, key=lambda r: (steps(r), str(r)))
-        return float(OmegaConf.load(furthest / "config.yaml").diffusion.eta)
-
     def get(self, cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> CachedModel:
         """The trained model of ``cfg``: found, or trained now (``extra_callbacks`` go to
         ``train``; an exception from them, such as ``optuna.TrialPruned``, leaves the folder
@@ -143,8 +124,10 @@ class ModelCache:
                 return found
             run_cfg = copy.deepcopy(cfg)
             run_cfg.run_dir, run_cfg.resume = str(folder), True
-            if not cfg.diffusion.vlb_term and (eta := self._unfinished_eta(folder)) is not None:
-                run_cfg.diffusion.eta = eta  # resume the killed run, whatever eta it was for
+            if not cfg.diffusion.vlb_term:
+                # eta does not change the weights: one run folder (eta 0) per model, so that a
+                # killed or pruned run is resumed by the next trial whatever its eta
+                run_cfg.diffusion.eta = 0.0
             run_cfg.eval.final_episodes = 0  # the sweep evaluates with each trial's settings
             metrics = train(run_cfg, extra_callbacks=extra_callbacks)
             checkpoint = Path(metrics["checkpoint"])
