@@ -24,6 +24,9 @@ class ExpertPlanner:
         self.maze, self.horizon = maze, horizon
         self.calls = []
 
+    def goal_state(self, goal_xy):
+        return np.concatenate([goal_xy, np.zeros_like(goal_xy)], axis=1)
+
     def plan(self, start, goal_xy, k=1, generator=None):
         self.calls.append(len(start))
         plans = np.zeros((len(start), k, self.horizon, 6))

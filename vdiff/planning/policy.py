@@ -4,7 +4,8 @@ Both implement the batched Policy protocol of `vdiff.envs.policies` (numpy in, n
 `reset(obs [N, 4], goal [N, 2], mask=None)` plans every (masked) episode in one batched
 sampling call; `act(obs [N, 4]) -> [N, 2]` tracks each episode's plan at its own step.
 
-- `OpenLoopPlannerPolicy`: Diffuser's protocol, one plan per episode.
+- `OpenLoopPlannerPolicy`: Diffuser's protocol, one plan per episode (a `PlannerPolicy`
+  with K = 1 and no replanning).
 - `PlannerPolicy`: MPPI over K candidates, replanning on a schedule, warm starts.
 """
 
@@ -33,47 +34,6 @@ def _reset_inputs(obs, goal, mask, plans):
         raise ValueError(f"mask must have shape ({n},), got {chosen.shape}")
     fresh = plans is None or len(plans) != n
     return obs, goal, (np.ones(n, dtype=bool) if fresh else chosen), fresh
-
-
-class OpenLoopPlannerPolicy:
-    """Open-loop planner policy (Diffuser's `plan_maze2d.py` protocol, batched).
-
-    planner: a `vdiff.planning.Planner` (anything with `plan(start, goal_xy, k, generator)
-        -> [N, k, H, D]` and `action_dim`, `obs_dim`).
-    generator: optional torch.Generator for reproducible plans.
-    After `reset`, `plans` holds the tracked plans [N, H, D] (raw rows `[action, state]`,
-    for plotting) and `steps` each episode's step index into its plan.
-    """
-
-    def __init__(self, planner, generator: torch.Generator | None = None, clip: float = 1.0):
-        self.planner = planner
-        self.generator = generator
-        self.clip = clip
-        self.plans: np.ndarray | None = None  # [N, H, D]
-        self.steps = np.zeros(0, dtype=np.int64)  # [N]
-
-    def reset(self, obs: np.ndarray, goal: np.ndarray, mask: np.ndarray | None = None) -> None:
-        obs, goal, chosen, fresh = _reset_inputs(obs, goal, mask, self.plans)
-        n = len(obs)
-        if fresh:
-            self.plans = None
-            self.steps = np.zeros(n, dtype=np.int64)
-        if not chosen.any():
-            return
-        start = obs[chosen, : self.planner.obs_dim]
-        new = self.planner.plan(start, goal[chosen], k=1, generator=self.generator)[:, 0]
-        if self.plans is None:
-            self.plans = np.empty((n, *new.shape[1:]), dtype=new.dtype)
-        self.plans[chosen] = new
-        self.steps[chosen] = 0
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        if self.plans is None:
-            raise RuntimeError("OpenLoopPlannerPolicy.act called before reset")
-        states = self.plans[..., self.planner.action_dim :]  # [N, H, obs_dim]
-        actions = track(states, self.steps, np.asarray(obs, dtype=np.float64), clip=self.clip)
-        self.steps += 1
-        return actions
 
 
 @dataclass
@@ -120,7 +80,8 @@ class PlannerPolicy:
     (episodes due) x K trajectories; in `evaluate` the episodes step in lockstep, so all
     of them replan together. `bind_envs(envs)` hands the episodes' simulators to a
     privileged scorer. With mppi=None and replanning=None this is exactly
-    `OpenLoopPlannerPolicy` (same generator, same plans, same actions).
+    `OpenLoopPlannerPolicy` (same generator, same plans, same actions), which is this class
+    with those defaults.
     """
 
     def __init__(
@@ -198,7 +159,7 @@ class PlannerPolicy:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         if self.plans is None:
-            raise RuntimeError("PlannerPolicy.act called before reset")
+            raise RuntimeError(f"{type(self).__name__}.act called before reset")
         obs = np.asarray(obs, dtype=np.float64)
         due = np.flatnonzero(self.replanning.due(self.steps, self.planner.horizon))
         if len(due):
@@ -279,6 +240,20 @@ class PlannerPolicy:
         self._plan_step[idx] = self.steps[idx]
         if self.keep_history:
             self.history.append((int(self.steps[idx[0]]), idx, decision))
+
+
+class OpenLoopPlannerPolicy(PlannerPolicy):
+    """Open-loop planner policy (Diffuser's `plan_maze2d.py` protocol, batched): one plan
+    per episode, from row 0 = the start to row H - 1 = the goal at rest, then tracked.
+
+    `PlannerPolicy` with K = 1 and no replanning. planner: a `vdiff.planning.Planner`;
+    generator: optional torch.Generator for reproducible plans. After `reset`, `plans`
+    holds the tracked plans [N, H, D] (raw rows `[action, state]`, for plotting) and
+    `steps` each episode's step index into its plan.
+    """
+
+    def __init__(self, planner, generator: torch.Generator | None = None, clip: float = 1.0):
+        super().__init__(planner, generator=generator, clip=clip)
 
 
 def _arrival_fractions(fractions, k: int) -> np.ndarray | None:
