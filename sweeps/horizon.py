@@ -356,6 +356,10 @@ def make_objective(args: argparse.Namespace, space: dict[str, Any]):
             raise
         trial.set_user_attr("trained", model.trained)
         trial.set_user_attr("train_seconds", model.record["metrics"].get("train_seconds"))
+        if cfg.train.num_threads:
+            # a reused model skipped train(), which sets them: evaluate and time the decision
+            # with the threads the worker was given, not torch's default of one per core
+            torch.set_num_threads(cfg.train.num_threads)
         system = with_eta(load_system(model.checkpoint).to(args.device), values["eta"])
         report = evaluate_system(system, episodes=episodes, seed=args.eval_seed,
                                  task=cfg.maze.task, progress=False, eval_cfg=cfg.eval)
@@ -371,6 +375,7 @@ def make_objective(args: argparse.Namespace, space: dict[str, Any]):
             "decisions_per_second": report.meta["decisions_per_second"],
             "plan_stats": report.meta["plan_stats"], "planner": report.meta["planner"],
             "privileged": report.meta["privileged"], "eval_seconds": round(report.wall_seconds, 2),
+            "torch_threads": torch.get_num_threads(),
         }
         for key, value in attrs.items():
             trial.set_user_attr(key, value)

@@ -100,9 +100,18 @@ def test_sweep_resumes_reuses_the_model_and_writes_the_report(workdir, count_tra
         horizon.main(_argv(workdir, "smoke", 4, "--eta", "0:0.5"))
 
 
-def test_multi_objective_front_on_the_cached_model(workdir, count_trainings):
+@pytest.fixture
+def torch_threads():
+    before = torch.get_num_threads()
+    yield
+    torch.set_num_threads(before)
+
+
+def test_multi_objective_front_on_the_cached_model(workdir, count_trainings, torch_threads):
+    torch.set_num_threads(2)  # a reused model skips train(): the trial still uses 1 thread
     assert horizon.main(_argv(workdir, "pareto", 2, "--multi-objective", "--cost", "rows")) == 0
     trials = _trials(workdir, "pareto")
+    assert [t.user_attrs["torch_threads"] for t in trials] == [1, 1]
     assert all(len(t.values) == 2 for t in trials)
     assert trials[0].values[1] == 4 * 1 * 16  # sampling steps x candidates x H
     assert "## Pareto front" in (workdir / "results" / "pareto.md").read_text()
