@@ -28,14 +28,16 @@ def tiny_system(*overrides: str) -> DiffuserSystem:
     return DiffuserSystem.from_run_config(cfg, 2, 4, normalizer).eval()
 
 
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    system = tiny_system()
-    path = tmp_path_factory.mktemp("ckpt") / "tiny.ckpt"
+def save_checkpoint(system: DiffuserSystem, path):
     torch.save({"state_dict": system.state_dict(), "global_step": 0,
                 "vdiff": {"config": config_to_dict(system.cfg), "action_dim": 2, "obs_dim": 4,
                           "normalizer": "limits", "commit": "test"}}, path)
     return path
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    return save_checkpoint(tiny_system(), tmp_path_factory.mktemp("ckpt") / "tiny.ckpt")
 
 
 def mppi_cfg(**kw) -> EvalConfig:
@@ -121,3 +123,11 @@ def test_compare_grid_caches_each_result_and_renders_a_table(checkpoint, tmp_pat
     assert data["episodes"] == 2 and len(data["returns"]) == 2 and "label" in data
     with pytest.raises(SystemExit):
         compare([str(checkpoint), "--rows", "99", "--out", str(tmp_path)])
+    # results are keyed by training seed: another model's seed 0 must not be served as this
+    # one's (nor pooled with it), alone or beside this model's checkpoint
+    other = save_checkpoint(tiny_system("param=eps"), tmp_path / "eps.ckpt")
+    for ckpts in ([other], [checkpoint, other]):
+        with pytest.raises(SystemExit) as exit_:
+            compare([*map(str, ckpts), "--episodes", "2", "--rows", "0", "--out", str(tmp_path)])
+        assert exit_.value.code == 2
+    assert [f.stat().st_mtime_ns for f in files] == stamp and len(list(files[0].parent.glob("*.json"))) == 2

@@ -7,7 +7,9 @@ A grid (``conf/compare/<name>.yaml``) lists rows, each a preset of ``conf/planne
 field overrides of ``eval.planner``. Every (row, checkpoint) result is a JSON file under
 ``--out/<grid>/`` named by the row's settings and the checkpoint's training seed, written
 as soon as it is measured: a killed comparison resumes where it stopped, and several
-processes (one per checkpoint, say) can fill the same folder. ``--render`` (or the end of
+processes (one per checkpoint, say) can fill the same folder. A folder holds the training
+seeds of one model: a checkpoint of another model (another training config) is refused with
+a one-line error, so give each model its own ``--out``. ``--render`` (or the end of
 every run) writes ``--out/<grid>.md``: score +- standard error between training seeds,
 success, decisions per second, and which rows used the true simulator.
 """
@@ -72,15 +74,35 @@ def _result_path(out: Path, row: Row, train_seed: int) -> Path:
     return out / f"{row.key}-seed{train_seed}.json"
 
 
+def _check_one_model(out: Path, model: str, ckpt: str | Path) -> None:
+    """``out`` holds the training seeds of one model: results are keyed by training seed
+    alone, so another model's seed 0 would be served (and pooled) as this one's."""
+    for path in sorted(out.glob("*-seed*.json")):
+        other = json.loads(path.read_text()).get("model")
+        if other is not None and other != model:
+            raise ConfigError(
+                f"{out} holds results of another model ({path.name}, from "
+                f"{json.loads(path.read_text()).get('checkpoint')}) than {ckpt}: give each "
+                "model its own --out")
+
+
 def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
              episodes: int, seed: int = 0, force: bool = False, progress: bool = True) -> None:
-    """Evaluate every (row, checkpoint) not yet on disk; each result is written at once."""
+    """Evaluate every (row, checkpoint) not yet on disk; each result is written at once.
+    ``out`` is one model's folder: a checkpoint of another model is refused."""
     from vdiff.training.evaluate import evaluate_system
     from vdiff.training.loading import load_system
+    from vdiff.training.sweep import training_hash
 
     out.mkdir(parents=True, exist_ok=True)
-    for ckpt in checkpoints:
-        system = load_system(ckpt)
+    systems = [(ckpt, load_system(ckpt)) for ckpt in checkpoints]
+    models = {training_hash(system.cfg, seed=False): ckpt for ckpt, system in systems}
+    if len(models) > 1:
+        raise ConfigError(f"the checkpoints are of {len(models)} models "
+                          f"({', '.join(map(str, models.values()))}): compare one at a time")
+    model, first = next(iter(models.items()))
+    _check_one_model(out, model, first)
+    for ckpt, system in systems:
         for i, row in enumerate(rows):
             path = _result_path(out, row, system.cfg.seed)
             if path.is_file() and not force:
@@ -92,7 +114,7 @@ def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
             report = evaluate_system(system, episodes=episodes, seed=seed, progress=progress,
                                      eval_cfg=eval_cfg)
             data = {k: v for k, v in report.to_json().items() if k != "config"}
-            data.update(label=row.label, checkpoint=str(ckpt),
+            data.update(label=row.label, checkpoint=str(ckpt), model=model,
                         checkpoint_step=system.checkpoint_meta.get("global_step"))
             tmp = path.with_suffix(".tmp")
             tmp.write_text(json.dumps(data, indent=1))
@@ -172,8 +194,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             p.exit(2, f"error: --rows: indices in 0..{len(rows) - 1}, got {args.rows!r}\n")
     out = Path(args.out) / args.grid
     if args.checkpoint:
-        run_grid(args.checkpoint, chosen, out, episodes=args.episodes, seed=args.seed,
-                 force=args.force, progress=not args.no_progress)
+        try:
+            run_grid(args.checkpoint, chosen, out, episodes=args.episodes, seed=args.seed,
+                     force=args.force, progress=not args.no_progress)
+        except ConfigError as err:
+            p.exit(2, f"error: {err}\n")
     table = render(rows, out, args.grid)
     Path(args.out, f"{args.grid}.md").write_text(table)
     print(table)

@@ -67,8 +67,13 @@ def training_config(cfg: RunConfig) -> dict[str, Any]:
     return d
 
 
-def training_hash(cfg: RunConfig) -> str:
-    blob = json.dumps(training_config(cfg), sort_keys=True, separators=(",", ":"))
+def training_hash(cfg: RunConfig, seed: bool = True) -> str:
+    """The hash of ``training_config(cfg)``; ``seed=False``: the same for every training
+    seed of one model (what a folder of per-seed results may hold)."""
+    d = training_config(cfg)
+    if not seed:
+        d.pop("seed", None)
+    blob = json.dumps(d, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
