@@ -48,7 +48,8 @@ def test_every_group_option_composes():
     [("train.lrr=1", "train.lrr"), ("train.lr=-1", "train.lr"), ("diffusion.eta=1.5", "diffusion.eta"),
      ("maze=nowhere", "maze"), ("train.batch_size=abc", "train.batch_size"),
      ("maze.horizon=30", "maze.horizon"), ("eval.sampling_steps=1000", "eval.sampling_steps"),
-     ("diffusion.parameterization=score", "diffusion.parameterization"), ("nokey", "nokey")],
+     ("diffusion.parameterization=score", "diffusion.parameterization"), ("nokey", "nokey"),
+     ("diffusion.n_timesteps=1", "diffusion.n_timesteps")],
 )
 def test_bad_input_is_one_line_naming_the_key(override, fragment):
     with pytest.raises(ConfigError) as info:

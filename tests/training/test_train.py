@@ -43,14 +43,25 @@ def test_smoke_training_writes_checkpoint_logs_and_eval(tmp_path, data_dir):
     ckpt = load_checkpoint_dict(run / "checkpoints" / "last.ckpt")  # weights_only=True
     assert ckpt["vdiff"]["config"]["maze"]["name"] == "umaze"
     assert len(ckpt["vdiff"]["commit"]) >= 7
-    # The EMA weights are the checkpoint's state_dict, the raw weights are kept beside them.
-    ema = ckpt["state_dict"]["model.final_conv.1.weight"] if "model.final_conv.1.weight" in \
-        ckpt["state_dict"] else next(v for k, v in ckpt["state_dict"].items() if k.startswith("model."))
-    assert "current_model_state" in ckpt
-    raw_key = next(k for k in ckpt["current_model_state"] if k.startswith("model."))
-    assert ema.shape == ckpt["current_model_state"][raw_key].shape
+    # The EMA weights are the checkpoint's state_dict, the raw weights are kept beside them:
+    # same tensors, other values (the EMA ran from step 10 every 2 steps at decay 0.995).
+    ema = {k: v for k, v in ckpt["state_dict"].items() if k.startswith("model.")}
+    raw = ckpt["current_model_state"]
+    assert set(ema) <= set(raw) and len(ema) > 10
+    weights = [k for k in ema if k.endswith(".weight") and ema[k].dtype.is_floating_point]
+    assert all(ema[k].shape == raw[k].shape for k in ema)
+    assert min((ema[k] - raw[k]).abs().max().item() for k in weights) > 1e-6
+    # Planning loads the EMA weights
     system = load_system(run / "checkpoints" / "last.ckpt")
     assert system.cfg == cfg
+    loaded = system.state_dict()
+    assert all(torch.equal(loaded[k], ema[k]) for k in ema)
+    # One line per in-training evaluation (val_every 30 of 60 steps): the score curve
+    history = [json.loads(line) for line in (run / "eval_history.jsonl").read_text().splitlines()]
+    assert [h["step"] for h in history] == [30, 60]
+    assert 0 < history[0]["train_seconds"] < history[1]["train_seconds"]
+    assert all(h["planner"] == "open_loop" and h["privileged"] is False for h in history)
+    assert all(h["episodes"] == cfg.eval.episodes for h in history)
     ev = metrics["eval"]
     assert ev["episodes"] == cfg.eval.final_episodes
     assert 0.0 <= ev["success_rate"] <= 1.0

@@ -247,7 +247,7 @@ class RunConfig:
         )
         _check(d.parameterization in PARAMETERIZATIONS, "diffusion.parameterization",
                f"must be one of {PARAMETERIZATIONS}", d.parameterization)
-        _check(d.n_timesteps >= 1, "diffusion.n_timesteps", "must be >= 1", d.n_timesteps)
+        _check(d.n_timesteps >= 2, "diffusion.n_timesteps", "must be >= 2", d.n_timesteps)
         _check(0.0 <= d.eta <= 1.0, "diffusion.eta", "must be in [0, 1]", d.eta)
         _check(d.loss_type in ("l1", "l2"), "diffusion.loss_type", "must be 'l1' or 'l2'", d.loss_type)
         _check(d.timestep_weighting in TIMESTEP_WEIGHTINGS, "diffusion.timestep_weighting",

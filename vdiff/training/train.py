@@ -45,12 +45,23 @@ def dataset_path(cfg: RunConfig) -> Path:
                           progress=cfg.train.progress)
 
 
+class _EMA(EMAWeightAveraging):
+    """Lightning's EMA, less its copy of the average into the module when fit ends: the
+    checkpoint saved after fit (the final step, or where ``train.max_minutes`` stopped) then
+    holds the EMA weights as ``state_dict`` (what planning loads) and the raw weights as
+    ``current_model_state``, so a resumed run trains on from the raw weights as it does
+    from any periodic checkpoint, instead of from the average."""
+
+    def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        pass
+
+
 def _ema_callback(cfg: RunConfig) -> EMAWeightAveraging:
     t = cfg.train
     # Diffuser: EMA 0.995 updated every 10 steps from step 2000 (before that the average is
     # reset to the weights, which AveragedModel does on its first update).
-    return EMAWeightAveraging(decay=t.ema_decay, update_every_n_steps=t.ema_every,
-                              update_starting_at_step=t.ema_start)
+    return _EMA(decay=t.ema_decay, update_every_n_steps=t.ema_every,
+                update_starting_at_step=t.ema_start)
 
 
 def _timer(minutes: float | None) -> Timer:
