@@ -64,9 +64,16 @@ def test_config_builds_the_policy_and_json_says_privileged():
 
 
 def test_evaluation_repeats_with_its_seed_and_runs_episodes_one_at_a_time(checkpoint):
-    a = evaluate_checkpoint(checkpoint, episodes=2, progress=False, eval_cfg=mppi_cfg(scorer="plan"))
-    b = evaluate_checkpoint(checkpoint, episodes=2, progress=False, eval_cfg=mppi_cfg(scorer="plan"))
+    run = [evaluate_checkpoint(checkpoint, episodes=2, seed=seed, progress=False, keep_paths=True,
+                               eval_cfg=mppi_cfg(scorer="plan")) for seed in (0, 0, 1)]
+    a, b, c = run
     assert a.returns == b.returns and a.meta["checkpoint_step"] == 0
+    # the same seed: the same episodes, plans and paths, bit for bit; another seed: others
+    np.testing.assert_array_equal(a.goals, b.goals)
+    np.testing.assert_array_equal(a.plans, b.plans)
+    np.testing.assert_array_equal(a.paths, b.paths)
+    assert not np.array_equal(a.paths[:, 0], c.paths[:, 0])  # other starts
+    assert not np.array_equal(a.plans, c.plans)
     one = evaluate_checkpoint(checkpoint, episodes=2, progress=False, num_envs=1, keep_paths=True,
                               eval_cfg=EvalConfig())
     assert one.meta["num_envs"] == 1 and one.plans is None and one.paths.shape[0] == 2
