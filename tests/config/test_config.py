@@ -37,10 +37,57 @@ def test_param_group_overrides_variant_and_value_overrides_interpolation():
     assert "diffuser-v-T16-eta0.5-cpu/seed0" in cfg.run_name
 
 
+def _chosen(cfg, group):
+    """The name a config records for its choice in `group`."""
+    return {"variant": cfg.variant.name, "maze": cfg.maze.name, "param": cfg.param,
+            "budget": cfg.budget.name, "planner": cfg.eval.planner.name}[group]
+
+
 def test_every_group_option_composes():
+    """Every conf/ option composes, and the config records it (its file was merged)."""
+    seen = {}
     for group in GROUPS:
         for option in group_options(group):
-            load_config([f"{group}={option}"])
+            cfg = load_config([f"{group}={option}"])
+            assert _chosen(cfg, group) == option
+            seen.setdefault(group, []).append(option)
+    assert seen == {
+        "variant": ["diffuser", "vd"], "maze": ["large", "medium", "umaze"],
+        "param": ["eps", "v", "x0"], "budget": ["cpu", "gpu", "paper", "smoke"],
+        "planner": ["mppi", "open_loop", "paper"],
+    }
+    for option in group_options("param"):  # param=... sets the network output
+        assert load_config([f"param={option}"]).diffusion.parameterization == option
+    horizons = {"umaze": 128, "medium": 256, "large": 384}
+    for option in group_options("maze"):
+        assert load_config([f"maze={option}"]).maze.horizon == horizons[option]
+
+
+@pytest.mark.parametrize("maze,steps,horizon", [("umaze", 64, 128), ("medium", 256, 256),
+                                                ("large", 256, 384)])
+def test_paper_budget_is_diffusers_training_recipe(maze, steps, horizon):
+    """budget=paper with variant=diffuser is Diffuser's maze2d setup: U-Net dim 32 with
+    dim_mults (1, 4, 8), batch 32, lr 2e-4 constant (no warm-up, decay or clipping), EMA
+    0.995 updated every 10 steps from step 2000, 2M steps; x0, l2, T 64 / 256 / 256,
+    H 128 / 256 / 384. Nothing of the default cpu budget leaks in."""
+    cfg = load_config(["variant=diffuser", f"maze={maze}", "budget=paper"])
+    m, t, d = cfg.model, cfg.train, cfg.diffusion
+    assert cfg.budget.name == "paper"
+    assert (m.dim, list(m.dim_mults)) == (32, [1, 4, 8])
+    assert (t.batch_size, t.lr, t.weight_decay) == (32, 2e-4, 0.0)
+    assert (t.warmup_steps, t.lr_schedule, t.grad_clip, t.max_minutes) == (0, "constant", None, None)
+    assert t.max_steps == 2_000_000
+    assert (t.ema_decay, t.ema_every, t.ema_start) == (0.995, 10, 2000)
+    assert (t.ckpt_every, t.val_every) == (10_000, 20_000)
+    assert (cfg.eval.episodes, cfg.eval.final_episodes) == (50, 100)
+    assert (d.parameterization, d.n_timesteps, cfg.maze.horizon) == ("x0", steps, horizon)
+    assert (d.loss_type, d.eta, d.action_weight, d.discount) == ("l2", 0.0, 1.0, 1.0)
+    assert (d.clip_denoised, d.vlb_term, d.timestep_weighting) == (True, False, "none")
+    assert cfg.run_name == f"{maze}/diffuser-x0-T{steps}-eta0-paper/seed0"
+    # the vd variant on the same budget: v with half the steps, the same recipe
+    vd = load_config(["variant=vd", f"maze={maze}", "budget=paper"])
+    assert (vd.diffusion.parameterization, vd.diffusion.n_timesteps) == ("v", steps // 2)
+    assert vd.train == t and vd.model == m
 
 
 @pytest.mark.parametrize(

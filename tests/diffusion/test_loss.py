@@ -221,3 +221,36 @@ def test_bad_arguments_are_clear_errors(data):
         GaussianDiffusion(T, "v", timestep_weighting="p2")
     with pytest.raises(ValueError, match="n_timesteps must be >= 2"):
         GaussianDiffusion(1, "v")
+
+
+@pytest.mark.parametrize("loss_type", ["l1", "l2"])
+def test_truncated_snr_weights_are_max_snr_1_on_the_x0_error(data, loss_type):
+    """truncated_snr (Salimans & Ho 2022) weighs the squared x0 error by max(snr, 1): as a
+    factor on each kind's own loss, max(snr, 1) for x0, max(snr, 1) / (snr + 1) for v and
+    max(snr, 1) / snr for eps (the square root of these for l1)."""
+    x0, noise, t, cond = data
+    snr = GaussianDiffusion(T, "x0", dtype=F64).snr
+    assert (snr < 1).any() and (snr > 1).any()  # the truncation matters on this schedule
+    lam = torch.where(snr > 1, snr, torch.ones_like(snr))
+    torch.testing.assert_close(TIMESTEP_WEIGHTINGS["truncated_snr"](snr), lam, rtol=0, atol=0)
+    power = 1.0 if loss_type == "l1" else 2.0
+    for kind, per_kind in [("x0", lam), ("v", lam / (snr + 1)), ("eps", lam / snr)]:
+        d = GaussianDiffusion(T, kind, loss_type=loss_type, timestep_weighting="truncated_snr",
+                              dtype=F64)
+        torch.testing.assert_close(d.loss_timestep_weights, per_kind ** (power / 2),
+                                   rtol=1e-9, atol=0)
+    # e.g. the last step (snr ~ 0): weight 1 on the x0 error, where "snr" would give ~0
+    assert lam[-1] == 1.0 and snr[-1] < 1e-3
+    # and the loss of an x0 network is the per-sample loss times max(snr_t, 1), averaged
+    d = GaussianDiffusion(T, "x0", loss_type=loss_type, timestep_weighting="truncated_snr",
+                          dtype=F64)
+    loss, _ = d.loss(wrong_x0_model, x0, cond, t=t, noise=noise)
+    x_t = cond.apply(d.q_sample(x0, t, noise))
+    err = (wrong_x0_model(x_t, t) - x0).abs() ** power * (~cond.mask)
+    expected = (lam[t] ** (power / 2) * err.mean(dim=(1, 2))).mean()
+    torch.testing.assert_close(loss, expected, rtol=1e-12, atol=0)
+    # v: the same x0_hat gives the same loss (the weight is on the x0 error)
+    dv = GaussianDiffusion(T, "v", loss_type=loss_type, timestep_weighting="truncated_snr",
+                           dtype=F64)
+    loss_v, _ = dv.loss(as_kind("v", dv, wrong_x0_model), x0, cond, t=t, noise=noise)
+    torch.testing.assert_close(loss_v, expected, rtol=1e-9, atol=0)

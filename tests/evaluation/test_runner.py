@@ -67,6 +67,59 @@ def test_success_and_summary_for_the_expert():
     assert result.paths is None
 
 
+class ReachThenLeavePolicy:
+    """The expert to the goal; once an episode has been within 0.5 of it, the expert to the
+    maze's far corner (3, 3), 2.8 away: successful, but not at the goal at the end."""
+
+    AWAY = (3.0, 3.0)
+
+    def __init__(self):
+        self.to_goal, self.away = ExpertPolicy("umaze"), ExpertPolicy("umaze")
+
+    def reset(self, obs, goal, mask=None):
+        self.goal = np.asarray(goal, float)
+        self.reached = np.zeros(len(obs), dtype=bool)
+        self.to_goal.reset(obs, goal)
+        self.away.reset(obs, np.tile(self.AWAY, (len(obs), 1)))
+
+    def act(self, obs):
+        self.reached |= np.hypot(*(obs[:, :2] - self.goal).T) <= 0.5
+        return np.where(self.reached[:, None], self.away.act(obs), self.to_goal.act(obs))
+
+
+def test_final_success_is_at_the_goal_on_the_last_step_not_ever():
+    result = evaluate(ReachThenLeavePolicy(), "umaze", episodes=3, seed=0, progress=False,
+                      record_paths=True)
+    assert result.success.tolist() == [True] * 3
+    assert result.final_success.tolist() == [False] * 3
+    assert (result.returns > 0).all() and result.summary["success_rate"] == 1.0
+    d = result.to_dict()
+    assert d["final_success_rate"] == 0.0 and d["success_rate"] == 1.0
+    # the recorded paths agree: some step within 0.5 of the goal, the last one far from it
+    dist = np.hypot(*(result.paths - result.goals[:, None]).transpose(2, 0, 1))  # [E, T + 1]
+    assert ((dist[:, 1:] <= 0.5).sum(axis=1) == result.returns).all()
+    assert (dist[:, -1] > 2.0).all()
+    # an expert that stays at the goal counts for both
+    both = evaluate(ExpertPolicy("umaze"), "umaze", episodes=2, seed=0, progress=False)
+    assert both.to_dict()["final_success_rate"] == 1.0
+
+
+class HalfLeavePolicy(ReachThenLeavePolicy):
+    """Episode 0 stays at the goal, every other episode leaves it."""
+
+    def act(self, obs):
+        self.reached |= np.hypot(*(obs[:, :2] - self.goal).T) <= 0.5
+        leave = self.reached & (np.arange(len(obs)) > 0)
+        return np.where(leave[:, None], self.away.act(obs), self.to_goal.act(obs))
+
+
+def test_final_success_rate_counts_the_episodes_at_the_goal_at_the_end():
+    result = evaluate(HalfLeavePolicy(), "umaze", episodes=2, seed=0, progress=False)
+    assert result.success.tolist() == [True, True]
+    assert result.final_success.tolist() == [True, False]
+    assert result.to_dict()["final_success_rate"] == 0.5
+
+
 def test_bad_arguments_raise():
     with pytest.raises(ValueError, match="episodes"):
         evaluate(RandomPolicy(0), "umaze", episodes=0, progress=False)

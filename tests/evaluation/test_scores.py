@@ -47,6 +47,25 @@ def test_summarize_seeds_reports_between_seed_error():
     assert s["seeds"] == 3 and s["episodes"] == 30 and s["success_rate"] == 1.0
 
 
+def test_summarize_seeds_means_seed_means_not_pooled_episodes():
+    """Unequal episode counts and varied returns (U-Maze refs 23.85 / 161.86, range 138.01):
+    seed A [0, 100] has mean return 50, score 26.15 / 138.01 = 0.189479; seed B
+    [50, 150, 200, 250] has mean 162.5, score 138.65 / 138.01 = 1.004637. The pooled mean
+    (750 / 6 = 125, score 0.732918) weighs B double and is not the table's number."""
+    s = summarize_seeds([[0.0, 100.0], [50.0, 150.0, 200.0, 250.0]], "umaze")
+    assert s["score_mean"] == pytest.approx(0.5970582, abs=1e-7)  # (0.189479 + 1.004637) / 2
+    assert s["score_mean"] != pytest.approx(0.732918, abs=1e-3)  # not the pooled mean
+    assert s["return_mean"] == pytest.approx(106.25)  # (50 + 162.5) / 2, not 125
+    # between seeds, n = 2: SE = |a - b| / 2
+    assert s["score_se"] == pytest.approx(0.4075792, abs=1e-7)  # 112.5 / 138.01 / 2
+    assert s["return_se"] == pytest.approx(56.25)
+    # pooled over the 6 episodes: deviations from 125 are +-125, +-75, +-25, so the sample
+    # variance is 43750 / 5 = 8750 and SE = sqrt(8750 / 6) / 138.01
+    assert s["pooled_score_se"] == pytest.approx(0.2767055, abs=1e-7)
+    assert s["success_rate"] == pytest.approx(5 / 6)  # pooled: one 0 in six, not (1/2 + 1) / 2
+    assert s["seeds"] == 2 and s["episodes"] == 6
+
+
 def test_summarize_runs_uses_the_between_seed_error_only_with_several_seeds():
     from vdiff.evaluation.scores import summarize_runs
 

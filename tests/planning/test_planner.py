@@ -144,3 +144,40 @@ def test_goal_rows_move_each_candidates_goal_and_hold_it():
         planner.plan_conditioned(states, k=2, goal_rows=[0, 15])
     with pytest.raises(ValueError, match=r"goal_rows must lie in \[6, 15\]"):
         planner.plan_conditioned({0: START, 5: START, H - 1: goal_state}, k=1, goal_rows=[5])
+
+
+def test_warm_start_denoises_from_x_init_re_noised_to_t_start():
+    """An x0 model that returns x_t: from t_start = 0 one step gives clip(x_t) with x_t =
+    sqrt(abar_0) x_init + sqrt(1 - abar_0) z, so the plan is x_init up to a little noise
+    (exactly that formula); from t_start = T - 1 it starts from (almost) pure noise and
+    ends far from x_init. A sampler that ignored x_init would be far in both cases."""
+    T, H = 100, 16
+    diffusion = GaussianDiffusion(T, "x0")
+    planner = Planner(diffusion, lambda x, t: x, fitted_normalizer(), H, A, S)
+    rng = np.random.default_rng(0)
+    lo, hi = np.array([-1, -1, 0.5, 0.6, -4, -4.0]), np.array([1, 1, 3.1, 3.1, 4, 4.0])
+    x_init = rng.uniform(lo, hi, size=(3, 1, H, D))  # raw plans inside the limits
+    states = {0: x_init[:, 0, 0, A:]}
+    free = np.ones((H, D), dtype=bool)
+    free[0, A:] = False  # the conditioned entries are exact either way
+    normed = planner.normalize_plans(x_init).numpy()  # [3, 1, H, D] in [-1, 1]
+
+    def gap(t_start, seed=0):
+        warm = planner.plan_conditioned(states, x_init=x_init, t_start=t_start,
+                                        generator=torch.Generator().manual_seed(seed))
+        np.testing.assert_allclose(warm[:, 0, 0, A:], states[0], atol=1e-5)
+        return warm, np.abs(planner.normalize_plans(warm).numpy() - normed)[:, 0][:, free]
+
+    warm, near = gap(0)
+    z = torch.randn((3, H, D), generator=torch.Generator().manual_seed(0)).numpy()
+    abar0 = float(diffusion.alphas_cumprod[0])
+    assert 1 - abar0 < 1e-3  # T = 100: step 0 adds noise of std ~0.025
+    expected = np.clip(np.sqrt(abar0) * normed[:, 0] + np.sqrt(1 - abar0) * z, -1, 1)
+    got = planner.normalize_plans(warm).numpy()[:, 0]
+    np.testing.assert_allclose(got[:, free], expected[:, free], atol=1e-5)
+    assert near.mean() < 0.03 and near.max() < 0.15
+    _, far = gap(T - 1)
+    assert far.mean() > 0.3 and far.mean() > 10 * near.mean()
+    # in between, the further back it re-noises, the further from x_init
+    means = [gap(t)[1].mean() for t in (0, 10, 50, T - 1)]
+    assert means == sorted(means)

@@ -34,19 +34,24 @@ class RecordingPlanner:
         return np.hstack([goal_xy, np.zeros((len(goal_xy), 2))])
 
     def _plans(self, n, k):
+        """Row r has x = r; y = the index of the call that made it (which plan is which)."""
         plans = np.zeros((n, k, H, D))
         plans[..., 2] = np.arange(H)
+        plans[..., 3] = len(self.calls) - 1
+        self.calls[-1]["out"] = plans.copy()
         return plans
 
     def plan(self, start, goal_xy, k=1, generator=None):
-        self.calls.append({"rows": [0, H - 1], "n": len(start), "k": k, "x_init": None})
+        self.calls.append({"rows": [0, H - 1], "n": len(start), "k": k, "x_init": None,
+                           "start": np.array(start), "goal": np.array(goal_xy)})
         return self._plans(len(start), k)
 
     def plan_conditioned(self, states, k=1, generator=None, x_init=None, t_start=None,
                          **extra):
         n = len(next(iter(states.values())))
         self.calls.append({"rows": sorted(states), "n": n, "k": k, "x_init": x_init,
-                           "t_start": t_start, "states": states, **extra})
+                           "t_start": t_start,
+                           "states": {r: np.array(v) for r, v in states.items()}, **extra})
         return self._plans(n, k)
 
 
@@ -59,6 +64,27 @@ def run_policy(schedule, steps, n=2, **kw):
     for _ in range(steps):
         tracked.append(int(round(policy.act(obs)[0, 0])))
     return planner, policy, tracked
+
+
+# distinct states: the episodes' starts, their observation at step t, their goals
+STARTS = np.array([[-3.0, 7.0, 0.1, 0.2], [-4.0, 8.0, 0.3, 0.4]])
+GOALS = np.array([[1.0, 2.0], [3.0, 1.5]])
+GOAL_STATES = np.array([[1.0, 2.0, 0.0, 0.0], [3.0, 1.5, 0.0, 0.0]])
+
+
+def obs_at(t):
+    """[2, 4] the episodes' observations at step t: [t, 10 e, 0.25, -0.5] for episode e."""
+    return np.array([[float(t), 0.0, 0.25, -0.5], [float(t), 10.0, 0.25, -0.5]])
+
+
+def run_distinct(schedule, steps, **kw):
+    """run_policy, but every step (and the reset) hands the policy different states."""
+    planner = RecordingPlanner()
+    policy = PlannerPolicy(planner, replanning=schedule, clip=None, **kw)
+    policy.reset(STARTS, GOALS)
+    for t in range(steps):
+        policy.act(obs_at(t))
+    return planner, policy
 
 
 def test_schedules_which_steps_replan():
@@ -95,6 +121,73 @@ def test_anchored_policy_keeps_absolute_time_and_stops_after_h():
     assert all(c["n"] == 2 for c in planner.calls)  # both episodes in one call
     # the controller steers to row t + 1 of the current plan, then holds the last row
     assert tracked == [min(t + 1, H - 1) for t in range(30)]
+
+
+def test_anchored_replans_condition_the_start_the_current_state_and_the_goal():
+    """Anchored: the first plan goes from the reset obs to the goal; the replan at step t
+    holds the reset obs on row 0, step t's obs on row t and the goal state on row H - 1."""
+    planner, _ = run_distinct(build_replanning("anchored", H, every=4), steps=13)
+    assert len(planner.calls) == 4  # t = 0 (reset), 4, 8, 12
+    first = planner.calls[0]
+    np.testing.assert_array_equal(first["start"], STARTS)
+    np.testing.assert_array_equal(first["goal"], GOALS)
+    for call, t in zip(planner.calls[1:], (4, 8, 12), strict=True):
+        assert call["rows"] == [0, t, H - 1]
+        np.testing.assert_array_equal(call["states"][0], STARTS)  # not obs_at(0) or obs_at(t)
+        np.testing.assert_array_equal(call["states"][t], obs_at(t))
+        np.testing.assert_array_equal(call["states"][H - 1], GOAL_STATES)
+
+
+def test_receding_replans_condition_the_current_state_on_row_0():
+    planner, _ = run_distinct(build_replanning("receding", H, every=5), steps=11)
+    assert len(planner.calls) == 3  # t = 0 (reset), 5, 10: Diffuser's plan(start, goal)
+    np.testing.assert_array_equal(planner.calls[0]["start"], STARTS)
+    for call, t in zip(planner.calls[1:], (5, 10), strict=True):
+        assert call["rows"] == [0, H - 1]
+        np.testing.assert_array_equal(call["start"], obs_at(t))
+        np.testing.assert_array_equal(call["goal"], GOALS)
+
+
+def test_anchored_warm_start_hands_the_previous_plan_unshifted():
+    """Anchored plans live in absolute time: row r of the previous plan is row r of the
+    new one, so the warm start's x_init is the followed plan as it is (shift 0)."""
+    planner, policy = run_distinct(build_replanning("anchored", H, every=4), steps=9,
+                                   warm_start=WarmStart(0.5))
+    assert len(planner.calls) == 3  # t = 0, 4, 8
+    for c in (1, 2):
+        warm = planner.calls[c]
+        assert warm["rows"] == [0, 4 * c, H - 1] and warm["t_start"] == 4
+        assert warm["x_init"].shape == (2, 1, H, D)
+        # exactly the plan made by the call before (y = its call index, x = row, unshifted)
+        np.testing.assert_array_equal(warm["x_init"], planner.calls[c - 1]["out"])
+        np.testing.assert_array_equal(warm["x_init"][:, 0, :, 2], np.tile(np.arange(H), (2, 1)))
+        assert (warm["x_init"][..., 3] == c - 1).all()
+    assert policy.stats.warm_plans == 4
+
+
+def test_anchored_keep_previous_scores_and_keeps_the_previous_plan_unshifted():
+    seen = []
+
+    def prefer_last(states, ctx):  # the previous plan is the last candidate on a replan
+        seen.append((states.copy(), ctx.rows.copy()))
+        scores = np.zeros(states.shape[:2])
+        scores[:, -1] = 1.0
+        return scores
+
+    prefer_last.privileged = False
+    planner, policy, tracked = run_policy(build_replanning("anchored", H, every=4), steps=9,
+                                          mppi=MPPI(prefer_last, k=2, combine="select"),
+                                          keep_previous=True)
+    assert len(planner.calls) == 3 and len(seen) == 3  # t = 0, 4, 8
+    first = planner.calls[0]["out"]  # [2, 2, H, D]; the reset's choice is candidate 1
+    for states, rows in seen[1:]:
+        assert states.shape == (2, 3, H, 4)  # K = 2 new candidates + the previous plan
+        assert rows.tolist() in ([4, 4], [8, 8])
+        np.testing.assert_array_equal(states[:, 2], first[:, 1, :, 2:])  # unshifted
+    assert policy.stats.kept_previous == 2 * 2
+    assert (policy.plans[..., 3] == 0).all()  # still the reset's plan
+    np.testing.assert_array_equal(policy.plans, first[:, 1])
+    assert tracked == [t + 1 for t in range(9)]  # row t + 1 of the kept plan, as if never replanned
 
 
 def test_receding_policy_restarts_the_plan_for_the_whole_episode():

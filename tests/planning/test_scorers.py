@@ -138,3 +138,42 @@ def test_model_scorer_predicts_the_simulator_without_touching_it():
     # free-space steps are exact; wall contact is approximated (the plan through the wall)
     assert abs(pred[0, 0] - sim[0, 0]) <= 2 and pred[0, 1] == sim[0, 1] == 0
     assert pred[0, 0] > 100 and pred[0, 2] < pred[0, 0]
+
+
+def test_sim_scorer_scores_each_episode_from_its_own_env_goal_row_and_steps_left():
+    """N = 2 episodes in different states (own env, goal, current row, steps left): each row
+    of the batched scores is that episode scored alone, and the rows differ."""
+    envs, obs, goals = [], [], [GOAL, np.array([3.0, 3.0])]
+    for start, push, goal in ((START, [0.3, 0.5], goals[0]), ((1.0, 3.0, 0.0, 0.0), [-0.4, 0.2],
+                                                               goals[1])):
+        env = Maze2DEnv("umaze")
+        o, _ = env.reset(options={"start": tuple(start), "goal": tuple(goal)})
+        for _ in range(4):
+            o = env.step(np.array(push))[0]
+        envs.append(env)
+        obs.append(o)
+    obs, goals = np.stack(obs), np.stack(goals)
+    rows, left = np.array([0, 20]), np.array([280, 200])
+    cands = []
+    for e in range(2):
+        good = expert_states(240 - rows[e], start=obs[e], goal=goals[e])
+        good = np.vstack([np.repeat(obs[e][None], rows[e], 0), good])  # the plan from row rows[e]
+        cands.append([good, np.repeat(obs[e][None], 240, axis=0)])
+    cands = np.array(cands)  # [2, 2, 240, 4]
+    before = [env.get_sim_state().copy() for env in envs]
+    scorer = SimScorer()
+    scores = scorer(cands, ScoreContext(obs, goals, rows, envs=envs, steps_left=left))
+    assert scores.shape == (2, 2)
+    for e in range(2):
+        np.testing.assert_array_equal(envs[e].get_sim_state(), before[e])
+        alone = SimScorer()(cands[e:e + 1], ScoreContext(obs[e:e + 1], goals[e:e + 1],
+                                                         rows[e:e + 1], envs=[envs[e]],
+                                                         steps_left=left[e:e + 1]))
+        np.testing.assert_array_equal(scores[e], alone[0])
+    # ep 0 drives round the U (~165 steps) to (1, 1); ep 1 is two cells from (3, 3)
+    assert 50 < scores[0, 0] < scores[1, 0] <= 200 and scores[1, 0] > 120
+    assert scores[:, 1].tolist() == [0.0, 0.0]  # staying put never reaches either goal
+    # and it is not the first episode's setting applied to the second
+    swapped = SimScorer()(cands[1:], ScoreContext(obs[1:], goals[1:], rows[:1], envs=[envs[1]],
+                                                  steps_left=left[:1]))
+    assert swapped[0, 0] != scores[1, 0]
