@@ -107,6 +107,11 @@ def test_cli_plan_draws_candidates(checkpoint, tmp_path, capsys):
     data = json.loads(capsys.readouterr().out)
     assert len(data["weights"]) == 4 and data["privileged"] is True
     assert abs(sum(data["weights"]) - 1) < 1e-3
+    # the weights are the scores' softmax at the preset's temperature (1), not any weights
+    temperature = load_config([]).eval.planner.temperature
+    scores = np.asarray(data["scores"]) / temperature
+    softmax = np.exp(scores - scores.max()) / np.exp(scores - scores.max()).sum()
+    np.testing.assert_allclose(data["weights"], softmax, atol=1e-4)
 
 
 def test_compare_grid_caches_each_result_and_renders_a_table(checkpoint, tmp_path):
