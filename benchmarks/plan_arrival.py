@@ -6,7 +6,11 @@ For each checkpoint: Diffuser's open loop over the evaluation episodes (the same
 `vdiff eval`), then the first plan row within 0.5 of the goal, the agent's first step
 there, their difference (tracking lag) and the correlation of arrival with the start's
 distance to the goal. This is the diagnosis behind results/umaze_cpu.md: a plan that puts
-the goal (at rest) on row H - 1 arrives late whatever the start.
+the goal (at rest) on row H - 1 arrives late whatever the start. It also counts the
+episodes that *lose* their plan (the agent falls more than LOST_GAP behind the plan's
+position at some row: it caught on a corner and arrives long after the plan), the start
+cells they came from, the plans whose positions enter a wall, and the score of the other
+episodes: what the model would score if no plan were lost.
 """
 
 from __future__ import annotations
@@ -18,10 +22,13 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from vdiff.envs.maps import get_maze, is_free, xy_to_cell  # noqa: E402
+from vdiff.evaluation.scores import summarize  # noqa: E402
 from vdiff.training.evaluate import evaluate_system  # noqa: E402
 from vdiff.training.loading import load_system  # noqa: E402
 
 GOAL_RADIUS = 0.5  # Maze2D's reward radius
+LOST_GAP = 1.0  # a cell: the agent that falls this far behind its plan has lost it
 
 
 def first_within(xy: np.ndarray, goals: np.ndarray, missing: int) -> np.ndarray:
@@ -38,7 +45,19 @@ def arrival(checkpoint: str, episodes: int = 100, seed: int = 0) -> dict[str, fl
     plan_row = first_within(plans[:, 0, :, a : a + 2], goals, plans.shape[2])
     agent_step = first_within(paths, goals, paths.shape[1])
     start_dist = np.linalg.norm(paths[:, 0] - goals, axis=-1)
+    plan_xy = plans[:, 0, :, a : a + 2]
+    rows = min(plan_xy.shape[1], paths.shape[1])
+    gap = np.linalg.norm(paths[:, :rows] - plan_xy[:, :rows], axis=-1).max(1)  # [N]
+    lost = gap > LOST_GAP
+    maze = get_maze(system.cfg.maze.name)
+    cells = [tuple(int(c) for c in xy_to_cell(paths[i, 0])) for i in np.flatnonzero(lost)]
+    returns = np.asarray(r.returns)
+    kept = returns[~lost]
     return {"score": r.summary["score_mean"], "score_se": r.summary["score_se"],
+            "lost": int(lost.sum()), "lost_start_cells": {c: cells.count(c) for c in sorted(set(cells))},
+            "lost_return_mean": float(returns[lost].mean()) if lost.any() else float("nan"),
+            "score_without_lost": summarize(kept, maze)["score_mean"] if len(kept) else float("nan"),
+            "plans_into_walls": int((~is_free(maze, plan_xy)).any(1).sum()),
             "plan_row_mean": plan_row.mean(), "plan_row_median": float(np.median(plan_row)),
             "agent_step_mean": agent_step.mean(), "agent_step_median": float(np.median(agent_step)),
             "lag": float(np.mean(agent_step - plan_row)),
@@ -57,6 +76,10 @@ def main(argv: list[str] | None = None) -> None:
               f"{m['plan_row_mean']:.1f} (median {m['plan_row_median']:.0f}); agent at step "
               f"{m['agent_step_mean']:.1f} (median {m['agent_step_median']:.0f}); lag {m['lag']:.1f}; "
               f"corr(start distance, arrival) {m['corr_distance_arrival']:.2f}", flush=True)
+        print(f"  lost plans (agent > {LOST_GAP} behind): {m['lost']} episodes, mean return "
+              f"{m['lost_return_mean']:.0f}, start cells {m['lost_start_cells']}; plans into "
+              f"walls {m['plans_into_walls']}; score of the other episodes "
+              f"{m['score_without_lost']:.3f}", flush=True)
 
 
 if __name__ == "__main__":
