@@ -1,6 +1,6 @@
 """When do open-loop plans reach the goal, and how far behind do we track them?
 
-    .venv/bin/python benchmarks/plan_arrival.py CKPT [CKPT ...] [--episodes 100] [--seed 0]
+    .venv/bin/python benchmarks/plan_arrival.py CKPT [CKPT ...] [--episodes 100] [--seed 0] [--expert]
 
 For each checkpoint: Diffuser's open loop over the evaluation episodes (the same ones as
 `vdiff eval`), then the first plan row within 0.5 of the goal, the agent's first step
@@ -64,12 +64,34 @@ def arrival(checkpoint: str, episodes: int = 100, seed: int = 0) -> dict[str, fl
             "corr_distance_arrival": float(np.corrcoef(start_dist, agent_step)[0, 1])}
 
 
+def expert_arrival(maze: str = "umaze", episodes: int = 100, seed: int = 0) -> dict:
+    """{start cell: (episodes, mean step at the goal)} of the waypoint expert on the same
+    evaluation episodes: how long the data's own behaviour takes from each start."""
+    from vdiff.envs.policies import ExpertPolicy
+    from vdiff.evaluation.runner import evaluate
+
+    r = evaluate(ExpertPolicy(maze), maze, episodes=episodes, seed=seed, progress=False,
+                 record_paths=True)
+    paths = np.asarray(r.paths)
+    steps = first_within(paths, np.asarray(r.goals), paths.shape[1])
+    cells = [tuple(int(c) for c in xy_to_cell(xy)) for xy in paths[:, 0]]
+    return {c: (cells.count(c), float(np.mean([s for s, x in zip(steps, cells, strict=True)
+                                                if x == c])))
+            for c in sorted(set(cells))}
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("checkpoint", nargs="+")
+    p.add_argument("checkpoint", nargs="*")
+    p.add_argument("--expert", action="store_true",
+                   help="also the waypoint expert's arrival step per start cell")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
+    if args.expert:
+        print("expert (start cell: episodes, mean step at the goal):",
+              {c: (n, round(m, 1)) for c, (n, m) in expert_arrival(episodes=args.episodes,
+                                                                      seed=args.seed).items()})
     for ckpt in args.checkpoint:
         m = arrival(ckpt, args.episodes, args.seed)
         print(f"{ckpt}: score {m['score']:.3f} ± {m['score_se']:.3f}; plan reaches the goal at row "
