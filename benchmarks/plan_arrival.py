@@ -42,10 +42,10 @@ def arrival(checkpoint: str, episodes: int = 100, seed: int = 0) -> dict[str, fl
     r = evaluate_system(system, episodes=episodes, seed=seed, progress=False, keep_paths=True)
     a = system.action_dim
     plans, goals, paths = np.asarray(r.plans), np.asarray(r.goals), np.asarray(r.paths)
-    plan_row = first_within(plans[:, 0, :, a : a + 2], goals, plans.shape[2])
+    plan_xy = plans[:, 0, :, a : a + 2]  # [N, H, 2] the first (open-loop: only) plan
+    plan_row = first_within(plan_xy, goals, plans.shape[2])
     agent_step = first_within(paths, goals, paths.shape[1])
     start_dist = np.linalg.norm(paths[:, 0] - goals, axis=-1)
-    plan_xy = plans[:, 0, :, a : a + 2]
     rows = min(plan_xy.shape[1], paths.shape[1])
     gap = np.linalg.norm(paths[:, :rows] - plan_xy[:, :rows], axis=-1).max(1)  # [N]
     lost = gap > LOST_GAP

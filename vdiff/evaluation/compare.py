@@ -78,12 +78,11 @@ def _check_one_model(out: Path, model: str, ckpt: str | Path) -> None:
     """``out`` holds the training seeds of one model: results are keyed by training seed
     alone, so another model's seed 0 would be served (and pooled) as this one's."""
     for path in sorted(out.glob("*-seed*.json")):
-        other = json.loads(path.read_text()).get("model")
-        if other is not None and other != model:
+        done = json.loads(path.read_text())
+        if done.get("model") not in (None, model):
             raise ConfigError(
                 f"{out} holds results of another model ({path.name}, from "
-                f"{json.loads(path.read_text()).get('checkpoint')}) than {ckpt}: give each "
-                "model its own --out")
+                f"{done.get('checkpoint')}) than {ckpt}: give each model its own --out")
 
 
 def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,

@@ -1,0 +1,65 @@
+"""ms per training step of a configured model (DiffuserSystem's own loss, AdamW), per batch.
+
+    OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bench_budget_step.py [--batches 16,32,64]
+        [--threads 2] [--reps 12] [key=value ...]      # default: the cpu budget's U-Maze model
+
+What a budget's step count costs in minutes on this machine (docs/budgets.md). The batch
+sizes are timed interleaved (median and min of --reps), so a load spike hits all alike.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from vdiff.config import load_config  # noqa: E402
+from vdiff.data.normalizers import LimitsNormalizer  # noqa: E402
+from vdiff.training.system import DiffuserSystem  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--batches", default="16,32,64")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--reps", type=int, default=12)
+    p.add_argument("overrides", nargs="*", help="config key=value (default: the cpu budget)")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    cfg = load_config(args.overrides)
+    lo = np.array([-1.0, -1.0, 0.4, 0.5, -5.0, -5.0])  # a Maze2D-like range; values do not matter
+    system = DiffuserSystem.from_run_config(cfg, 2, 4, LimitsNormalizer(6).fit(np.stack([lo, -lo + 3])))
+    opt = torch.optim.AdamW(system.model.parameters(), lr=cfg.train.lr)
+
+    def step(batch: int) -> float:
+        x = torch.randn(batch, cfg.maze.horizon, 6)
+        start = time.perf_counter()
+        loss, _ = system._loss({"x": x})
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        return time.perf_counter() - start
+
+    batches = [int(b) for b in args.batches.split(",")]
+    times: dict[int, list[float]] = {b: [] for b in batches}
+    for b in batches:
+        step(b)  # warm-up
+    for _ in range(args.reps):
+        for b in batches:
+            times[b].append(step(b))
+    print(f"{cfg.budget.name} budget model (dim {cfg.model.dim}, mults {cfg.model.dim_mults}, "
+          f"H {cfg.maze.horizon}), {args.threads} threads; {cfg.train.max_steps} steps:")
+    for b, v in times.items():
+        ms = statistics.median(v) * 1e3
+        print(f"  batch {b}: {ms:.0f} ms a step (min {min(v) * 1e3:.0f}); "
+              f"{cfg.train.max_steps} steps ~{cfg.train.max_steps * ms / 6e4:.0f} min")
+
+
+if __name__ == "__main__":
+    main()
