@@ -67,14 +67,14 @@ def test_every_group_option_composes():
                                                 ("large", 256, 384)])
 def test_paper_budget_is_diffusers_training_recipe(maze, steps, horizon):
     """budget=paper with variant=diffuser is Diffuser's maze2d setup: U-Net dim 32 with
-    dim_mults (1, 4, 8), batch 32, lr 2e-4 constant (no warm-up, decay or clipping), EMA
-    0.995 updated every 10 steps from step 2000, 2M steps; x0, l2, T 64 / 256 / 256,
-    H 128 / 256 / 384. Nothing of the default cpu budget leaks in."""
+    dim_mults (1, 4, 8), batch 32 with gradients accumulated over 2 batches a step, lr 2e-4
+    constant (no warm-up, decay or clipping), EMA 0.995 updated every 10 steps from step
+    2000, 2M steps; x0, l2, T 64 / 256 / 256, H 128 / 256 / 384. Nothing of the default cpu budget leaks in."""
     cfg = load_config(["variant=diffuser", f"maze={maze}", "budget=paper"])
     m, t, d = cfg.model, cfg.train, cfg.diffusion
     assert cfg.budget.name == "paper"
     assert (m.dim, list(m.dim_mults)) == (32, [1, 4, 8])
-    assert (t.batch_size, t.lr, t.weight_decay) == (32, 2e-4, 0.0)
+    assert (t.batch_size, t.accumulate_grad_batches, t.lr, t.weight_decay) == (32, 2, 2e-4, 0.0)
     assert (t.warmup_steps, t.lr_schedule, t.grad_clip, t.max_minutes) == (0, "constant", None, None)
     assert t.max_steps == 2_000_000
     assert (t.ema_decay, t.ema_every, t.ema_start) == (0.995, 10, 2000)
@@ -96,7 +96,8 @@ def test_paper_budget_is_diffusers_training_recipe(maze, steps, horizon):
      ("maze=nowhere", "maze"), ("train.batch_size=abc", "train.batch_size"),
      ("maze.horizon=30", "maze.horizon"), ("eval.sampling_steps=1000", "eval.sampling_steps"),
      ("diffusion.parameterization=score", "diffusion.parameterization"), ("nokey", "nokey"),
-     ("diffusion.n_timesteps=1", "diffusion.n_timesteps")],
+     ("diffusion.n_timesteps=1", "diffusion.n_timesteps"),
+     ("train.accumulate_grad_batches=0", "train.accumulate_grad_batches")],
 )
 def test_bad_input_is_one_line_naming_the_key(override, fragment):
     with pytest.raises(ConfigError) as info:

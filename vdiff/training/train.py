@@ -112,7 +112,9 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
     ]
     trainer = L.Trainer(
         accelerator=t.accelerator, devices=t.devices, strategy=t.strategy, precision=t.precision,
-        max_steps=t.max_steps, val_check_interval=t.val_every, check_val_every_n_epoch=None,
+        # val_check_interval counts batches; val_every counts optimizer steps
+        max_steps=t.max_steps, accumulate_grad_batches=t.accumulate_grad_batches,
+        val_check_interval=t.val_every * t.accumulate_grad_batches, check_val_every_n_epoch=None,
         limit_val_batches=t.val_batches, num_sanity_val_steps=0,
         gradient_clip_val=t.grad_clip, log_every_n_steps=t.log_every,
         logger=TensorBoardLogger(save_dir=str(out), name="tensorboard", version="",
