@@ -85,12 +85,16 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("checkpoint", nargs="*")
     p.add_argument("--expert", action="store_true",
                    help="also the waypoint expert's arrival step per start cell")
+    p.add_argument("--maze", default=None,
+                   help="maze of --expert (default: the first checkpoint's, else umaze)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     if args.expert:
-        print("expert (start cell: episodes, mean step at the goal):",
-              {c: (n, round(m, 1)) for c, (n, m) in expert_arrival(episodes=args.episodes,
+        maze = args.maze or (load_system(args.checkpoint[0]).cfg.maze.name if args.checkpoint
+                             else "umaze")
+        print(f"expert on {maze} (start cell: episodes, mean step at the goal):",
+              {c: (n, round(m, 1)) for c, (n, m) in expert_arrival(maze, episodes=args.episodes,
                                                                       seed=args.seed).items()})
     for ckpt in args.checkpoint:
         m = arrival(ckpt, args.episodes, args.seed)

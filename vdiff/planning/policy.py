@@ -44,7 +44,9 @@ class PlanStats:
     episode_plans: int = 0  # plans made, summed over episodes (each from K candidates)
     trajectories: int = 0  # candidate trajectories sampled (episode_plans * K)
     warm_plans: int = 0  # episode plans warm-started from the previous plan
-    kept_previous: int = 0  # replans that kept the previous plan (keep_previous)
+    # replans that kept the previous plan (keep_previous); always 0 with combine=mean, whose
+    # weighted mean of the candidates (the previous plan among them) keeps no single plan
+    kept_previous: int = 0
     denoise_steps: int = 0  # batched model calls (denoising steps) over all sampling calls
     sample_seconds: float = 0.0
     score_seconds: float = 0.0
