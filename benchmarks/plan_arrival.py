@@ -10,7 +10,9 @@ the goal (at rest) on row H - 1 arrives late whatever the start. It also counts 
 episodes that *lose* their plan (the agent falls more than LOST_GAP behind the plan's
 position at some row: it caught on a corner and arrives long after the plan), the start
 cells they came from, the plans whose positions enter a wall, and the score of the other
-episodes: what the model would score if no plan were lost.
+episodes: what the model would score if no plan were lost. Last, the score from each start
+cell, and their plain mean: the score's expectation under the reset's uniform draw of the
+start cell, free of how many far-arm starts these particular episodes happen to hold.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from vdiff.envs.maps import get_maze, is_free, xy_to_cell  # noqa: E402
-from vdiff.evaluation.scores import summarize  # noqa: E402
+from vdiff.evaluation.scores import normalized_score, summarize  # noqa: E402
 from vdiff.training.evaluate import evaluate_system  # noqa: E402
 from vdiff.training.loading import load_system  # noqa: E402
 
@@ -50,9 +52,12 @@ def arrival(checkpoint: str, episodes: int = 100, seed: int = 0) -> dict[str, fl
     gap = np.linalg.norm(paths[:, :rows] - plan_xy[:, :rows], axis=-1).max(1)  # [N]
     lost = gap > LOST_GAP
     maze = get_maze(system.cfg.maze.name)
-    cells = [tuple(int(c) for c in xy_to_cell(paths[i, 0])) for i in np.flatnonzero(lost)]
+    start_cells = [tuple(int(c) for c in xy_to_cell(xy)) for xy in paths[:, 0]]
+    cells = [start_cells[i] for i in np.flatnonzero(lost)]
     returns = np.asarray(r.returns)
     kept = returns[~lost]
+    by_cell = {c: returns[[x == c for x in start_cells]] for c in sorted(set(start_cells))}
+    cell_scores = {c: (len(v), float(normalized_score(v, maze).mean())) for c, v in by_cell.items()}
     return {"score": r.summary["score_mean"], "score_se": r.summary["score_se"],
             "lost": int(lost.sum()), "lost_start_cells": {c: cells.count(c) for c in sorted(set(cells))},
             "lost_return_mean": float(returns[lost].mean()) if lost.any() else float("nan"),
@@ -61,7 +66,9 @@ def arrival(checkpoint: str, episodes: int = 100, seed: int = 0) -> dict[str, fl
             "plan_row_mean": plan_row.mean(), "plan_row_median": float(np.median(plan_row)),
             "agent_step_mean": agent_step.mean(), "agent_step_median": float(np.median(agent_step)),
             "lag": float(np.mean(agent_step - plan_row)),
-            "corr_distance_arrival": float(np.corrcoef(start_dist, agent_step)[0, 1])}
+            "corr_distance_arrival": float(np.corrcoef(start_dist, agent_step)[0, 1]),
+            "cell_scores": cell_scores,
+            "score_cells_equal": float(np.mean([v for _, v in cell_scores.values()]))}
 
 
 def expert_arrival(maze: str = "umaze", episodes: int = 100, seed: int = 0) -> dict:
@@ -106,6 +113,9 @@ def main(argv: list[str] | None = None) -> None:
               f"{m['lost_return_mean']:.0f}, start cells {m['lost_start_cells']}; plans into "
               f"walls {m['plans_into_walls']}; score of the other episodes "
               f"{m['score_without_lost']:.3f}", flush=True)
+        print("  score by start cell (episodes, score):",
+              {c: (n, round(v, 3)) for c, (n, v) in m["cell_scores"].items()},
+              f"; start cells weighted equally: {m['score_cells_equal']:.3f}", flush=True)
 
 
 if __name__ == "__main__":
