@@ -127,10 +127,10 @@ def test_schema_names_match_the_diffusion_registry():
     assert set(TIMESTEP_WEIGHTINGS) == set(registry)
 
 
-def test_unset_later_settings_stay_out_of_a_configs_plain_form():
-    """A setting added after results were recorded (schema.OMITTED_WHEN_UNSET) is left out of
-    config_to_dict while unset, so older configs hash the same; once set it is kept, and the
-    YAML loads back either way."""
+def test_later_settings_at_their_neutral_values_stay_out_of_a_configs_plain_form():
+    """A setting added after results were recorded (schema.OMITTED_AT) is left out of
+    config_to_dict while it has its neutral value, so older configs hash the same; set to
+    anything else it is kept, and the YAML loads back either way."""
     from omegaconf import OmegaConf
 
     from vdiff.config import config_to_yaml
@@ -142,3 +142,8 @@ def test_unset_later_settings_stay_out_of_a_configs_plain_form():
     assert config_to_dict(cfg)["eval"]["planner"]["arrival_fractions"] == [1.0, 0.5]
     back = OmegaConf.create(config_to_yaml(cfg))
     assert list(back.eval.planner.arrival_fractions) == [1.0, 0.5]
+    assert "accumulate_grad_batches" not in plain["train"]
+    paper = load_config(["budget=paper"])
+    assert config_to_dict(paper)["train"]["accumulate_grad_batches"] == 2
+    assert to_run_config(config_to_dict(paper)).train.accumulate_grad_batches == 2
+    assert to_run_config(plain).train.accumulate_grad_batches == 1

@@ -17,7 +17,7 @@ from typing import Any, TypeVar
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from vdiff.config.schema import ConfigError, RunConfig, omit_unset
+from vdiff.config.schema import ConfigError, RunConfig, omit_neutral
 
 GROUPS = ("variant", "maze", "param", "budget", "planner")  # merge order: later override earlier
 
@@ -115,9 +115,9 @@ def load_config(overrides: Iterable[str] = (), root: Path | None = None) -> RunC
 
 def config_to_dict(cfg: RunConfig) -> dict[str, Any]:
     """Plain, resolved containers (safe for ``torch.load(weights_only=True)`` and YAML),
-    without the unset settings of ``schema.OMITTED_WHEN_UNSET``."""
+    without the settings of ``schema.OMITTED_AT`` at their neutral values."""
     plain = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
-    return omit_unset(plain)  # type: ignore[arg-type]
+    return omit_neutral(plain)  # type: ignore[arg-type]
 
 
 def config_to_yaml(cfg: RunConfig) -> str:

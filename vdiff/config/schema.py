@@ -33,23 +33,27 @@ def _check(ok: bool, key: str, message: str, value: Any) -> None:
         raise ConfigError(f"{key}: {message}, got {value!r}")
 
 
-#: Settings added after results were recorded with the configs they extend. A config's
-#: plain form (``config_to_dict``, and so every config hash and file) leaves each out while
-#: it is unset (None): results recorded before the setting existed keep matching.
-OMITTED_WHEN_UNSET = ("eval.planner.arrival_fractions",)
+#: Settings added after results were recorded with the configs they extend, each with its
+#: neutral value: the one that computes what was computed before the setting existed. A
+#: config's plain form (``config_to_dict``, and so every config hash and file) leaves a
+#: setting out while it has that value, so results recorded before it existed keep matching.
+OMITTED_AT: dict[str, Any] = {
+    "eval.planner.arrival_fractions": None,
+    "train.accumulate_grad_batches": 1,
+}
 
 
-def omit_unset(plain: dict[str, Any], root: str = "") -> dict[str, Any]:
+def omit_neutral(plain: dict[str, Any], root: str = "") -> dict[str, Any]:
     """``plain`` (a config as plain dicts, rooted at the dotted path ``root``) without the
-    unset ``OMITTED_WHEN_UNSET`` keys; the dict is changed in place and returned."""
-    for dotted in OMITTED_WHEN_UNSET:
+    ``OMITTED_AT`` settings that hold their neutral value; changed in place and returned."""
+    for dotted, neutral in OMITTED_AT.items():
         if root and not dotted.startswith(root + "."):
             continue
         *path, last = dotted[len(root) + 1 if root else 0:].split(".")
         node: Any = plain
         for key in path:
             node = node.get(key) if isinstance(node, dict) else None
-        if isinstance(node, dict) and last in node and node[last] is None:
+        if isinstance(node, dict) and last in node and node[last] == neutral:
             del node[last]
     return plain
 

@@ -30,7 +30,7 @@ from omegaconf import OmegaConf
 
 from vdiff.config import ConfigError, load_config
 from vdiff.config.loading import conf_dir
-from vdiff.config.schema import EvalConfig, PlannerConfig, omit_unset
+from vdiff.config.schema import EvalConfig, PlannerConfig, omit_neutral
 from vdiff.evaluation.scores import summarize, summarize_runs
 
 
@@ -42,7 +42,7 @@ class Row:
     @property
     def key(self) -> str:
         """A file-name-safe id of the settings (the label is free text)."""
-        blob = json.dumps(omit_unset(dataclasses.asdict(self.planner), "eval.planner"),
+        blob = json.dumps(omit_neutral(dataclasses.asdict(self.planner), "eval.planner"),
                           sort_keys=True)
         return f"{self.planner.scorer}-{self.planner.combine}-{self.planner.replan}-" \
                f"{hashlib.sha1(blob.encode()).hexdigest()[:10]}"

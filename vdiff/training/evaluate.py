@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from vdiff import __version__
-from vdiff.config.schema import EvalConfig, omit_unset
+from vdiff.config.schema import EvalConfig, omit_neutral
 from vdiff.envs.maps import get_maze
 from vdiff.evaluation.runner import evaluate
 from vdiff.evaluation.scores import summarize_seeds
@@ -93,7 +93,7 @@ def build_policy(system: DiffuserSystem, eval_cfg: EvalConfig | None = None, see
 
 def planner_meta(policy: PlannerPolicy, eval_cfg: EvalConfig) -> dict[str, Any]:
     """The planner settings a result must carry; ``privileged`` when the simulator scored."""
-    return {"planner": eval_cfg.planner.name, "planner_settings": omit_unset(asdict(eval_cfg.planner), "eval.planner"),
+    return {"planner": eval_cfg.planner.name, "planner_settings": omit_neutral(asdict(eval_cfg.planner), "eval.planner"),
             "sampling_steps": eval_cfg.sampling_steps, "sampler": eval_cfg.sampler,
             "replan_every": getattr(policy.replanning, "every", None),
             "privileged": policy.privileged}
