@@ -288,7 +288,8 @@ class RunConfig:
         _check(t.grad_clip is None or t.grad_clip > 0, "train.grad_clip", "must be > 0 or null",
                t.grad_clip)
         _check(0 <= t.ema_decay < 1, "train.ema_decay", "must be in [0, 1)", t.ema_decay)
-        for key in ("accumulate_grad_batches", "ema_every", "ckpt_every", "log_every", "val_every", "val_batches"):
+        for key in ("accumulate_grad_batches", "ema_every", "ckpt_every", "log_every", "val_every",
+                    "val_batches"):
             _check(getattr(t, key) >= 1, f"train.{key}", "must be >= 1", getattr(t, key))
         _check(t.ema_start >= 0, "train.ema_start", "must be >= 0", t.ema_start)
         _check(t.num_threads is None or t.num_threads >= 1, "train.num_threads", "must be >= 1",
