@@ -55,9 +55,10 @@ def main(argv: list[str] | None = None) -> None:
             times[b].append(step(b))
     print(f"{cfg.budget.name} budget model (dim {cfg.model.dim}, mults {cfg.model.dim_mults}, "
           f"H {cfg.maze.horizon}), {args.threads} threads; {cfg.train.max_steps} steps:")
+    acc = cfg.train.accumulate_grad_batches  # batches a step adds up (paper: 2)
     for b, v in times.items():
-        ms = statistics.median(v) * 1e3
-        print(f"  batch {b}: {ms:.0f} ms a step (min {min(v) * 1e3:.0f}); "
+        ms = statistics.median(v) * 1e3 * acc
+        print(f"  batch {b} x {acc}: {ms:.0f} ms a step (min {min(v) * 1e3 * acc:.0f}); "
               f"{cfg.train.max_steps} steps ~{cfg.train.max_steps * ms / 6e4:.0f} min")
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from vdiff.envs.maps import get_maze, is_free, xy_to_cell  # noqa: E402
+from vdiff.envs.maps import free_cells, get_maze, is_free, xy_to_cell  # noqa: E402
 from vdiff.evaluation.scores import normalized_score, summarize  # noqa: E402
 from vdiff.training.evaluate import evaluate_system  # noqa: E402
 from vdiff.training.loading import load_system  # noqa: E402
@@ -58,6 +58,9 @@ def arrival(checkpoint: str, episodes: int = 100, seed: int = 0) -> dict[str, fl
     kept = returns[~lost]
     by_cell = {c: returns[[x == c for x in start_cells]] for c in sorted(set(start_cells))}
     cell_scores = {c: (len(v), float(normalized_score(v, maze).mean())) for c, v in by_cell.items()}
+    if len(cell_scores) < len(free_cells(maze)):
+        print(f"  note: {len(cell_scores)} of the maze's {len(free_cells(maze))} start cells "
+              "appear; their equal-weighted mean leaves the others out", flush=True)
     return {"score": r.summary["score_mean"], "score_se": r.summary["score_se"],
             "lost": int(lost.sum()), "lost_start_cells": {c: cells.count(c) for c in sorted(set(cells))},
             "lost_return_mean": float(returns[lost].mean()) if lost.any() else float("nan"),

@@ -335,11 +335,13 @@ def _check_folder(cell: Cell) -> None:
     from omegaconf import OmegaConf
 
     from vdiff.config import config_to_dict
+    from vdiff.config.schema import omit_neutral
 
     def training(config: Mapping[str, Any]) -> dict[str, Any]:
         return {k: v for k, v in comparable(config, "planner").items() if k != "eval"}
 
-    diff = _differences(training(OmegaConf.to_container(OmegaConf.load(path))),
+    stored = omit_neutral(OmegaConf.to_container(OmegaConf.load(path)))  # type: ignore[arg-type]
+    diff = _differences(training(stored),
                         training(config_to_dict(cell.cfg)))
     if diff:
         raise ConfigError(f"{cell.folder} holds a training with other settings "

@@ -37,6 +37,16 @@ def test_dimensions_and_batches(umaze_file: Path) -> None:
     assert val["x"].shape[1:] == (H, 6)
 
 
+def test_an_epoch_is_whole_accumulated_steps(umaze_file: Path) -> None:
+    """With gradient accumulation an epoch holds a multiple of the accumulated batches, so
+    Lightning never steps on a lone last batch."""
+    one = len(_module(umaze_file).train_dataloader())
+    for k in (2, 3, 4):
+        n = len(_module(umaze_file, batches_multiple_of=k).train_dataloader())
+        assert n % k == 0 and one <= n < one + k
+    assert len(_module(umaze_file, batches_per_epoch=5, batches_multiple_of=2).train_dataloader()) == 6
+
+
 def test_windows_are_normalized_rows_of_the_stream(umaze_file: Path) -> None:
     dm = _module(umaze_file)
     rows = transition_rows(**{k: load_dataset(umaze_file)[k] for k in ("observations", "actions")})

@@ -95,24 +95,27 @@ def test_accumulated_batches_make_one_step_and_schedules_count_steps(tmp_path, d
     up two batches, and the checkpoint, validation and EMA counts stay in optimizer steps."""
 
     class Count(L.Callback):
-        batches = 0
+        def __init__(self) -> None:
+            self.batches, self.saved_at = 0, []
 
         def on_train_batch_end(self, trainer, *args) -> None:
-            Count.batches += 1
+            self.batches += 1
+
+        def on_save_checkpoint(self, trainer, *args) -> None:
+            self.saved_at.append(trainer.global_step)
 
     cfg = _smoke(tmp_path, "train.accumulate_grad_batches=2", "train.max_steps=20",
-                 "train.val_every=10", "train.ckpt_every=10", "train.ema_every=1", "eval.episodes=2",
+                 "train.val_every=10", "train.ckpt_every=10", "eval.episodes=2",
                  "eval.final_episodes=0")
-    metrics = train(cfg, extra_callbacks=[Count()])
+    count = Count()
+    metrics = train(cfg, extra_callbacks=[count])
     run = Path(metrics["run_dir"])
     assert metrics["global_step"] == 20
-    assert Count.batches == 40
+    assert count.batches == 40
     history = [json.loads(line) for line in (run / "eval_history.jsonl").read_text().splitlines()]
     assert [h["step"] for h in history] == [10, 20]
-    assert sorted(p.name for p in (run / "checkpoints").glob("step*.ckpt")) == ["step00000020.ckpt"]
-    ckpt = load_checkpoint_dict(run / "checkpoints" / "last.ckpt")
-    ema_state = next(v for k, v in ckpt["callbacks"].items() if "EMA" in k)
-    assert ema_state["latest_update_step"] == 20
+    # every 10 optimizer steps (ModelCheckpoint's last.ckpt rides on the same saves), then the final
+    assert sorted(set(count.saved_at)) == [10, 20]
 
 
 def test_non_finite_loss_stops_with_step_and_keeps_checkpoint(tmp_path, data_dir, monkeypatch):

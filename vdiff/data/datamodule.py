@@ -76,17 +76,21 @@ class Maze2DDataModule(L.LightningDataModule):
         maze: maze name, needed for "fixed_goal" when it cannot be read from the file.
         batches_per_epoch: training batches per "epoch" (training runs by steps; None: one
             pass worth, ``ceil(train windows / batch_size)``).
+        batches_multiple_of: round the epoch up to a multiple of this (the trainer's
+            gradient accumulation): Lightning steps on an epoch's last batch whatever the
+            accumulation, so an epoch must be whole optimizer steps.
     """
 
     def __init__(self, path: str | Path, horizon: int, normalizer: str = "limits", batch_size: int = 32,
                  val_fraction: float = 0.05, seed: int = 0, num_workers: int = 0,
                  segmentation: str = "fixed_goal", maze: str | None = None,
-                 batches_per_epoch: int | None = None) -> None:
+                 batches_per_epoch: int | None = None, batches_multiple_of: int = 1) -> None:
         super().__init__()
         self.path, self.horizon, self.normalizer_kind = path, int(horizon), normalizer
         self.batch_size, self.val_fraction, self.seed = int(batch_size), float(val_fraction), int(seed)
         self.num_workers, self.segmentation, self.maze = int(num_workers), segmentation, maze
         self.batches_per_epoch = batches_per_epoch
+        self.batches_multiple_of = int(batches_multiple_of)
         self.normalizer: Normalizer | None = None
         self.train_set: WindowDataset | None = None
         self.val_set: WindowDataset | None = None
@@ -145,6 +149,7 @@ class Maze2DDataModule(L.LightningDataModule):
         if self.train_set is None:
             self.setup("fit")
         n_batches = self.batches_per_epoch or -(-len(self.train_set) // self.batch_size)
+        n_batches = -(-n_batches // self.batches_multiple_of) * self.batches_multiple_of
         return self._loader(self.train_set, RandomBatchSampler(len(self.train_set), self.batch_size,
                                                                n_batches, self.seed))
 

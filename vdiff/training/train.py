@@ -90,7 +90,7 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
         path=dataset_path(cfg), horizon=cfg.maze.horizon, normalizer=cfg.data.normalizer,
         batch_size=cfg.train.batch_size, val_fraction=cfg.data.val_fraction, seed=cfg.seed,
         num_workers=cfg.data.num_workers, maze=cfg.maze.name,
-        segmentation=cfg.data.segmentation,
+        segmentation=cfg.data.segmentation, batches_multiple_of=cfg.train.accumulate_grad_batches,
     )
     data.setup("fit")
     system = DiffuserSystem.from_run_config(cfg, data.action_dim, data.obs_dim, data.normalizer)
