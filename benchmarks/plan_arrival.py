@@ -39,6 +39,11 @@ def first_within(xy: np.ndarray, goals: np.ndarray, missing: int) -> np.ndarray:
     return np.where(near.any(1), near.argmax(1), missing)
 
 
+def start_cells(paths: np.ndarray) -> list[tuple[int, int]]:
+    """[N, T, 2] positions -> the maze cell each episode starts in."""
+    return [tuple(int(c) for c in xy_to_cell(xy)) for xy in paths[:, 0]]
+
+
 def arrival(checkpoint: str, episodes: int = 100, seed: int = 0) -> dict[str, float]:
     system = load_system(checkpoint)
     r = evaluate_system(system, episodes=episodes, seed=seed, progress=False, keep_paths=True)
@@ -52,11 +57,11 @@ def arrival(checkpoint: str, episodes: int = 100, seed: int = 0) -> dict[str, fl
     gap = np.linalg.norm(paths[:, :rows] - plan_xy[:, :rows], axis=-1).max(1)  # [N]
     lost = gap > LOST_GAP
     maze = get_maze(system.cfg.maze.name)
-    start_cells = [tuple(int(c) for c in xy_to_cell(xy)) for xy in paths[:, 0]]
-    cells = [start_cells[i] for i in np.flatnonzero(lost)]
+    starts = start_cells(paths)
+    cells = [starts[i] for i in np.flatnonzero(lost)]
     returns = np.asarray(r.returns)
     kept = returns[~lost]
-    by_cell = {c: returns[[x == c for x in start_cells]] for c in sorted(set(start_cells))}
+    by_cell = {c: returns[[x == c for x in starts]] for c in sorted(set(starts))}
     cell_scores = {c: (len(v), float(normalized_score(v, maze).mean())) for c, v in by_cell.items()}
     if len(cell_scores) < len(free_cells(maze)):
         print(f"  note: {len(cell_scores)} of the maze's {len(free_cells(maze))} start cells "
@@ -84,7 +89,7 @@ def expert_arrival(maze: str = "umaze", episodes: int = 100, seed: int = 0) -> d
                  record_paths=True)
     paths = np.asarray(r.paths)
     steps = first_within(paths, np.asarray(r.goals), paths.shape[1])
-    cells = [tuple(int(c) for c in xy_to_cell(xy)) for xy in paths[:, 0]]
+    cells = start_cells(paths)
     return {c: (cells.count(c), float(np.mean([s for s, x in zip(steps, cells, strict=True)
                                                 if x == c])))
             for c in sorted(set(cells))}

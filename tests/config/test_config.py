@@ -69,7 +69,8 @@ def test_paper_budget_is_diffusers_training_recipe(maze, steps, horizon):
     """budget=paper with variant=diffuser is Diffuser's maze2d setup: U-Net dim 32 with
     dim_mults (1, 4, 8), batch 32 with gradients accumulated over 2 batches a step, lr 2e-4
     constant (no warm-up, decay or clipping), EMA 0.995 updated every 10 steps from step
-    2000, 2M steps; x0, l2, T 64 / 256 / 256, H 128 / 256 / 384. Nothing of the default cpu budget leaks in."""
+    2000, 2M steps; x0, l2, T 64 / 256 / 256, H 128 / 256 / 384. Nothing of the default cpu
+    budget leaks in."""
     cfg = load_config(["variant=diffuser", f"maze={maze}", "budget=paper"])
     m, t, d = cfg.model, cfg.train, cfg.diffusion
     assert cfg.budget.name == "paper"

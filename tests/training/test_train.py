@@ -92,7 +92,7 @@ def test_training_lowers_the_loss(tmp_path, data_dir):
 
 def test_accumulated_batches_make_one_step_and_schedules_count_steps(tmp_path, data_dir):
     """train.accumulate_grad_batches=2 (Diffuser's maze2d recipe): each optimizer step adds
-    up two batches, and the checkpoint, validation and EMA counts stay in optimizer steps."""
+    up two batches, and the validation and checkpoint counts stay in optimizer steps."""
 
     class Count(L.Callback):
         def __init__(self) -> None:
