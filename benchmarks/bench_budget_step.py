@@ -12,16 +12,13 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from vdiff.config import load_config  # noqa: E402
-from vdiff.data.normalizers import LimitsNormalizer  # noqa: E402
-from vdiff.training.system import DiffuserSystem  # noqa: E402
+from vdiff.training.steptime import step_timer  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -33,18 +30,7 @@ def main(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     cfg = load_config(args.overrides)
-    lo = np.array([-1.0, -1.0, 0.4, 0.5, -5.0, -5.0])  # a Maze2D-like range; values do not matter
-    system = DiffuserSystem.from_run_config(cfg, 2, 4, LimitsNormalizer(6).fit(np.stack([lo, -lo + 3])))
-    opt = torch.optim.AdamW(system.model.parameters(), lr=cfg.train.lr)
-
-    def step(batch: int) -> float:
-        x = torch.randn(batch, cfg.maze.horizon, 6)
-        start = time.perf_counter()
-        loss, _ = system._loss({"x": x})
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        return time.perf_counter() - start
+    step = step_timer(cfg)
 
     batches = [int(b) for b in args.batches.split(",")]
     times: dict[int, list[float]] = {b: [] for b in batches}

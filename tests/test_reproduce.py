@@ -24,8 +24,9 @@ BASELINE = ("train.steps=20", "eval.episodes=2")
 
 
 def _opts(tmp_path: Path, seeds: int = 1) -> Options:
-    return Options(budget="smoke", seeds=seeds, run_dir=str(tmp_path / "runs"), overrides=PLANNER,
-                   baseline_overrides=BASELINE, progress=False)
+    return Options(budget="smoke", seeds=seeds, run_dir=str(tmp_path / "runs"),
+                   records_dir=str(tmp_path / "records"), releases_dir=str(tmp_path / "releases"),
+                   overrides=PLANNER, baseline_overrides=BASELINE, progress=False)
 
 
 def _column(key: str):
@@ -47,7 +48,8 @@ def test_smoke_table_end_to_end_then_from_the_cache(tmp_path, monkeypatch):
     line = next(line for line in md.splitlines() if line.startswith("| U-Maze |"))
     assert "(paper 1.341)" in line and "not run" not in line
     link = md.split("[seed0](")[1].split(")")[0]
-    assert (out / link).resolve().is_file()  # a relative link to a run's config.yaml
+    assert (out / link).resolve() == (tmp_path / "records" / "smoke" / "umaze" / "mppi" /
+                                      "seed0.json").resolve()  # a relative link to a record
     assert "| Medium | not run (paper 0.102) |" in md  # the mazes not run say so
     assert "table_notes.md" not in md  # the notes are about the committed cpu table only
     assert (out / "table.csv").read_text().count("\n") == 1 + 3 * len(COLUMNS)
@@ -61,14 +63,66 @@ def test_smoke_table_end_to_end_then_from_the_cache(tmp_path, monkeypatch):
     monkeypatch.setattr("vdiff.training.evaluate.evaluate_system", refuse)
     from vdiff.cli import main
 
+    dirs = ["--run-dir", str(tmp_path / "runs"), "--records-dir", str(tmp_path / "records"),
+            "--releases-dir", str(tmp_path / "releases")]
     rc = main(["reproduce-table", *PLANNER, *(f"baseline.{o}" for o in BASELINE), "--quiet",
-               "--mazes", "umaze", "--budget", "smoke", "--seeds", "1",
-               "--run-dir", str(tmp_path / "runs"), "--out-dir", str(out)])
+               "--mazes", "umaze", "--budget", "smoke", "--seeds", "1", *dirs,
+               "--out-dir", str(out)])
     assert rc == 0  # a refused call would have failed its cell
     again = json.loads((out / "table.json").read_text())
     umaze = [r for r in again["rows"] if r["maze"] == "umaze"]
-    assert all(s == "cached" for r in umaze for s in r["statuses"].values())
+    assert all(s == "recorded" for r in umaze for s in r["statuses"].values())
     assert [r["score_mean"] for r in umaze] == [r["score_mean"] for r in rows.values()]
+    first_md, first_csv = md, (out / "table.csv").read_text()
+    return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch)
+
+
+def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch):
+    """What survives a move to another machine: the records and the released models."""
+    from vdiff.release import read_meta, sha256
+
+    releases = tmp_path / "releases" / "smoke" / "umaze"
+    assert sorted(p.parent.name for p in releases.rglob("seed0.safetensors")) == [
+        "cql", "diffuser", "iql", "vd"]  # every trained column, MPPI has no model
+    record = json.loads((tmp_path / "records" / "smoke" / "umaze" / "vd_mppi" /
+                         "seed0.json").read_text())
+    assert record["model"] == str(releases / "vd" / "seed0.safetensors")
+    assert record["model_sha256"] == sha256(record["model"])
+    assert len(record["returns"]) == 2 and record["eval_seed"] == 0
+    assert record["threads"]["cpu_count"] >= 1 and record["config"]["eval"]["planner"]["name"]
+    meta = read_meta(releases / "vd" / "seed0.safetensors")
+    assert meta["global_step"] == 20 and meta["config"]["seed"] == 0
+    ckpt = tmp_path / "runs" / "umaze" / "vd-v-T8-eta0-smoke" / "seed0" / "checkpoints" / "last.ckpt"
+    assert (releases / "vd" / "seed0.safetensors").stat().st_size < ckpt.stat().st_size / 2
+
+    import shutil
+
+    shutil.rmtree(tmp_path / "runs")  # a fresh clone: records and releases only
+    table_only = tmp_path / "fresh"
+    reproduce_table(["umaze"], opts=_opts(tmp_path), out_dir=table_only, run=False,
+                    command="another command")
+
+    def body(text):  # all but the line saying which invocation made it
+        return [line for line in text.splitlines() if not line.startswith("- Made by")]
+
+    assert body((table_only / "table.md").read_text().replace(str(table_only), str(out))) == \
+        body(first_md.replace(str(out), str(out)))
+    assert (table_only / "table.csv").read_text() == first_csv
+
+    from vdiff.cli import main
+
+    monkeypatch.undo()  # from here the released models are evaluated for real
+    monkeypatch.setenv("VDIFF_DATA_DIR", str(tmp_path / "data"))
+    checked = tmp_path / "checked"
+    rc = main(["reproduce-table", "--from-released", *PLANNER,
+               *(f"baseline.{o}" for o in BASELINE), "--quiet", "--mazes", "umaze",
+               "--budget", "smoke", "--seeds", "1", *dirs, "--out-dir", str(checked)])
+    assert rc == 0
+    checks = {c["cell"]: c for c in json.loads((checked / "table.json").read_text())["checks"]}
+    for key in ("vd", "vd_eta05", "vd_mppi", "diffuser", "cql", "iql"):
+        assert checks[f"{key} umaze seed0"]["status"] == "identical", checks
+    assert checks["mppi umaze seed0"]["status"].startswith("no model")
+    assert not (tmp_path / "runs" / "umaze").exists()  # nothing trained
 
 
 def test_the_cache_key_ignores_where_and_how_fast_a_run_goes(tmp_path):
@@ -168,7 +222,8 @@ def test_gpu_script_stops_at_once_without_a_gpu(tmp_path):
 def test_the_cpu_table_links_its_notes_from_anywhere(tmp_path):
     out = tmp_path / "elsewhere"
     table = reproduce_table(["umaze"], ["vd"], Options(budget="cpu", seeds=1,
-                            run_dir=str(tmp_path / "runs"), progress=False),
+                            run_dir=str(tmp_path / "runs"), records_dir=str(tmp_path / "rec"),
+                            progress=False),
                             out_dir=out, run=False, command="test")
     assert table["rows"][0]["status"] != "ok"  # nothing ran
     md = (out / "table.md").read_text()

@@ -181,6 +181,24 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_release(args: argparse.Namespace) -> int:
+    from vdiff.release import release_checkpoint, write_index
+
+    if args.checkpoint:
+        if not args.out:
+            raise ValueError("vdiff release CHECKPOINT OUT: OUT (a .safetensors path) is missing")
+        if not str(args.out).endswith(".safetensors"):
+            raise ValueError(f"{args.out}: a release is a .safetensors file")
+        meta = release_checkpoint(args.checkpoint, args.out)
+        print(json.dumps({"out": args.out, "sha256": meta["sha256"], "bytes": meta["bytes"],
+                          "step": meta.get("global_step", meta.get("step"))}))
+    if args.index:
+        print(write_index(args.index))
+    if not args.checkpoint and not args.index:
+        raise ValueError("vdiff release: give CHECKPOINT OUT, or --index FOLDER")
+    return 0
+
+
 def _cmd_refscores(args: argparse.Namespace) -> int:
     from vdiff.envs.refscores import run
 
@@ -239,6 +257,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the sampler")
     _add_planner_flags(p, default_planner="mppi")
     p.set_defaults(func=_cmd_plan, k=None)
+
+    p = sub.add_parser("release", help="export a checkpoint's EMA weights as a released model")
+    p.add_argument("checkpoint", nargs="?", help="a training or baseline checkpoint")
+    p.add_argument("out", nargs="?", help="the release, a .safetensors file")
+    p.add_argument("--index", nargs="?", const="releases", default=None,
+                   help="(re)write FOLDER/README.md listing every release with its sha256 "
+                        "(default folder: releases)")
+    p.set_defaults(func=_cmd_release)
 
     p = sub.add_parser("refscores", help="random / expert / oracle reference returns")
     from vdiff.envs.refscores import add_arguments as refscores_arguments

@@ -41,6 +41,7 @@ import hashlib
 import io
 import json
 import logging
+import math
 import os
 import socket
 import sys
@@ -51,6 +52,7 @@ from typing import Any
 
 from vdiff.baselines.run import PAPER_SCORES
 from vdiff.config.schema import MAZE_NAMES, ConfigError
+from vdiff.release import RELEASES, release_path
 
 log = logging.getLogger("vdiff.reproduce")
 
@@ -116,11 +118,18 @@ class CellBusy(RuntimeError):
     """Another process is working in the cell's run folder."""
 
 
+#: The committed result records: ``<RECORDS>/<budget>/<maze>/<column>/seed<k>.json``.
+RECORDS = Path("results") / "records"
+RECORD_VERSION = 1
+
+
 @dataclasses.dataclass
 class Options:
     budget: str = "cpu"
     seeds: int = 3
     run_dir: str = "runs"
+    records_dir: str = str(RECORDS)  # committed: the table is rebuilt from these alone
+    releases_dir: str = str(RELEASES)  # committed: the models the records were made with
     overrides: tuple[str, ...] = ()  # for the diffusion columns' runs
     baseline_overrides: tuple[str, ...] = ()  # for MPPI / CQL / IQL
     progress: bool = True
@@ -137,7 +146,8 @@ class Cell:
     config: dict[str, Any]  # the resolved config without MACHINE_KEYS
     config_hash: str
     folder: Path  # the run folder (training or baseline)
-    cache: Path
+    cache: Path  # the cell's result record
+    release: Path | None = None  # the released model the cell plans with (None: MPPI)
     evaluated: Any = None  # RunConfig the dependency's checkpoint is evaluated with
     status: str = "pending"
     record: dict[str, Any] | None = None
@@ -145,6 +155,13 @@ class Cell:
     @property
     def name(self) -> str:
         return f"{self.column.key} {self.maze} seed{self.seed}"
+
+    @property
+    def checkpoint(self) -> Path | None:
+        """The training checkpoint this cell's model comes from, on the machine that trained."""
+        if self.column.baseline == "mppi":
+            return None
+        return self.folder / "checkpoints" / ("last.pt" if self.column.is_baseline else "last.ckpt")
 
 
 # ----------------------------------------------------------------------------- configs
@@ -184,7 +201,9 @@ def baseline_budget(budget: str) -> tuple[str, tuple[str, ...]]:
 
 def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
     """The cell's resolved config (ConfigError, one line, on a bad override)."""
-    cache = Path(opts.run_dir) / "table" / opts.budget / maze / column.key / f"seed{seed}.json"
+    cache = Path(opts.records_dir) / opts.budget / maze / column.key / f"seed{seed}.json"
+    release = None if column.baseline == "mppi" else release_path(
+        opts.budget, maze, column.depends or column.key, seed, opts.releases_dir)
     if column.is_baseline:
         from vdiff.baselines.config import baseline_config_to_dict, load_baseline_config
         from vdiff.baselines.run import run_dir
@@ -195,7 +214,8 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
             f"budget={budget}", f"seed={seed}", f"run_dir={opts.run_dir}", *extra, *quiet,
             *opts.baseline_overrides])
         config = comparable(baseline_config_to_dict(cfg), "baseline")
-        return Cell(column, maze, seed, cfg, config, config_hash(config), run_dir(cfg), cache)
+        return Cell(column, maze, seed, cfg, config, config_hash(config), run_dir(cfg), cache,
+                    release)
     from vdiff.config import config_to_dict, load_config
 
     overrides = [f"maze={maze}", f"budget={opts.budget}", *column.train, f"seed={seed}",
@@ -212,7 +232,7 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
             return resolve_cell(column, maze, seed, opts)
     config = comparable(config_to_dict(evaluated or cfg), "planner")
     return Cell(column, maze, seed, cfg, config, config_hash(config),
-                Path(cfg.run_dir) / cfg.run_name, cache, evaluated=evaluated)
+                Path(cfg.run_dir) / cfg.run_name, cache, release, evaluated=evaluated)
 
 
 def resolve_cells(mazes: Sequence[str], columns: Sequence[str], opts: Options) -> list[Cell]:
@@ -261,23 +281,38 @@ def _train_seconds(folder: Path) -> float | None:
 
 
 def make_record(cell: Cell, data: Mapping[str, Any], source: str) -> dict[str, Any]:
-    """The cached form of one evaluation (an EvalReport JSON) of a cell."""
+    """The committed form of one evaluation (an EvalReport JSON) of a cell: what it scored
+    (every episode's return), what produced it (the resolved config and its hash, the
+    commit, the seeds, the model) and what it cost (wall times, threads)."""
+    import torch
+
     cfg = cell.cfg
     budget = cfg.budget if cell.column.is_baseline else cfg.budget.name
     if cell.column.is_baseline:
         train_seconds = data.get("train_wall_seconds")
-    else:  # an evaluation of another column's training has no training time of its own
-        train_seconds = None if cell.column.depends else _train_seconds(cell.folder)
+    elif cell.column.depends:  # an evaluation of another column's training has none of its own
+        train_seconds = None
+    else:
+        train_seconds = data.get("train_seconds") or _train_seconds(cell.folder)
     keys = ("score_mean", "score_se", "return_mean", "return_se", "success_rate", "episodes",
-            "returns", "privileged", "planner", "checkpoint_step", "train_steps",
-            "train_finished", "decisions_per_second", "commit", "eval_seed")
+            "returns", "privileged", "knowledge", "planner", "checkpoint_step", "train_steps",
+            "train_finished", "decisions_per_second", "commit", "checkpoint_commit", "eval_seed")
+    run_config = data.get("config") or {}
     return {
+        "record_version": RECORD_VERSION,
         "column": cell.column.key, "label": cell.column.label, "maze": cell.maze,
         "seed": cell.seed, "budget": budget, "config_hash": cell.config_hash,
         **{k: data.get(k) for k in keys},
         "train_seconds": train_seconds, "eval_seconds": data.get("wall_seconds"),
-        "run_folder": str(cell.folder), "config_path": str(cell.folder / "config.yaml"),
-        "source": source, "config": cell.config,
+        # the training's threads are its own config's (not part of the hash); the evaluation's
+        # are this process's
+        "threads": {"train": (run_config.get("train") or {}).get("num_threads"),
+                    "eval": torch.get_num_threads(), "cpu_count": os.cpu_count()},
+        "host": socket.gethostname(),
+        "run_folder": str(cell.folder), "source": source,
+        "model": str(cell.release) if cell.release is not None and cell.release.is_file()
+        else None,
+        "config": cell.config,
     }
 
 
@@ -337,12 +372,8 @@ def _check_folder(cell: Cell) -> None:
     from vdiff.config import config_to_dict
     from vdiff.config.schema import omit_neutral
 
-    def training(config: Mapping[str, Any]) -> dict[str, Any]:
-        return {k: v for k, v in comparable(config, "planner").items() if k != "eval"}
-
     stored = omit_neutral(OmegaConf.to_container(OmegaConf.load(path)))  # type: ignore[arg-type]
-    diff = _differences(training(stored),
-                        training(config_to_dict(cell.cfg)))
+    diff = _differences(_training(stored), _training(config_to_dict(cell.cfg)))
     if diff:
         raise ConfigError(f"{cell.folder} holds a training with other settings "
                           f"({', '.join(diff[:6])}): use another --run-dir or delete that folder")
@@ -373,31 +404,104 @@ def _train_cell(cell: Cell) -> dict[str, Any]:
 
 
 def _evaluate_cell(cell: Cell, dependency: Cell) -> dict[str, Any]:
-    """The dependency's trained checkpoint evaluated with the column's overrides (planner,
-    eta), on the GPU when there is one (sampling K candidates per replan is nearly all of
-    the cost of MPPI)."""
+    """The dependency's trained model (its checkpoint where it trained, else its release)
+    evaluated with the column's overrides (planner, eta)."""
+    obtain(dependency, force=False)
+    if dependency.record is None:
+        raise CellBusy(f"needs {dependency.name}: {dependency.status}")
+    model = dependency.checkpoint
+    if model is None or not model.is_file():
+        model = dependency.release
+    if model is None or not model.is_file():
+        raise CellBusy(f"needs the model of {dependency.name}: neither {dependency.checkpoint} "
+                       f"nor {dependency.release} exists")
+    return make_record(cell, evaluate_model(cell, model), source=str(cell.cache))
+
+
+def evaluate_model(cell: Cell, model: Path) -> dict[str, Any]:
+    """Evaluate a trained model of the cell (a checkpoint or a release) as the cell says
+    -> the EvalReport JSON. Diffusion models run on the GPU when there is one (sampling K
+    candidates per replan is nearly all of the cost of MPPI); MPPI (``model`` unused) plans
+    on the simulator."""
+    if cell.column.is_baseline:
+        from vdiff.baselines.run import (
+            BASELINES,
+            evaluate_baseline,
+            prepare_released,
+        )
+
+        log.info("%s: evaluating %s", cell.name, model if cell.column.baseline != "mppi"
+                 else "MPPI on the simulator")
+        prepared = (BASELINES["mppi"](cell.cfg, cell.folder) if cell.column.baseline == "mppi"
+                    else prepare_released(cell.cfg, model))
+        return evaluate_baseline(cell.cfg, prepared)
     import torch
 
     from vdiff.training.evaluate import evaluate_system
     from vdiff.training.loading import load_system, with_eta
 
-    obtain(dependency, force=False)
-    if dependency.record is None:
-        raise CellBusy(f"needs {dependency.name}: {dependency.status}")
-    c = cell.evaluated
-    path = cell.folder / "checkpoints" / "last.ckpt"
+    c = cell.evaluated or cell.cfg
     device = "cuda" if torch.cuda.is_available() else "cpu"
-    log.info("%s: evaluating %s with %s on %s", cell.name, path,
-             " ".join(cell.column.evaluate), device)
-    system = load_system(path).to(device)
+    log.info("%s: evaluating %s%s on %s", cell.name, model,
+             f" with {' '.join(cell.column.evaluate)}" if cell.column.evaluate else "", device)
+    system = load_system(model).to(device)
     if system.cfg.diffusion.eta != c.diffusion.eta:
         with_eta(system, c.diffusion.eta)
     report = evaluate_system(system, episodes=c.eval.final_episodes, seed=c.eval.seed,
                              task=c.maze.task, progress=c.train.progress, eval_cfg=c.eval)
-    data = {**report.to_json(), "checkpoint": str(path), "device": device,
-            "checkpoint_step": system.checkpoint_meta.get("global_step"),
-            "checkpoint_commit": system.checkpoint_meta.get("commit")}
-    return make_record(cell, data, source=str(cell.cache))
+    meta = system.checkpoint_meta
+    data = {**report.to_json(), "checkpoint": str(model), "device": device,
+            "checkpoint_step": meta.get("global_step"), "checkpoint_commit": meta.get("commit"),
+            "train_steps": meta.get("global_step")}
+    if not cell.column.depends:
+        data["train_seconds"] = meta.get("train_seconds")
+    return data
+
+
+def usable_release(cell: Cell) -> Path | None:
+    """The cell's own released model when it holds the training the cell asks for (a
+    training column whose model was released, on any machine)."""
+    if cell.column.depends or cell.release is None or not cell.release.is_file():
+        return None
+    from vdiff.release import read_meta
+
+    meta = read_meta(cell.release)
+    if cell.column.is_baseline:
+        from vdiff.baselines.config import training_identity
+
+        same = meta.get("identity") == json.loads(json.dumps(training_identity(cell.cfg)))
+    else:
+        from vdiff.config import config_to_dict
+        from vdiff.config.schema import omit_neutral
+
+        same = not _differences(_training(omit_neutral(meta.get("config", {}))),
+                                _training(config_to_dict(cell.cfg)))
+    return cell.release if same else None
+
+
+def _training(config: Mapping[str, Any]) -> dict[str, Any]:
+    """What defines a diffusion training: its config less the evaluation and the machine."""
+    return {k: v for k, v in comparable(config, "planner").items() if k != "eval"}
+
+
+def _release(cell: Cell) -> None:
+    """Export the checkpoint a training column made here as the cell's release (again
+    when the checkpoint has moved on)."""
+    ckpt = cell.checkpoint
+    if cell.column.depends or ckpt is None or cell.release is None or not ckpt.is_file():
+        return
+    from vdiff.release import read_meta, release_checkpoint
+    from vdiff.training.checkpoint import load_checkpoint_dict
+
+    if cell.release.is_file():
+        meta = read_meta(cell.release)
+        step = load_checkpoint_dict(ckpt).get(
+            "step" if cell.column.is_baseline else "global_step")
+        if meta.get("step" if cell.column.is_baseline else "global_step") == step:
+            return
+    meta = release_checkpoint(ckpt, cell.release)
+    log.info("%s: released %s (%.1f MB, sha256 %s)", cell.name, cell.release,
+             meta["bytes"] / 1e6, meta["sha256"][:12])
 
 
 def _baseline_cell(cell: Cell, force: bool) -> dict[str, Any]:
@@ -422,6 +526,9 @@ def obtain(cell: Cell, force: bool = False, opts: Options | None = None,
     the same cell is waited for). Errors of one cell are kept in its status."""
     if not force and (record := cached_record(cell)) is not None:
         cell.record, cell.status = record, "cached"
+        if run and record.get("model") is None and cell.checkpoint and cell.checkpoint.is_file():
+            _release(cell)  # a record made before releases existed gets its model
+            _keep(cell, record, "cached")
         return cell
     if not run:  # reading only: no lock, so a cell in the making elsewhere is not waited for
         _keep(cell, None if force else adoptable(cell), "adopted")
@@ -433,10 +540,15 @@ def obtain(cell: Cell, force: bool = False, opts: Options | None = None,
             cell.record, cell.status = record, "cached"
             return cell
         if not force and (record := adoptable(cell)) is not None:
+            _release(cell)
             return _keep(cell, record, "adopted")
         try:
+            trained_here = cell.checkpoint is not None and cell.checkpoint.is_file()
             if cell.column.depends:
                 record = _evaluate_cell(cell, _dependency(cell, opts or Options()))
+            elif not trained_here and (model := usable_release(cell)) is not None:
+                # another machine trained it: evaluate its release instead of training again
+                record = make_record(cell, evaluate_model(cell, model), source=str(model))
             elif cell.column.is_baseline:
                 record = _baseline_cell(cell, force)
             else:
@@ -450,6 +562,7 @@ def obtain(cell: Cell, force: bool = False, opts: Options | None = None,
             cell.status = f"failed: {type(err).__name__}: {first}"
             log.error("%s: %s", cell.name, cell.status, exc_info=log.isEnabledFor(logging.DEBUG))
             return cell
+        _release(cell)
         return _keep(cell, record, "done")
 
 
@@ -458,6 +571,10 @@ def _keep(cell: Cell, record: dict[str, Any] | None, status: str) -> Cell:
     if record is None:
         cell.status = "not run"
         return cell
+    if cell.release is not None and cell.release.is_file():
+        from vdiff.release import sha256
+
+        record = {**record, "model": str(cell.release), "model_sha256": sha256(cell.release)}
     _write_atomic(cell.cache, json.dumps(record, indent=2) + "\n")
     cell.record, cell.status = record, status
     return cell
@@ -504,7 +621,8 @@ def summarize_column(maze: str, column: Column, cells: Sequence[Cell], seeds: in
     """One (maze, column) entry of the table from its cells."""
     from vdiff.evaluation.scores import summarize_runs
 
-    done = [c.record for c in cells if c.record is not None]
+    recorded = [c for c in cells if c.record is not None]
+    done = [c.record for c in recorded]
     row: dict[str, Any] = {
         "maze": maze, "column": column.key, "label": column.label,
         "paper": column.paper.get(maze), "seeds": seeds, "seeds_done": len(done),
@@ -527,7 +645,10 @@ def summarize_column(maze: str, column: Column, cells: Sequence[Cell], seeds: in
         "checkpoint_steps": [r.get("checkpoint_step") for r in done],
         "train_seconds": _total(r.get("train_seconds") for r in done),
         "eval_seconds": _total(r.get("eval_seconds") for r in done),
-        "configs": [r["config_path"] for r in done],
+        "records": [str(c.cache) for c in recorded],
+        "models": [r.get("model") for r in done],
+        "knowledge": sorted({str(r.get("knowledge") or ("simulator" if r.get("privileged")
+                                                       else "unknown")) for r in done}),
         "per_seed": [{"seed": r["seed"], "score_mean": r["score_mean"],
                       "score_se": r["score_se"]} for r in done],
     })
@@ -551,7 +672,7 @@ def _minutes(seconds: float | None) -> str:
 
 
 def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
-    rows = table["rows"]
+    rows, made = table["rows"], table["made_by"]
     budget, seeds = table["budget"], table["seeds"]
     lines = [
         f"# Table I, reproduced: `{budget}` budget, {seeds} seed{'s' if seeds != 1 else ''}",
@@ -571,10 +692,20 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
             paper = "—" if r["paper"] is None else f"{r['paper']:.3f}"
             cells.append(f"{_cell_text(r)} (paper {paper})")
         lines.append(f"| {MAZE_LABELS[maze]} | " + " | ".join(cells) + " |")
+    avg = {r["column"]: r for r in table.get("average", ())}
+    if avg:
+        cells = []
+        for c in COLUMNS:
+            r = avg[c.key]
+            paper = "—" if r["paper"] is None else f"{r['paper']:.3f}"
+            text = (f"{r['score_mean']:.3f} ± {r['score_se']:.3f}" if "score_mean" in r
+                    else r["status"])
+            cells.append(f"{text} (paper {paper})")
+        lines.append("| Single-task Avg | " + " | ".join(cells) + " |")
     lines += [
         "", "## Every column", "",
         "| maze | column | ours | paper | seeds | episodes / seed | budget | true dynamics | "
-        "train steps | train min | eval min | commit | configs |",
+        "train steps | train min | eval min | commit | records |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -585,7 +716,7 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
                          f"{r['seeds']} | | | | | | | | |")
             continue
         links = ", ".join(f"[seed{s['seed']}]({os.path.relpath(p, out_dir)})"
-                          for s, p in zip(r["per_seed"], r["configs"], strict=True))
+                          for s, p in zip(r["per_seed"], r["records"], strict=True))
         lines.append(
             f"| {r['maze']} | {r['label']} | {_cell_text(r)} (SE over {r['se_over']}) | {paper} | "
             f"{r['seeds_done']} of {r['seeds']} | {', '.join(map(str, r['episodes_per_seed']))} | "
@@ -608,16 +739,17 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
         *([f"- Where our numbers differ from the paper's, and what we believe causes it: "
            f"[{NOTES.name}]({os.path.relpath(NOTES, out_dir)})."]
           if budget == "cpu" and NOTES.is_file() else []),
-        f"- Made by `{table['command']}` at commit {_short(table['commit'])}; "
-        f"this invocation took {table['wall_seconds'] / 60:.1f} minutes. Cached cells: "
-        f"`{table['cache_dir']}`.",
+        f"- Records: `{table['records_dir']}` (one JSON per cell: config, commit, seeds, "
+        f"every episode's return); released models: `{table['releases_dir']}`.",
+        f"- Made by `{made['command']}` at commit {_short(made['commit'])}; "
+        f"this invocation took {made['wall_seconds'] / 60:.1f} minutes.",
     ]
     return "\n".join(lines) + "\n"
 
 
 CSV_FIELDS = ("maze", "column", "label", "score_mean", "score_se", "se_over", "paper",
               "seeds_done", "seeds", "episodes_per_seed", "budget", "privileged", "status",
-              "train_seconds", "eval_seconds", "commits", "configs")
+              "train_seconds", "eval_seconds", "commits", "records")
 
 
 def format_csv(rows: Sequence[Mapping[str, Any]]) -> str:
@@ -630,8 +762,35 @@ def format_csv(rows: Sequence[Mapping[str, Any]]) -> str:
     return buf.getvalue()
 
 
+#: The paper's "Single-task Avg" row (Table I); VD+MPPI+Replan has no Large score there.
+PAPER_AVERAGE = {"mppi": 0.162, "cql": 0.077, "iql": 0.470, "diffuser": 1.195, "vd": 1.272,
+                 "vd_eta05": 1.257, "vd_mppi": None}
+
+
+def average_row(column: Column, rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The mean over the mazes of one column's cells, with SE sqrt(sum SE^2) / n (the
+    mazes are independent runs); filled only when every maze has the column."""
+    row: dict[str, Any] = {"maze": "avg", "column": column.key, "label": column.label,
+                           "paper": PAPER_AVERAGE[column.key], "mazes": [r["maze"] for r in rows]}
+    if not rows or any("score_mean" not in r for r in rows):
+        missing = [r["maze"] for r in rows if "score_mean" not in r]
+        row["status"] = f"needs {', '.join(missing)}" if missing else "not run"
+        return row
+    n = len(rows)
+    row.update({
+        "status": "ok" if all(r["status"] == "ok" for r in rows) else "partial seeds",
+        "score_mean": sum(r["score_mean"] for r in rows) / n,
+        "score_se": math.sqrt(sum(r["score_se"] ** 2 for r in rows)) / n,
+        "se_over": "mazes",
+    })
+    return row
+
+
 def build_table(cells: Sequence[Cell], mazes: Sequence[str], opts: Options, command: str,
                 wall_seconds: float) -> dict[str, Any]:
+    """The table as data: a row per (maze, column), the average over mazes, and each cell's
+    record file. Only ``made_by`` depends on the invocation: the rest is a function of the
+    records."""
     from vdiff.training.checkpoint import git_commit
 
     rows = []
@@ -639,14 +798,17 @@ def build_table(cells: Sequence[Cell], mazes: Sequence[str], opts: Options, comm
         for column in COLUMNS:
             mine = [c for c in cells if c.maze == maze and c.column.key == column.key]
             rows.append(summarize_column(maze, column, mine, opts.seeds))
+    averages = [average_row(c, [r for r in rows if r["column"] == c.key]) for c in COLUMNS]
     return {
         "budget": opts.budget, "seeds": opts.seeds, "mazes": list(mazes),
         "overrides": list(opts.overrides), "baseline_overrides": list(opts.baseline_overrides),
-        "command": command, "commit": git_commit(), "wall_seconds": round(wall_seconds, 1),
-        "cache_dir": str(Path(opts.run_dir) / "table" / opts.budget),
-        "rows": rows, "cells": [c.record or {"column": c.column.key, "maze": c.maze,
-                                             "seed": c.seed, "status": c.status}
-                                for c in cells],
+        "records_dir": str(opts.records_dir), "releases_dir": str(opts.releases_dir),
+        "rows": rows, "average": averages,
+        "cells": [{"column": c.column.key, "maze": c.maze, "seed": c.seed,
+                   "status": c.status, "record": str(c.cache) if c.record else None}
+                  for c in cells],
+        "made_by": {"command": command, "commit": git_commit(),
+                    "wall_seconds": round(wall_seconds, 1)},
     }
 
 
@@ -704,7 +866,9 @@ def reproduce_table(mazes: Sequence[str] = MAZE_NAMES, columns: Sequence[str] = 
             write_table(table(), out)
     for cell in cells:  # a column not asked for may have been made as a dependency since
         if cell.record is None and (record := cached_record(cell)) is not None:
-            cell.record, cell.status = record, "cached"
+            cell.record = record
+        if cell.record is not None:  # the written table is a function of the records alone
+            cell.status = "recorded"
     result = table()
     write_table(result, out)
     return result
@@ -720,11 +884,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "(e.g. eval.final_episodes=50); baseline.KEY=VALUE for MPPI / CQL / IQL")
     p.add_argument("--mazes", nargs="+", default=list(MAZE_NAMES),
                    help="mazes (space or comma separated; default all three)")
-    p.add_argument("--columns", nargs="+", default=list(COLUMN_KEYS),
+    p.add_argument("--columns", nargs="+", default=None,
                    help=f"columns to run (default all): {', '.join(COLUMN_KEYS)}")
     p.add_argument("--budget", default="cpu", help="smoke | cpu | paper | gpu (conf/budget/)")
     p.add_argument("--seeds", type=int, default=3, help="seeds 0 .. N-1 of every column")
     p.add_argument("--run-dir", default="runs", dest="run_dir")
+    p.add_argument("--records-dir", default=str(RECORDS), dest="records_dir",
+                   help="the result records the table is built from (committed)")
+    p.add_argument("--releases-dir", default=str(RELEASES), dest="releases_dir",
+                   help="the released models (committed)")
+    p.add_argument("--from-released", action="store_true", dest="from_released",
+                   help="train nothing: evaluate every recorded cell's released model again "
+                        "and compare with its record (table in <run-dir>/released/)")
     p.add_argument("--out-dir", default=None, dest="out_dir",
                    help="where table.md/csv/json go (default results/, results/<budget>/ "
                         "for budgets other than cpu)")
@@ -746,12 +917,29 @@ def _cmd(args: argparse.Namespace) -> int:
     overrides = [o for o in args.overrides if not o.startswith("baseline.")]
     baseline = [o.removeprefix("baseline.") for o in args.overrides if o.startswith("baseline.")]
     opts = Options(budget=args.budget, seeds=args.seeds, run_dir=args.run_dir,
+                   records_dir=args.records_dir, releases_dir=args.releases_dir,
                    overrides=tuple(overrides), baseline_overrides=tuple(baseline),
                    progress=not args.quiet)
-    mazes, columns = _split(args.mazes), _split(args.columns)
+    mazes = _split(args.mazes)
+    columns = _split(args.columns) if args.columns else list(COLUMN_KEYS)
+    unknown = sorted(set(columns) - set(COLUMN_KEYS)) + sorted(set(mazes) - set(MAZE_NAMES))
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: not a column ({', '.join(COLUMN_KEYS)}) or maze "
+                          f"({', '.join(MAZE_NAMES)})")
     if args.dry_run:
         return _dry_run(mazes, columns, opts, args.force)
     command = "vdiff " + " ".join(sys.argv[1:])
+    if args.from_released:
+        table = from_released(mazes, columns, opts, out_dir=args.out_dir, command=command,
+                              include_mppi=bool(args.columns) and "mppi" in columns)
+        for row in table["checks"]:
+            if "now" in row:
+                print(f"{row['cell']}: {row['status']} (recorded {row['recorded']:.3f} ± "
+                      f"{row['recorded_se']:.3f}, now {row['now']:.3f}; "
+                      f"{row['episodes_changed']} episodes changed)")
+            else:
+                print(f"{row['cell']}: {row['status']}")
+        return 1 if any(r["status"] == "differs" for r in table["checks"]) else 0
     table = reproduce_table(mazes, columns, opts, out_dir=args.out_dir, force=args.force,
                             run=not args.table_only, command=command)
     out = Path(args.out_dir) if args.out_dir else default_out_dir(opts.budget)
@@ -761,22 +949,146 @@ def _cmd(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _plan(cell: Cell, opts: Options, force: bool) -> str:
-    """What ``obtain`` would do for the cell, in words (nothing is written)."""
+# ----------------------------------------------------------------------------- released
+
+
+def from_released(mazes: Sequence[str], columns: Sequence[str], opts: Options,
+                  out_dir: str | Path | None = None, command: str = "",
+                  include_mppi: bool = False) -> dict[str, Any]:
+    """Evaluate the released model of every recorded cell again, with the record's own
+    settings (evaluation seed, episodes, planner), and compare with the record: the same
+    returns on the machine that recorded them, within the cell's SE elsewhere. Nothing
+    trains. MPPI has no model (it plans on the simulator): ``include_mppi`` runs it again.
+    New records go to ``<run_dir>/released/records``, their table to ``out_dir`` (default
+    ``<run_dir>/released``); the committed records are only read."""
+    start = time.perf_counter()
+    cells = resolve_cells(mazes, columns, opts)
+    check = Path(opts.run_dir) / "released"
+    checks: list[dict[str, Any]] = []
+    for cell in cells:
+        recorded = cached_record(cell)
+        row: dict[str, Any] = {"cell": cell.name}
+        model = None if cell.column.baseline == "mppi" else cell.release
+        if recorded is None:
+            row["status"] = "no record"
+        elif cell.column.baseline == "mppi" and not include_mppi:
+            row["status"] = "no model (plans on the simulator; --columns mppi runs it again)"
+        elif model is not None and not model.is_file():
+            row["status"] = f"no released model ({model})"
+        else:
+            if model is not None and recorded.get("model_sha256") not in (None, _sha(model)):
+                log.warning("%s: %s is not the file the record was made with", cell.name, model)
+            data = evaluate_model(cell, model) if model is not None else evaluate_model(
+                cell, Path("simulator"))
+            cell.cache = check / "records" / cell.cache.relative_to(opts.records_dir)
+            fresh = make_record(cell, data, source=str(model or "simulator"))
+            _keep(cell, fresh, "re-evaluated")
+            row.update(compare_records(recorded, fresh))
+        checks.append(row)
+        log.info("%s: %s", cell.name, row["status"])
+    table = build_table(cells, MAZE_NAMES, opts, command, time.perf_counter() - start)
+    table["checks"] = checks
+    write_table(table, Path(out_dir) if out_dir is not None else check)
+    return table
+
+
+def _sha(path: Path) -> str:
+    from vdiff.release import sha256
+
+    return sha256(path)
+
+
+def compare_records(recorded: Mapping[str, Any], fresh: Mapping[str, Any]) -> dict[str, Any]:
+    """How a re-evaluation agrees with its record: ``identical`` (every return), ``within
+    SE`` (the score moved by at most the record's SE) or ``differs``."""
+    same = list(recorded["returns"]) == list(fresh["returns"])
+    delta = float(fresh["score_mean"]) - float(recorded["score_mean"])
+    status = "identical" if same else ("within SE" if abs(delta) <= recorded["score_se"]
+                                       else "differs")
+    changed = sum(a != b for a, b in zip(recorded["returns"], fresh["returns"], strict=False))
+    return {"status": status, "recorded": recorded["score_mean"], "recorded_se":
+            recorded["score_se"], "now": fresh["score_mean"], "delta": delta,
+            "episodes_changed": changed, "recorded_host": recorded.get("host")}
+
+
+# ----------------------------------------------------------------------------- dry run
+
+
+def _plan(cell: Cell, opts: Options, force: bool, cost: Costs) -> tuple[str, float | None]:
+    """What ``obtain`` would do for the cell, in words, and its estimated minutes (None:
+    unknown); nothing is written."""
     if not force and cached_record(cell) is not None:
-        return "cached"
+        return "cached" + (" (model released)" if cell.release and cell.release.is_file()
+                           else ""), 0.0
     if not force and adoptable(cell) is not None:
-        return f"adopt {cell.folder / 'eval.json'}"
+        return f"adopt {cell.folder / 'eval.json'}", 0.0
+    evaluation = cost.eval_minutes(cell)
     if cell.column.depends:
         dependency = _dependency(cell, opts)
-        return (f"evaluate {cell.folder} with {' '.join(cell.column.evaluate)} after "
-                f"{dependency.column.key}: {_plan(dependency, opts, False)}")
+        text, minutes = _plan(dependency, opts, False, cost)
+        total = None if minutes is None or evaluation is None else minutes + evaluation
+        return (f"evaluate with {' '.join(cell.column.evaluate)} after "
+                f"{dependency.column.key}: {text}"), total
     busy = _writer_elsewhere(cell.folder)
-    return f"running elsewhere ({busy})" if busy else f"run in {cell.folder}"
+    if busy:
+        return f"running elsewhere ({busy})", None
+    trained_here = cell.checkpoint is not None and cell.checkpoint.is_file()
+    if not trained_here and usable_release(cell) is not None:
+        return f"released: evaluate {cell.release}", evaluation
+    training = cost.train_minutes(cell)
+    total = None if training is None or evaluation is None else training + evaluation
+    return f"to train in {cell.folder}", total
+
+
+class Costs:
+    """Estimated minutes per cell: training from the measured step cost of the cell's model
+    on this machine (diffusion columns; a few timed steps, once per model) or from the
+    records of the same column and budget (CQL / IQL: seconds per step), evaluation from
+    those records' wall times."""
+
+    def __init__(self, opts: Options) -> None:
+        self.opts = opts
+        self._steps: dict[str, float] = {}
+        self._records: list[dict[str, Any]] = [
+            r for path in sorted(Path(opts.records_dir, opts.budget).rglob("seed*.json"))
+            if (r := _read_json(path)) is not None]
+
+    def _similar(self, cell: Cell) -> list[dict[str, Any]]:
+        same = [r for r in self._records if r.get("column") == cell.column.key]
+        return [r for r in same if r.get("maze") == cell.maze] or same
+
+    def eval_minutes(self, cell: Cell) -> float | None:
+        seconds = [r["eval_seconds"] for r in self._similar(cell) if r.get("eval_seconds")]
+        return sum(seconds) / len(seconds) / 60 if seconds else None
+
+    def train_minutes(self, cell: Cell) -> float | None:
+        if cell.column.baseline == "mppi":
+            return 0.0
+        if cell.column.is_baseline:
+            rates = [r["train_seconds"] / r["train_steps"] for r in self._similar(cell)
+                     if r.get("train_seconds") and r.get("train_steps")]
+            return cell.cfg.train.steps * sum(rates) / len(rates) / 60 if rates else None
+        from vdiff.training.steptime import measure_step_seconds
+
+        key = config_hash({k: v for k, v in cell.config.items() if k in ("model", "maze", "train")})
+        if key not in self._steps:
+            self._steps[key] = measure_step_seconds(cell.cfg)
+        return cell.cfg.train.max_steps * self._steps[key] / 60
 
 
 def _dry_run(mazes: Sequence[str], columns: Sequence[str], opts: Options, force: bool) -> int:
     require_gpu(opts.budget)
+    cost = Costs(opts)
+    total, unknown = 0.0, 0
     for cell in resolve_cells(mazes, columns, opts):
-        print(f"{cell.name}: {_plan(cell, opts, force)}  [config {cell.config_hash[:12]}]")
+        text, minutes = _plan(cell, opts, force, cost)
+        if minutes is None:
+            unknown += 1
+        else:
+            total += minutes
+        estimate = "? min" if minutes is None else f"~{minutes:.0f} min"
+        print(f"{cell.name}: {text}  [{estimate}; config {cell.config_hash[:12]}]")
+    print(f"total: ~{total:.0f} min on this machine" +
+          (f", and {unknown} cells with no estimate (no record of their column yet)"
+           if unknown else ""))
     return 0

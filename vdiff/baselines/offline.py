@@ -170,8 +170,15 @@ def module_states(algo) -> dict[str, Any]:
     return {name: module.state_dict() for name, module in _stateful_modules(algo).items()}
 
 
-def load_module_states(algo, states: Mapping[str, Any]) -> None:
+def load_module_states(algo, states: Mapping[str, Any], partial: bool = False) -> None:
+    """Load every module's state; ``partial`` (a release, which keeps only the policy's
+    networks) loads the modules ``states`` has and leaves the others as built."""
     modules = _stateful_modules(algo)
+    if partial:
+        unknown = sorted(set(states) - set(modules))
+        if unknown:
+            raise ValueError(f"release has states of unknown modules {unknown}")
+        modules = {name: module for name, module in modules.items() if name in states}
     missing = sorted(set(modules) - set(states))
     if missing:
         raise ValueError(f"checkpoint lacks the states of {missing}")
@@ -347,5 +354,5 @@ def load_offline_policy(path: str | Path, device: str = "cpu") -> tuple[OfflineP
     cfg = config_from_dict(ckpt["config"])
     cfg.train.device = device
     algo = build_algo(cfg)
-    load_module_states(algo, ckpt["states"])
+    load_module_states(algo, ckpt["states"], partial=bool(ckpt.get("released")))
     return OfflinePolicy(algo), ckpt

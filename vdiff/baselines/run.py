@@ -110,11 +110,7 @@ def _reusable(path: Path, config: dict[str, Any], meta: dict[str, Any]) -> dict[
 
 def run_baseline(cfg: BaselineConfig) -> dict[str, Any]:
     """Train (CQL / IQL, resuming), evaluate and write ``eval.json``; returns its content."""
-    from vdiff import __version__
-    from vdiff.envs.maps import get_maze
-    from vdiff.evaluation.runner import evaluate
     from vdiff.training.checkpoint import git_commit
-    from vdiff.training.evaluate import EvalReport
 
     git_commit()  # pins the commit this process records to the code it started with
     out = run_dir(cfg)
@@ -127,6 +123,31 @@ def run_baseline(cfg: BaselineConfig) -> dict[str, Any]:
     if old is not None:
         log.info("%s: reusing %s (same settings, same checkpoint)", out, EVAL_FILE)
         return old
+    data = evaluate_baseline(cfg, prepared)
+    _write_atomic(result_path, json.dumps(data, indent=2) + "\n")
+    return data
+
+
+def prepare_released(cfg: BaselineConfig, path: str | Path) -> Prepared:
+    """A released CQL / IQL policy (``vdiff.release``), ready to evaluate; nothing trains."""
+    from vdiff.baselines.offline import load_offline_policy
+
+    policy, ckpt = load_offline_policy(path, device=cfg.train.device)
+    return Prepared(policy, {
+        "checkpoint": str(path), "checkpoint_step": int(ckpt["step"]),
+        "checkpoint_commit": ckpt["commit"], "train_steps": int(cfg.train.steps),
+        "train_finished": int(ckpt["step"]) >= int(cfg.train.steps),
+        "train_wall_seconds": round(ckpt["elapsed_s"], 2)})
+
+
+def evaluate_baseline(cfg: BaselineConfig, prepared: Prepared) -> dict[str, Any]:
+    """Evaluate a prepared baseline with the planners' episodes -> the ``eval.json`` content."""
+    from vdiff import __version__
+    from vdiff.envs.maps import get_maze
+    from vdiff.evaluation.runner import evaluate
+    from vdiff.training.checkpoint import git_commit
+    from vdiff.training.evaluate import EvalReport
+
     e = cfg.eval
     result = evaluate(prepared.policy, cfg.maze, episodes=e.episodes, seed=e.seed, task=e.task,
                       num_envs=e.num_envs, progress=e.progress, desc=f"eval {cfg.tag} {cfg.maze}")
@@ -136,14 +157,13 @@ def run_baseline(cfg: BaselineConfig) -> dict[str, Any]:
         "vdiff_version": __version__, "commit": git_commit(), "train_seed": cfg.seed,
         "action_dim": 2, "baseline": cfg.name, "budget": cfg.budget,
         # MPPI plans on the true simulator (privileged); CQL and IQL see only the dataset.
-        "privileged": cfg.privileged, "paper_score": paper_score(cfg), "run_dir": str(out),
-        **prepared.meta, "config": config,
+        "privileged": cfg.privileged, "knowledge": "simulator" if cfg.privileged else "none",
+        "paper_score": paper_score(cfg), "run_dir": str(run_dir(cfg)),
+        **prepared.meta, "config": baseline_config_to_dict(cfg),
     }
     report = EvalReport(summary=dict(result.summary), returns=list(result.returns),
                         successes=list(result.success), wall_seconds=result.wall_time, meta=meta)
-    data = report.to_json()
-    _write_atomic(result_path, json.dumps(data, indent=2) + "\n")
-    return data
+    return report.to_json()
 
 
 def format_result(data: dict[str, Any]) -> str:

@@ -34,10 +34,15 @@ class AtomicCheckpointIO(TorchCheckpointIO):
 
 
 def load_checkpoint_dict(path, map_location="cpu") -> dict[str, Any]:
-    """``torch.load(weights_only=True)``: a checkpoint is data, never code."""
+    """``torch.load(weights_only=True)``: a checkpoint is data, never code. A released model
+    (``.safetensors``, ``vdiff.release``) is read back in its checkpoint's shape."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such checkpoint")
+    from vdiff.release import is_release, read_release
+
+    if is_release(path):
+        return read_release(path, map_location=map_location)
     try:
         return torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:  # unpickling errors of every kind: name the file

@@ -1,0 +1,182 @@
+"""Released models: what a result needs to be shown again on any machine.
+
+A training's checkpoint holds optimizer state, the raw weights and Lightning's callback
+states, and it stays on the machine that trained it. A *release* keeps only what planning
+reads: the EMA weights and the normalizer's buffers (the diffusion models), or the networks
+a policy acts with (CQL / IQL), as a ``.safetensors`` file whose metadata is JSON (the
+resolved config, the commit, the step). safetensors holds tensors and strings only, so a
+release can never run code when loaded.
+
+- ``release_checkpoint(src, dst)`` exports a checkpoint (diffusion or baseline).
+- ``load_checkpoint_dict`` (``vdiff.training.checkpoint``) reads a release back in the shape
+  of the checkpoint it came from, so every consumer (``vdiff eval``, ``vdiff plan``, the
+  table) takes a release where it takes a checkpoint.
+- ``write_index(folder)`` writes the folder's README: each file, its cell, its sha256.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+
+SUFFIX = ".safetensors"
+DIFFUSION_FORMAT = "vdiff-release-diffusion/1"
+BASELINE_FORMAT = "vdiff-release-baseline/1"
+#: Where the table's releases live: ``<RELEASES>/<budget>/<maze>/<column>/seed<k>.safetensors``.
+RELEASES = Path("releases")
+
+
+def is_release(path: str | Path) -> bool:
+    return str(path).endswith(SUFFIX)
+
+
+def sha256(path: str | Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _plain_tensors(state: Mapping[str, torch.Tensor], prefix: str = "") -> dict[str, torch.Tensor]:
+    # safetensors refuses views sharing storage; a contiguous copy per entry is always safe
+    return {prefix + k: v.detach().to("cpu").contiguous().clone() for k, v in state.items()}
+
+
+def _diffusion_release(ckpt: Mapping[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """The EMA weights (Lightning's EMA callback stores them as ``state_dict``) and the
+    metadata planning needs; the raw weights and optimizer state stay behind."""
+    meta = dict(ckpt["vdiff"])
+    meta.update(format=DIFFUSION_FORMAT, global_step=ckpt.get("global_step"))
+    timer = next((s for k, s in ckpt.get("callbacks", {}).items() if k.startswith("Timer")), None)
+    if timer and "time_elapsed" in timer:
+        meta["train_seconds"] = round(float(timer["time_elapsed"].get("train", 0.0)), 1)
+    return _plain_tensors(ckpt["state_dict"]), meta
+
+
+#: d3rlpy module names a policy acts with; critics, value functions and optimizers stay out.
+_POLICY_MODULES = ("policy",)
+
+
+def _baseline_release(ckpt: Mapping[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    tensors: dict[str, torch.Tensor] = {}
+    for name in _POLICY_MODULES:
+        if name not in ckpt["states"]:
+            raise ValueError(f"baseline checkpoint has no {name!r} module "
+                             f"(has {sorted(ckpt['states'])})")
+        tensors.update(_plain_tensors(ckpt["states"][name], prefix=f"{name}."))
+    meta = {k: ckpt[k] for k in ("algo", "step", "target_steps", "elapsed_s", "config",
+                                 "identity", "commit") if k in ckpt}
+    meta["format"] = BASELINE_FORMAT
+    return tensors, meta
+
+
+def release_checkpoint(src: str | Path, dst: str | Path) -> dict[str, Any]:
+    """Export the checkpoint ``src`` to the release ``dst`` (atomically); returns its metadata
+    with ``sha256`` and ``bytes``."""
+    from safetensors.torch import save_file
+
+    from vdiff.baselines.offline import CHECKPOINT_FORMAT
+    from vdiff.training.checkpoint import load_checkpoint_dict
+
+    ckpt = load_checkpoint_dict(src)
+    if "vdiff" in ckpt and "state_dict" in ckpt:
+        tensors, meta = _diffusion_release(ckpt)
+    elif ckpt.get("format") == CHECKPOINT_FORMAT:
+        tensors, meta = _baseline_release(ckpt)
+    else:
+        raise ValueError(f"{src}: neither a vdiff training nor a baseline checkpoint")
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
+    save_file(tensors, str(tmp), metadata={"vdiff": json.dumps(meta, sort_keys=True)})
+    os.replace(tmp, dst)
+    return {**meta, "sha256": sha256(dst), "bytes": dst.stat().st_size}
+
+
+def read_release(path: str | Path, map_location: str = "cpu") -> dict[str, Any]:
+    """A release in the shape of the checkpoint it was made from: ``{"state_dict", "vdiff",
+    "global_step"}`` for a diffusion model, ``{"format", "states", "config", ...}`` (the
+    policy's modules only, ``released=True``) for a baseline."""
+    from safetensors import safe_open
+
+    from vdiff.baselines.offline import CHECKPOINT_FORMAT
+
+    path = Path(path)
+    try:
+        with safe_open(str(path), framework="pt", device=str(map_location)) as fh:
+            meta = json.loads((fh.metadata() or {}).get("vdiff", "null"))
+            tensors = {k: fh.get_tensor(k) for k in fh.keys()}  # noqa: SIM118 (not a dict)
+    except (OSError, ValueError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path}: not a readable vdiff release ({err})") from None
+    fmt = meta.get("format") if isinstance(meta, dict) else None
+    if fmt == DIFFUSION_FORMAT:
+        return {"state_dict": tensors, "vdiff": meta, "global_step": meta.get("global_step"),
+                "released": True}
+    if fmt == BASELINE_FORMAT:
+        states: dict[str, dict[str, torch.Tensor]] = {}
+        for key, value in tensors.items():
+            module, _, name = key.partition(".")
+            states.setdefault(module, {})[name] = value
+        return {**meta, "format": CHECKPOINT_FORMAT, "states": states, "released": True}
+    raise ValueError(f"{path}: not a vdiff release (format {fmt!r})")
+
+
+def release_path(budget: str, maze: str, column: str, seed: int,
+                 root: str | Path = RELEASES) -> Path:
+    return Path(root) / budget / maze / column / f"seed{seed}{SUFFIX}"
+
+
+def write_index(root: str | Path = RELEASES) -> Path:
+    """``<root>/README.md``: every release under ``root``, its cell, step, size and sha256."""
+    root = Path(root)
+    rows = []
+    total = 0
+    for path in sorted(root.rglob(f"*{SUFFIX}")):
+        rel = path.relative_to(root)
+        parts = rel.parts  # budget / maze / column / seedK.safetensors
+        meta = read_meta(path)
+        step = meta.get("global_step", meta.get("step"))
+        size = path.stat().st_size
+        total += size
+        cell = " / ".join(parts[:-1]) + f" / {path.stem}" if len(parts) == 4 else str(rel)
+        rows.append(f"| [{rel}]({rel}) | {cell} | {step} | {size / 1e6:.2f} | "
+                    f"{str(meta.get('commit', ''))[:12]} | `{sha256(path)}` |")
+    text = "\n".join([
+        "# Released models",
+        "",
+        "The final EMA weights, normalizer and resolved config of every trained cell of the "
+        "table (diffusion models), and the policy network of CQL / IQL, as safetensors "
+        "(tensors and a JSON metadata string: nothing in them can run code). Optimizer state "
+        "and raw weights are not kept. `vdiff eval FILE` takes one like a checkpoint; "
+        "`vdiff reproduce-table --from-released` re-evaluates all of them against the "
+        "committed records (docs/usage.md).",
+        "",
+        "Made by `vdiff reproduce-table` when a cell finishes, or by "
+        "`vdiff release CHECKPOINT OUT`; this page by `vdiff release --index`.",
+        "",
+        "| file | budget / maze / column / seed | step | MB | commit | sha256 |",
+        "|---|---|---|---|---|---|",
+        *rows,
+        "",
+        f"{len(rows)} files, {total / 1e6:.1f} MB in all.",
+        "",
+    ])
+    out = root / "README.md"
+    root.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    return out
+
+
+def read_meta(path: str | Path) -> dict[str, Any]:
+    """A release's metadata without loading its tensors."""
+    from safetensors import safe_open
+
+    with safe_open(str(path), framework="pt", device="cpu") as fh:
+        return json.loads((fh.metadata() or {}).get("vdiff", "{}"))
