@@ -18,12 +18,15 @@ ARGS ?=
 TRAIN_ARGS := maze=$(MAZE) budget=$(BUDGET) variant=$(VARIANT) seed=$(SEED) \
 	$(if $(PARAM),param=$(PARAM)) $(if $(ETA),diffusion.eta=$(ETA)) $(ARGS)
 
-# Table I: make reproduce-table MAZES=umaze BUDGET=cpu SEEDS=3 FORCE=1 (docs/usage.md)
+# Table I: make reproduce-table MAZES=umaze BUDGET=cpu SEEDS=3 FORCE=1 (docs/usage.md);
+# FROM_RELEASED=1 trains nothing and re-evaluates the committed released models instead.
 MAZES ?= umaze medium large
 SEEDS ?= 3
 FORCE ?=
+FROM_RELEASED ?=
 TABLE_ARGS := $(ARGS) --mazes $(MAZES) --budget $(BUDGET) --seeds $(SEEDS) \
-	$(if $(filter 1 true yes,$(FORCE)),--force)
+	$(if $(filter 1 true yes,$(FORCE)),--force) \
+	$(if $(filter 1 true yes,$(FROM_RELEASED)),--from-released)
 
 .DEFAULT_GOAL := help
 .PHONY: help install train data refscores test test-all lint bench tensorboard clean sweep compare-planners notebook-strip \
@@ -53,7 +56,7 @@ data: install ## Generate the Maze2D dataset of MAZE (D4RL's procedure, 1M/2M/4M
 refscores: install ## Measure random / expert / oracle returns of MAZE (100 episodes)
 	$(VDIFF) refscores $(MAZE)
 
-reproduce-table: install ## Train and evaluate every column of Table I (cached; MAZES SEEDS FORCE=1)
+reproduce-table: install ## Train and evaluate every column of Table I (recorded; MAZES SEEDS FORCE=1 FROM_RELEASED=1)
 	$(VDIFF) reproduce-table $(TABLE_ARGS)
 
 gpu-table: install ## Table I's U-Maze columns on one GPU in under 15 minutes (results/gpu/)

@@ -13,13 +13,21 @@ VD+MPPI+Replan plans with the ``mppi`` preset (conf/planner/mppi.yaml: model sco
 simulator). MPPI, CQL and IQL are ``vdiff.baselines.run.run_baseline`` (MPPI's seed is its
 sampling seed).
 
-Each finished cell is cached in ``<run_dir>/table/<budget>/<maze>/<column>/seed<k>.json``
-with the sha256 of its resolved config (``config_hash``) and the commit that made it. A
-cell whose cache has the same hash is served from it; failing that, an ``eval.json`` that a
-finished run already left in its folder (``vdiff train``, ``vdiff baseline``) is adopted
-when its config resolves the same. The hash leaves out what only says where or how fast a
-run goes (``MACHINE_KEYS``): folders, progress bars, thread counts, device, logging and
-checkpoint intervals. Results from another commit are reused and their commit is shown;
+Each finished cell writes its *record*, ``results/records/<budget>/<maze>/<column>/seed<k>.json``
+(committed): the sha256 of its resolved config (``config_hash``), the config itself, the
+commit, the seeds, every episode's return, wall times, threads and the model it evaluated.
+The table is a function of the records alone, so ``--table-only`` rebuilds it on any
+machine. Every trained cell's model is *released* to
+``releases/<budget>/<maze>/<column>/seed<k>.safetensors`` (``vdiff.release``: EMA weights,
+normalizer, config; no optimizer state), committed beside the records: a cell with no record
+but a matching release evaluates it instead of training, and ``--from-released`` evaluates
+every recorded cell's model again and compares the returns with the record.
+
+A cell whose record has the same hash is served from it; failing that, an ``eval.json``
+that a finished run already left in its folder (``vdiff train``, ``vdiff baseline``) is
+adopted when its config resolves the same. The hash leaves out what only says where or how
+fast a run goes (``MACHINE_KEYS``): folders, progress bars, thread counts, device, logging
+and checkpoint intervals. Results from another commit are reused and their commit is shown;
 ``--force`` evaluates again (training resumes from the run's checkpoint: a finished
 training is not repeated; delete its folder to retrain).
 
