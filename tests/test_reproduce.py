@@ -33,7 +33,7 @@ def _column(key: str):
     return next(c for c in COLUMNS if c.key == key)
 
 
-def test_smoke_table_end_to_end_then_from_the_cache(tmp_path, monkeypatch):
+def test_smoke_table_end_to_end_then_from_the_cache(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("VDIFF_DATA_DIR", str(tmp_path / "data"))
     out = tmp_path / "results"
     table = reproduce_table(["umaze"], opts=_opts(tmp_path), out_dir=out, command="test")
@@ -74,10 +74,10 @@ def test_smoke_table_end_to_end_then_from_the_cache(tmp_path, monkeypatch):
     assert all(s == "recorded" for r in umaze for s in r["statuses"].values())
     assert [r["score_mean"] for r in umaze] == [r["score_mean"] for r in rows.values()]
     first_md, first_csv = md, (out / "table.csv").read_text()
-    return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch)
+    return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch, capsys)
 
 
-def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch):
+def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch, capsys):
     """What survives a move to another machine: the records and the released models."""
     from vdiff.release import read_meta, sha256
 
@@ -108,6 +108,16 @@ def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch):
     assert body((table_only / "table.md").read_text().replace(str(table_only), str(out))) == \
         body(first_md.replace(str(out), str(out)))
     assert (table_only / "table.csv").read_text() == first_csv
+
+    capsys.readouterr()
+    reproduce._dry_run(["umaze"], ["vd", "mppi"], _opts(tmp_path), force=False)
+    assert "vd umaze seed0: cached (model released)" in capsys.readouterr().out
+    record_file = tmp_path / "records" / "smoke" / "umaze" / "vd" / "seed0.json"
+    record_file.rename(record_file.with_suffix(".kept"))  # a record lost, its model kept
+    reproduce._dry_run(["umaze"], ["vd"], _opts(tmp_path), force=False)
+    text = capsys.readouterr().out
+    assert f"vd umaze seed0: released: evaluate {releases / 'vd' / 'seed0.safetensors'}" in text
+    record_file.with_suffix(".kept").rename(record_file)
 
     from vdiff.cli import main
 

@@ -1022,30 +1022,35 @@ def compare_records(recorded: Mapping[str, Any], fresh: Mapping[str, Any]) -> di
 # ----------------------------------------------------------------------------- dry run
 
 
-def _plan(cell: Cell, opts: Options, force: bool, cost: Costs) -> tuple[str, float | None]:
-    """What ``obtain`` would do for the cell, in words, and its estimated minutes (None:
-    unknown); nothing is written."""
+Estimate = tuple[float | None, float | None]  # (training, evaluation) minutes; None: unknown
+
+
+def _plan(cell: Cell, opts: Options, force: bool, cost: Costs) -> tuple[str, Estimate]:
+    """What ``obtain`` would do for the cell, in words, and its estimated minutes; nothing
+    is written."""
     if not force and cached_record(cell) is not None:
         return "cached" + (" (model released)" if cell.release and cell.release.is_file()
-                           else ""), 0.0
+                           else ""), (0.0, 0.0)
     if not force and adoptable(cell) is not None:
-        return f"adopt {cell.folder / 'eval.json'}", 0.0
+        return f"adopt {cell.folder / 'eval.json'}", (0.0, 0.0)
     evaluation = cost.eval_minutes(cell)
     if cell.column.depends:
         dependency = _dependency(cell, opts)
-        text, minutes = _plan(dependency, opts, False, cost)
-        total = None if minutes is None or evaluation is None else minutes + evaluation
+        text, (training, _) = _plan(dependency, opts, False, cost)
+        if text.startswith(("cached", "adopt")):
+            training = 0.0
+        # the dependency's own evaluation is its own cell's estimate
         return (f"evaluate with {' '.join(cell.column.evaluate)} after "
-                f"{dependency.column.key}: {text}"), total
+                f"{dependency.column.key}: {text}"), (training, evaluation)
     busy = _writer_elsewhere(cell.folder)
     if busy:
-        return f"running elsewhere ({busy})", None
+        return f"running elsewhere ({busy})", (None, evaluation)
     trained_here = cell.checkpoint is not None and cell.checkpoint.is_file()
     if not trained_here and usable_release(cell) is not None:
-        return f"released: evaluate {cell.release}", evaluation
-    training = cost.train_minutes(cell)
-    total = None if training is None or evaluation is None else training + evaluation
-    return f"to train in {cell.folder}", total
+        return f"released: evaluate {cell.release}", (0.0, evaluation)
+    if cell.column.baseline == "mppi":
+        return f"to run in {cell.folder} (no training)", (0.0, evaluation)
+    return f"to train in {cell.folder}", (cost.train_minutes(cell), evaluation)
 
 
 class Costs:
@@ -1088,15 +1093,23 @@ def _dry_run(mazes: Sequence[str], columns: Sequence[str], opts: Options, force:
     require_gpu(opts.budget)
     cost = Costs(opts)
     total, unknown = 0.0, 0
+
+    def minutes(value: float | None) -> str:
+        return "?" if value is None else f"~{value:.0f}"
+
+    counted: set[Path] = set()  # a training several columns evaluate is counted once
     for cell in resolve_cells(mazes, columns, opts):
-        text, minutes = _plan(cell, opts, force, cost)
-        if minutes is None:
-            unknown += 1
-        else:
-            total += minutes
-        estimate = "? min" if minutes is None else f"~{minutes:.0f} min"
-        print(f"{cell.name}: {text}  [{estimate}; config {cell.config_hash[:12]}]")
-    print(f"total: ~{total:.0f} min on this machine" +
-          (f", and {unknown} cells with no estimate (no record of their column yet)"
-           if unknown else ""))
+        text, (training, evaluation) = _plan(cell, opts, force, cost)
+        if training and cell.folder in counted:
+            training = 0.0
+        elif training:
+            counted.add(cell.folder)
+        unknown += (training is None) + (evaluation is None)
+        total += (training or 0.0) + (evaluation or 0.0)
+        print(f"{cell.name}: {text}  [train {minutes(training)} min, eval "
+              f"{minutes(evaluation)} min; config {cell.config_hash[:12]}]")
+    print(f"total: ~{total:.0f} min on this machine (training from the step cost measured now"
+          f"{', on a busy machine' if os.getloadavg()[0] > 1.0 else ''}; evaluation from the "
+          f"records)" + (f", plus {unknown} estimates unknown (no record of their column yet)"
+                         if unknown else ""))
     return 0
