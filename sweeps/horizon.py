@@ -4,6 +4,7 @@ parameterization (eps, x0, v) need, and what does the posterior variance eta cha
     python sweeps/horizon.py --maze umaze --budget cpu --trials 40
     python sweeps/horizon.py --maze umaze --budget smoke --trials 4 --study try train.max_steps=30
     python sweeps/horizon.py --study NAME --report-only      # rewrite the report only
+    python sweeps/horizon.py --study NAME --rebuild-from-report   # a lost storage, from its report
 
 Each trial draws a parameterization, T (training and sampling), H and eta in [0, 1]
 (optionally a fraction of T to sample with), trains the model those settings describe (or
@@ -19,16 +20,21 @@ another SQLAlchemy URL (PostgreSQL, MySQL) shared by several workers running the
 command. ``--trials`` is the study's total of finished trials, so rerunning a killed command
 continues where it stopped. ``key=value`` arguments go to vdiff's config (as for
 ``vdiff train``). At the end ``sweeps/results/<study>.md`` (and PNG plots beside it) is
-written from the storage. See sweeps/README.md.
+written from the storage, and a SQLite storage is compacted: commit it with the report.
+``--rebuild-from-report`` rebuilds a lost storage from its report. See sweeps/README.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import json
 import logging
 import math
+import re
+import sqlite3
+import subprocess
 import sys
 import warnings
 from collections.abc import Sequence
@@ -110,6 +116,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                    help="seconds between heartbeats; a trial silent for 3x that is failed "
                         "and retried (a killed worker's trial)")
     p.add_argument("--report-only", action="store_true", help="only write the report")
+    p.add_argument("--rebuild-from-report", nargs="?", const=True, default=None, metavar="MD",
+                   help="rebuild a lost storage from the study's report (default "
+                        "<results-dir>/<study>.md) into --storage; writes no report")
+    p.add_argument("--rebuild-note", default=None, metavar="TEXT",
+                   help="what else is known of the lost study, kept with the rebuilt one")
     args = p.parse_args(argv)
     args.study = args.study or f"horizon-{args.maze}-{args.budget}"
     args.params = [v for v in args.params.split(",") if v]
@@ -394,6 +405,8 @@ def make_objective(args: argparse.Namespace, space: dict[str, Any]):
 def run_study(args: argparse.Namespace) -> Path:
     from vdiff.training.system import NonFiniteLossError
 
+    if args.rebuild_from_report:
+        return rebuild_command(args)
     if args.report_only:
         try:
             study = open_study(args, None)
@@ -432,6 +445,7 @@ def run_study(args: argparse.Namespace) -> Path:
                      done, args.trials, grid)
     finally:
         path = write_report(study, args.results_dir, storage_url(args))
+        compact_sqlite(storage_url(args))
     return path
 
 
@@ -528,12 +542,26 @@ def _fmt(value: Any, digits: int = 3) -> str:
     return str(value)
 
 
+NOT_RECORDED = "not recorded"
+
+
+def _attr(r: dict[str, Any], key: str, digits: int = 3) -> str:
+    """A user attribute for the report; a study rebuilt from its report lacks some (every
+    trial that ran sets them all)."""
+    return _fmt(r[key], digits) if key in r else NOT_RECORDED
+
+
+def _trained(r: dict[str, Any]) -> str:
+    if "trained" not in r:
+        return NOT_RECORDED
+    return "trained" if r["trained"] else "reused"
+
+
 def _trial_line(r: dict[str, Any]) -> str:
     return (f"| {r['number']} | {r['parameterization']} | {r['T']} | {r['H']} | "
             f"{r['eta']:.2f} | {r.get('sampling_steps', '-')} | {r['score']:.3f} +- "
-            f"{_fmt(r.get('score_se'))} | {_fmt(r.get('success_rate'), 2)} | "
-            f"{_fmt(r.get('decision_seconds'), 4)} | "
-            f"{'trained' if r.get('trained') else 'reused'} |")
+            f"{_attr(r, 'score_se')} | {_attr(r, 'success_rate', 2)} | "
+            f"{_attr(r, 'decision_seconds', 4)} | {_trained(r)} |")
 
 
 TRIAL_HEADER = ("| trial | param | T | H | eta | sampling steps | score +- SE | success | "
@@ -587,9 +615,9 @@ def _cell_lines(rows: list[dict[str, Any]]) -> list[str]:
             return f"{r['eta']:.2f}" + (f" ({r.get('sampling_steps')} steps)" if several else "")
 
         every = ", ".join(f"{label(r)}: {r['score']:.3f}" for r in mine)
-        lines.append(f"| {p} | {t} | {h} | {best['score']:.3f} +- {_fmt(best.get('score_se'))} | "
-                     f"{best['eta']:.2f} | {_fmt(best.get('success_rate'), 2)} | "
-                     f"{_fmt(best.get('decision_seconds'), 4)} | {every} |")
+        lines.append(f"| {p} | {t} | {h} | {best['score']:.3f} +- {_attr(best, 'score_se')} | "
+                     f"{best['eta']:.2f} | {_attr(best, 'success_rate', 2)} | "
+                     f"{_attr(best, 'decision_seconds', 4)} | {every} |")
     return [*lines, ""]
 
 
@@ -612,6 +640,10 @@ def write_report(study: optuna.Study, out_dir: Path, url: str) -> Path:
              "", f"Storage `{shown_url(url)}`; this page is rewritten at the end of every run "
              f"(`python sweeps/horizon.py --study {name} --report-only` rewrites it alone); "
              f"watch the study live with `optuna-dashboard {shown_url(url)}`.", ""]
+    rebuilt = study.user_attrs.get("rebuilt")
+    if rebuilt:
+        lines += [f"This storage was rebuilt from `{rebuilt['from']}` ({rebuilt['why']}); "
+                  f"it lacks {rebuilt['lacks']}.", ""]
     if not rows or not space:
         lines.append("No completed trials yet.")
     else:
@@ -641,6 +673,246 @@ def write_report(study: optuna.Study, out_dir: Path, url: str) -> Path:
     path = out_dir / f"{name}.md"
     path.write_text("\n".join(lines).rstrip() + "\n")
     return path
+
+
+# ------------------------------------------------------------------------ the storage file
+def compact_sqlite(url: str) -> None:
+    """VACUUM a SQLite storage, so the committed file holds no free pages. Skipped while
+    another worker holds the file (it compacts it when it ends)."""
+    from sqlalchemy.engine import make_url
+
+    parsed = make_url(url)
+    if not parsed.drivername.startswith("sqlite") or parsed.database in (None, "", ":memory:"):
+        return
+    try:
+        with contextlib.closing(sqlite3.connect(parsed.database, timeout=1)) as con:
+            con.execute("VACUUM")
+    except sqlite3.OperationalError as err:
+        log.info("%s not compacted: %s", parsed.database, err)
+
+
+# ------------------------------------------------------------------------ rebuilding a storage
+# What a study rebuilt from its report cannot have: the report shows neither these user
+# attributes nor the trials' times, and rounds what it shows.
+REBUILD_LACKS = (
+    "per-episode returns and return_mean, the model hashes, train and eval seconds, "
+    "decisions_per_second, plan_stats, planner, privileged and denoiser_rows of every trial; "
+    "start and end times (a rebuilt trial's are the rebuild's); intermediate values; the failed "
+    "trial's parameters; the score SE, success rate, seconds per decision and trained/reused of "
+    "a trial that is neither among the report's best trials nor its cell's best (not recorded); "
+    "and full precision (values as the report rounds them: score and SE 3 decimals, eta and "
+    "success 2, seconds per decision 4; a full-budget score is the middle of the interval its "
+    "rounded score and 95% bar allow, stored as score_bounds)")
+_SCORE = r"(-?\d+\.\d+|nan)"
+_HEADER = re.compile(
+    r"Maze `(?P<maze>[^`]*)`, budget `(?P<budget>[^`]*)`, overrides `(?P<overrides>[^`]*)`; "
+    r"evaluation (?P<episodes>.+?) episodes per trial, eval seed (?P<seed>\S+)\. "
+    r"Trials: (?P<counts>.*)\.$")
+_ENTRY = re.compile(rf"(?P<eta>\d+\.\d+)(?: \((?P<steps>\d+) steps\))?: {_SCORE}$")
+
+
+def _table(lines: list[str], heading: str) -> list[list[str]]:
+    """The body rows of the first markdown table after ``heading``, as stripped cells."""
+    rows: list[list[str]] = []
+    for line in lines[lines.index(heading) + 1:]:
+        if line.startswith("|"):
+            rows.append([c.strip() for c in line.strip()[1:-1].split("|")])
+        elif rows:
+            break
+    return rows[2:]  # below the header and the |---| line
+
+
+def _value(text: str) -> float | None:
+    return None if text == "-" else float(text)
+
+
+def _shown_attrs(score: str, success: str, seconds: str) -> dict[str, Any]:
+    """The user attributes a report row shows; one it says is not recorded stays absent."""
+    score_text, _, se = score.partition(" +- ")
+    attrs = {"score": float(score_text)}
+    for key, text in (("score_se", se), ("success_rate", success), ("decision_seconds", seconds)):
+        if text != NOT_RECORDED:
+            attrs[key] = _value(text)
+    return attrs
+
+
+def _narrow_full_budget_scores(lines: list[str], space: dict[str, Any],
+                               best_of: dict[tuple[str, int, int], dict[str, Any]]) -> None:
+    """A full-budget score rounded to 3 decimals can move its 95% bar by 0.001 in a rewritten
+    report. The report's bar narrows the score: store the middle of what both allow, and
+    the interval as ``score_bounds``."""
+    full = (max(space["T"]), max(space["H"]))
+    for p, score, bar, *_ in _table(lines, "Against 95% of its own full-budget score:"):
+        trial = best_of.get((p, *full))
+        if trial is None or "-" in (score, bar):
+            continue
+        lo = max(float(score) - 5e-4, (float(bar) - 5e-4) / 0.95)
+        hi = min(float(score) + 5e-4, (float(bar) + 5e-4) / 0.95)
+        if lo < hi:
+            trial["score"] = round((lo + hi) / 2, 6)
+            trial["score_bounds"] = [round(lo, 6), round(hi, 6)]
+
+
+def parse_report(text: str) -> dict[str, Any]:
+    """What a study report written by ``write_report`` records: the study's name and setup,
+    its trial counts by state, and every complete trial it shows, with the trial number
+    where the report gives it (its best trials) and None elsewhere."""
+    lines = text.splitlines()
+    name = re.fullmatch(r"# Halved-horizon study `(.+)`", lines[0]).group(1)
+    head = next(m for m in map(_HEADER.match, lines) if m)
+    space = json.loads(next(x for x in lines if x.startswith("Search space: "))[14:])
+    if "## Best trials" not in lines or any(x.startswith("## Pareto front") for x in lines):
+        raise ValueError("only a single-objective report with completed trials can be parsed")
+    episodes = head["episodes"]
+    setup = {"maze": head["maze"], "budget": head["budget"],
+             "overrides": [] if head["overrides"] == "none" else head["overrides"].split(" "),
+             "space": space, "episodes": None if episodes == "the budget default of"
+             else int(episodes), "eval_seed": int(head["seed"]), "multi_objective": False,
+             "cost": None}
+    counts = {state: int(n) for n, state in (c.split(" ") for c in head["counts"].split(", "))}
+    shown = []
+    for n, p, t, h, eta, steps, score, success, seconds, model in _table(lines, "## Best trials"):
+        shown.append({"number": int(n), "parameterization": p, "T": int(t), "H": int(h),
+                      "eta": float(eta), "sampling_steps": int(steps),
+                      **_shown_attrs(score, success, seconds),
+                      **({} if model == NOT_RECORDED else {"trained": model == "trained"})})
+    trials, fractions, best_of = [], space["sampling_fraction"], {}
+    for p, t, h, best, best_eta, success, seconds, every in _table(
+            lines, "## Every (param, T, H) completed"):
+        cell = {"parameterization": p, "T": int(t), "H": int(h)}
+        best_attrs = {**_shown_attrs(best, success, seconds), "eta": float(best_eta)}
+        for entry in every.split(", "):
+            m = _ENTRY.match(entry)
+            trial = {**cell, "eta": float(m["eta"]), "score": float(m[3])}
+            if m["steps"]:
+                trial["sampling_steps"] = int(m["steps"])
+            elif len(fractions) == 1:  # the one sampling fraction fixes the steps
+                trial["sampling_steps"] = max(1, round(fractions[0] * trial["T"]))
+            same = next((s for s in shown if all(s.get(k) == v for k, v in trial.items())), None)
+            is_best = (p, trial["T"], trial["H"]) not in best_of and all(
+                best_attrs[k] == trial[k] for k in ("eta", "score"))  # ties: the first
+            if same is not None:
+                shown.remove(same)
+                trial = same
+            elif is_best:  # the cell's best shows what its other trials do not
+                trial = {**best_attrs, **trial, "number": None}
+            else:
+                trial["number"] = None
+            if is_best:
+                best_of[(p, trial["T"], trial["H"])] = trial
+            trials.append(trial)
+    if shown:
+        raise ValueError(f"best trials missing from the table of every cell: {shown}")
+    if len(trials) != counts.get("complete", 0):
+        raise ValueError(f"{len(trials)} complete trials in the tables, the header says "
+                         f"{counts.get('complete', 0)}")
+    _narrow_full_budget_scores(lines, space, best_of)
+    return {"name": name, "setup": setup, "counts": counts, "trials": trials}
+
+
+def _rebuilt_trial(t: dict[str, Any], space: dict[str, Any],
+                   source: str) -> optuna.trial.FrozenTrial:
+    dists: dict[str, optuna.distributions.BaseDistribution] = {
+        "parameterization": optuna.distributions.CategoricalDistribution(
+            space["parameterization"]),
+        "T": optuna.distributions.CategoricalDistribution(space["T"]),
+        "H": optuna.distributions.CategoricalDistribution(space["H"]),
+        "eta": optuna.distributions.FloatDistribution(*space["eta"]),
+    }
+    params = {k: t[k] for k in dists}
+    fractions = space["sampling_fraction"]
+    if len(fractions) > 1:  # a searched fraction, as suggest() draws it
+        f = [f for f in fractions if max(1, round(f * t["T"])) == t.get("sampling_steps")]
+        if f:
+            dists["sampling_fraction"] = optuna.distributions.CategoricalDistribution(fractions)
+            params["sampling_fraction"] = f[0]
+    attrs = {k: t[k] for k in ("score_se", "success_rate", "sampling_steps",
+                               "decision_seconds", "trained", "score_bounds") if k in t}
+    return optuna.trial.create_trial(
+        value=t["score"], params=params, distributions={k: dists[k] for k in params},
+        user_attrs={**attrs, "rebuilt_from": source, "number_recorded": t["number"] is not None})
+
+
+def rebuild_from_report(text: str, storage: str | optuna.storages.BaseStorage, source: str,
+                        report_commit: str | None = None, note: str | None = None) -> optuna.Study:
+    """Create the study a report describes, in a new study of ``storage``, with Optuna's
+    public API: its setup, every complete trial the report shows (numbered as the report
+    numbers it) and a parameterless trial for each failed or pruned one. Trials the report
+    gives no number take the free numbers in (parameterization, eta, T, H) order, which is
+    how the cross design enqueues its cells; failed and pruned trials take the numbers left.
+    Every trial carries ``rebuilt_from`` and ``number_recorded``; the study, ``rebuilt``."""
+    report = parse_report(text)
+    space, counts = report["setup"]["space"], report["counts"]
+    if set(counts) - {"complete", "fail", "pruned"}:
+        raise ValueError(f"the report was written while trials were unfinished: {counts}")
+    total = sum(counts.values())
+    slots: list[optuna.trial.FrozenTrial | None] = [None] * total
+    unnumbered = []
+    for t in report["trials"]:
+        if t["number"] is None:
+            unnumbered.append(t)
+        else:
+            slots[t["number"]] = _rebuilt_trial(t, space, source)
+    order = {p: i for i, p in enumerate(space["parameterization"])}
+    unnumbered.sort(key=lambda t: (order[t["parameterization"]], t["eta"], t["T"], t["H"]))
+    rest = [*(_rebuilt_trial(t, space, source) for t in unnumbered),
+            *(optuna.trial.create_trial(state=state, user_attrs={
+                "rebuilt_from": source, "number_recorded": False})
+              for state in (TrialState.FAIL, TrialState.PRUNED)
+              for _ in range(counts.get(state.name.lower(), 0)))]
+    free = [i for i, s in enumerate(slots) if s is None]
+    for i, trial in zip(free, rest, strict=True):
+        slots[i] = trial
+    study = optuna.create_study(storage=storage, study_name=report["name"], direction="maximize")
+    study.set_user_attr("setup", report["setup"])
+    numbered = sorted(t["number"] for t in report["trials"] if t["number"] is not None)
+    study.set_user_attr("rebuilt", {
+        "from": source, "report_commit": report_commit,
+        "why": "the original storage was lost: its SQLite file was not committed, the report was",
+        "lacks": REBUILD_LACKS,
+        "numbers": f"trials {numbered} are numbered as the report numbers them; the others "
+                   "(number_recorded false) take the free numbers in (parameterization, eta, "
+                   "T, H) order, then failed and pruned trials (without parameters)",
+        **({"note": note} if note else {})})
+    for trial in slots:  # add_trial numbers trials in the order they are added
+        study.add_trial(trial)
+    return study
+
+
+def _git_commit(path: Path) -> str | None:
+    """The last commit of ``path``, or None outside a git checkout."""
+    try:
+        out = subprocess.run(["git", "log", "-1", "--format=%H", "--", path.name], check=True,
+                             capture_output=True, text=True, cwd=path.parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return out or None
+
+
+def rebuild_command(args: argparse.Namespace) -> Path:
+    """``--rebuild-from-report``: the storage of a study whose storage was lost, from its
+    report; refused when the storage already has the study."""
+    report = (args.results_dir / f"{args.study}.md" if args.rebuild_from_report is True
+              else Path(args.rebuild_from_report))
+    path = report.resolve()
+    source = str(path.relative_to(Path.cwd()) if path.is_relative_to(Path.cwd()) else path)
+    text = report.read_text()
+    if parse_report(text)["name"] != args.study:
+        raise SystemExit(f"{report} is the report of another study than {args.study!r}")
+    url = storage_url(args)
+    try:
+        optuna.load_study(study_name=args.study, storage=url)
+    except KeyError:
+        pass
+    else:
+        raise SystemExit(f"study {args.study!r} is in {shown_url(url)} already; not rebuilt")
+    rebuild_from_report(text, url, source, _git_commit(path), args.rebuild_note)
+    compact_sqlite(url)
+    log.info("rebuilt %s in %s; --report-only writes its report", args.study, shown_url(url))
+    from sqlalchemy.engine import make_url
+
+    database = make_url(url).database
+    return Path(database) if url.startswith("sqlite") and database else report
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -253,3 +253,141 @@ def test_a_cross_worker_stops_when_no_cell_waits():
     # n_trials=5, but only one cell waits: the worker runs it and stops
     study.optimize(objective, n_trials=5, callbacks=[horizon.stop_when_no_cell_waits])
     assert [t.params for t in study.trials] == [{"T": 4}]
+
+
+# ------------------------------------------------------------------------ storage files
+SPACE = {"parameterization": ["eps", "v"], "T": [4, 8], "H": [16, 32], "eta": [0.0, 1.0],
+         "eta_grid": [0.0, 0.5], "sampling_fraction": [1.0]}
+SETUP = {"maze": "umaze", "budget": "smoke", "overrides": ["train.max_steps=30"],
+         "space": SPACE, "episodes": None, "eval_seed": 0, "multi_objective": False,
+         "cost": None}
+
+
+def _ran_trial(p, t, h, eta, score, se, trained):
+    """A trial as the objective stores it: full precision and attributes no report shows."""
+    dists = {"parameterization": optuna.distributions.CategoricalDistribution(["eps", "v"]),
+             "T": optuna.distributions.CategoricalDistribution([4, 8]),
+             "H": optuna.distributions.CategoricalDistribution([16, 32]),
+             "eta": optuna.distributions.FloatDistribution(0.0, 1.0)}
+    return optuna.trial.create_trial(
+        value=score, params={"parameterization": p, "T": t, "H": h, "eta": eta},
+        distributions=dists,
+        user_attrs={"score_se": se, "success_rate": 0.4567, "return_mean": 12.3,
+                    "sampling_steps": t, "decision_seconds": 0.012345, "trained": trained,
+                    "model": "abc"})
+
+
+def _lost_study():
+    """12 complete trials and a failed one, numbered as the rebuild numbers what no report
+    table shows (the two lowest: the cells in (param, eta, T, H) order, then the failure).
+    v's full-budget score 0.5313 rounds to 0.531, whose 95% bar (0.50445) would print 0.504
+    where the report's is 0.505."""
+    study = optuna.create_study(direction="maximize", study_name="lost")
+    study.set_user_attr("setup", SETUP)
+    scores = {("eps", 4, 32): (0.1012, 0.0811), ("eps", 8, 32): (0.30049, 0.2994),
+              ("eps", 8, 16): (0.4021, 0.3987), ("v", 4, 32): (0.61234, 0.61234),
+              ("v", 8, 32): (0.5313, 0.5201), ("v", 8, 16): (0.8302, 0.8299)}
+    order = [("eps", 4, 32, 0.0), ("eps", 4, 32, 0.5)] + [
+        (p, t, h, eta) for p, t, h in scores if (p, t) != ("eps", 4) for eta in (0.0, 0.5)]
+    for p, t, h, eta in order:
+        study.add_trial(_ran_trial(p, t, h, eta, scores[p, t, h][eta > 0], 0.05432 + eta / 100,
+                                   trained=eta == 0.0))
+    study.add_trial(optuna.trial.create_trial(state=TrialState.FAIL))
+    return study
+
+
+def test_a_study_rebuilt_from_its_report_writes_the_same_tables(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the rebuilt trials name their report relative to here
+    results = tmp_path / "results"
+    lost = _lost_study()
+    argv = ["--study", "lost", "--results-dir", str(results)]
+    url = horizon.storage_url(horizon.parse_args(argv))
+    report = horizon.write_report(lost, results, url).read_text()
+    assert "| v | 0.531 | 0.505 |" in report  # from 0.5313, not 0.531
+
+    assert horizon.main([*argv, "--rebuild-from-report", "--rebuild-note", "n"]) == 0
+    assert horizon.main([*argv, "--report-only"]) == 0
+    rewritten = (results / "lost.md").read_text().splitlines()
+    note = [i for i, line in enumerate(rewritten) if line.startswith("This storage was rebuilt")]
+    assert len(note) == 1
+    assert rewritten[:note[0]] + rewritten[note[0] + 2:] == report.splitlines()
+
+    study = optuna.load_study(study_name="lost", storage=url)
+    assert study.user_attrs["setup"] == SETUP
+    assert study.user_attrs["rebuilt"]["note"] == "n"
+    trials, originals = study.get_trials(), lost.get_trials()
+    assert [t.state for t in trials] == [t.state for t in originals]
+    for old, new in zip(originals[:-1], trials[:-1], strict=True):
+        assert new.params == old.params
+        shown = new.user_attrs["number_recorded"]  # the best ten; the last two are not shown
+        assert shown == (old.number >= 2)
+        assert new.value == pytest.approx(old.value, abs=5e-4)
+        if (old.params["parameterization"], old.params["T"], old.params["H"]) == ("v", 8, 32) \
+                and old.params["eta"] == 0.0:  # the full-budget score, narrowed by its bar
+            lo, hi = new.user_attrs["score_bounds"]
+            assert (lo, hi) == (pytest.approx(0.5045 / 0.95, abs=1e-6), 0.5315)
+            assert new.value == pytest.approx((lo + hi) / 2, abs=1e-6)
+        elif shown:
+            assert new.value == round(old.value, 3)
+            assert new.user_attrs["score_se"] == round(old.user_attrs["score_se"], 3)
+            assert new.user_attrs["success_rate"] == 0.46
+            assert new.user_attrs["decision_seconds"] == 0.0123
+            assert new.user_attrs["trained"] is old.user_attrs["trained"]
+        assert new.user_attrs["rebuilt_from"] == "results/lost.md"
+        assert "return_mean" not in new.user_attrs and "model" not in new.user_attrs
+    # eps T4 H32: eta 0 is its cell's best (the cell table shows its SE), eta 0.5 is shown
+    # only by its score
+    best, other = trials[0].user_attrs, trials[1].user_attrs
+    assert (best["score_se"], best["success_rate"], "trained" in best) == (0.054, 0.46, False)
+    assert "score_se" not in other and "trained" not in other
+    assert trials[-1].params == {} and trials[-1].user_attrs["number_recorded"] is False
+
+    row = horizon._rows(study)[1]  # the trial no table shows whole
+    assert horizon._trial_line(row).endswith(
+        "| 0.081 +- not recorded | not recorded | not recorded | not recorded |")
+
+    with pytest.raises(SystemExit, match="already; not rebuilt"):
+        horizon.main([*argv, "--rebuild-from-report"])
+
+
+def test_the_committed_storage_rewrites_the_committed_report(tmp_path, monkeypatch):
+    # a copy at the committed path below tmp_path: the report prints the storage's URL
+    committed = ROOT / "sweeps" / "results"
+    db = tmp_path / "sweeps" / "results" / "umaze-halved-3k.db"
+    db.parent.mkdir(parents=True)
+    db.write_bytes((committed / db.name).read_bytes())
+    before = db.read_bytes()
+    monkeypatch.chdir(tmp_path)
+    assert horizon.main(["--study", "umaze-halved-3k", "--report-only",
+                         "--results-dir", str(db.parent)]) == 0
+    assert (db.parent / "umaze-halved-3k.md").read_text() == \
+        (committed / "umaze-halved-3k.md").read_text()
+    assert db.read_bytes() == before  # --report-only leaves the committed file as it is
+    study = optuna.load_study(study_name="umaze-halved-3k",
+                              storage="sqlite:///sweeps/results/umaze-halved-3k.db")
+    assert len(study.get_trials(states=(TrialState.COMPLETE,))) == 16
+    assert [t.number for t in study.get_trials(states=(TrialState.FAIL,))] == [16]
+    assert study.best_trial.number == 10 and study.best_value == 0.83
+
+
+def test_compact_sqlite_frees_pages_and_leaves_a_busy_file_alone(tmp_path):
+    import sqlite3
+
+    path = tmp_path / "s.db"
+    con = sqlite3.connect(path)
+    con.execute("CREATE TABLE t (x BLOB)")
+    con.executemany("INSERT INTO t VALUES (?)", [(bytes(4000),)] * 50)
+    con.commit()
+    con.execute("DELETE FROM t")
+    con.commit()
+    assert con.execute("PRAGMA freelist_count").fetchone()[0] >= 49
+    size = path.stat().st_size
+    con.execute("BEGIN EXCLUSIVE")  # a worker in the middle of a write
+    horizon.compact_sqlite(f"sqlite:///{path}")
+    assert path.stat().st_size == size
+    con.rollback()
+    con.close()
+    horizon.compact_sqlite(f"sqlite:///{path}")
+    with sqlite3.connect(path) as con:
+        assert con.execute("PRAGMA freelist_count").fetchone()[0] == 0
+    assert path.stat().st_size < size / 10
