@@ -73,6 +73,55 @@ def test_smoke_training_writes_checkpoint_logs_and_eval(tmp_path, data_dir):
         train(cfg)
 
 
+def test_ema_follows_the_live_weights_until_ema_start(tmp_path, data_dir):
+    """Before train.ema_start the average is the live weights (Diffuser copies them in until
+    its EMA starts; Lightning's copy would keep the initial weights): validations and
+    checkpoints there plan with the trained weights."""
+
+    class Seen(L.Callback):  # after the EMA callback: validation runs on the average
+        def __init__(self) -> None:
+            self.pairs = []
+
+        def on_validation_epoch_start(self, trainer, pl_module) -> None:
+            self.average = {k: v.clone() for k, v in pl_module.state_dict().items()}
+
+        def on_validation_epoch_end(self, trainer, pl_module) -> None:  # swapped back: live
+            self.pairs.append((self.average, {k: v.clone() for k, v in pl_module.state_dict().items()}))
+
+    cfg = _smoke(tmp_path, "train.max_steps=8", "train.ema_start=100", "train.ckpt_every=8",
+                 "train.val_every=4", "eval.enabled=false", "eval.final_episodes=0")
+    seen = Seen()
+    train(cfg, extra_callbacks=[seen])
+    from vdiff.training.train import run_dir
+
+    ckpt = load_checkpoint_dict(run_dir(cfg) / "checkpoints" / "step00000008.ckpt")
+    assert int(ckpt["averaging_state"]["n_averaged"]) == 0  # before ema_start: no update
+    live = ckpt["current_model_state"]
+    weights = [k for k in live if k.startswith("model.") and k.endswith(".weight")]
+    assert len(weights) > 10
+    assert all(torch.equal(ckpt["state_dict"][k], live[k]) for k in weights)
+    assert len(seen.pairs) == 2  # steps 4 and 8
+    first, second = seen.pairs
+    assert all(torch.equal(avg[k], cur[k]) for avg, cur in seen.pairs for k in weights)
+    assert max((first[1][k] - second[1][k]).abs().max().item() for k in weights) > 1e-4  # trained
+    loaded = load_system(run_dir(cfg) / "checkpoints" / "step00000008.ckpt").state_dict()
+    assert all(torch.equal(loaded[k], live[k]) for k in weights)
+
+
+def test_checkpoints_never_averaged_plan_with_their_live_weights():
+    """A checkpoint written before the EMA followed the live weights holds the untrained
+    initial weights as state_dict when it was never averaged: planning takes the live ones."""
+    from vdiff.training.loading import planning_weights
+
+    ema, live = {"w": torch.zeros(2)}, {"w": torch.ones(2)}
+    old = {"state_dict": ema, "current_model_state": live,
+           "averaging_state": {"n_averaged": torch.tensor(0)}}
+    assert planning_weights(old) is live
+    averaged = {**old, "averaging_state": {"n_averaged": torch.tensor(3)}}
+    assert planning_weights(averaged) is ema
+    assert planning_weights({"state_dict": ema}) is ema  # no EMA: the one state there is
+
+
 def test_training_lowers_the_loss(tmp_path, data_dir):
     """A small model on the small dataset: the loss after training is well below the start."""
     cfg = _smoke(tmp_path, "param=x0", "train.max_steps=200", "train.val_every=1000",

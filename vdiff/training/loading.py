@@ -10,14 +10,25 @@ from vdiff.training.checkpoint import load_checkpoint_dict
 from vdiff.training.system import DiffuserSystem, build_diffusion
 
 
+def planning_weights(ckpt: dict) -> dict:
+    """The weights a checkpoint plans with: the EMA weights (Lightning's EMA callback stores
+    them as ``state_dict``; the raw training weights sit in ``current_model_state``), or
+    the raw weights when the average was never updated (a checkpoint from before
+    ``train.ema_start``): checkpoints written before the EMA followed the live weights
+    hold the untrained initial weights there."""
+    never_averaged = int(ckpt.get("averaging_state", {}).get("n_averaged", 1)) == 0
+    if never_averaged and "current_model_state" in ckpt:
+        return ckpt["current_model_state"]
+    return ckpt["state_dict"]
+
+
 def load_system(path: str | Path, map_location: str = "cpu") -> DiffuserSystem:
-    """The system in eval mode with the EMA weights (Lightning's EMA callback stores them as
-    the checkpoint's ``state_dict``; the raw training weights sit in ``current_model_state``)."""
+    """The system in eval mode with the weights it plans with (`planning_weights`)."""
     ckpt = load_checkpoint_dict(path, map_location=map_location)
     meta = ckpt.get("vdiff")
     if meta is None or "state_dict" not in ckpt:
         raise ValueError(f"{path}: not a vdiff training checkpoint (no 'vdiff' metadata)")
-    state = ckpt["state_dict"]
+    state = planning_weights(ckpt)
     norm_state = {k.removeprefix("normalizer."): v for k, v in state.items()
                   if k.startswith("normalizer.")}
     normalizer = normalizer_from_state(meta["normalizer"], norm_state)

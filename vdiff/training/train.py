@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import time
@@ -46,11 +47,42 @@ def dataset_path(cfg: RunConfig) -> Path:
 
 
 class _EMA(EMAWeightAveraging):
-    """Lightning's EMA, less its copy of the average into the module when fit ends: the
-    checkpoint saved after fit (the final step, or where ``train.max_minutes`` stopped) then
-    holds the EMA weights as ``state_dict`` (what planning loads) and the raw weights as
-    ``current_model_state``, so a resumed run trains on from the raw weights as it does
-    from any periodic checkpoint, instead of from the average."""
+    """Lightning's EMA with two changes.
+
+    - Until its first update (at ``train.ema_start``) the average follows the live weights,
+      as Diffuser's EMA does (it copies the weights in until its start step). Lightning
+      makes its averaged copy at setup and first updates it at ema_start, so a validation
+      or a checkpoint before then would plan with the untrained initial weights.
+    - No copy of the average into the module when fit ends: the checkpoint saved after fit
+      (the final step, or where ``train.max_minutes`` stopped) then holds the EMA weights
+      as ``state_dict`` (what planning loads) and the raw weights as
+      ``current_model_state``, so a resumed run trains on from the raw weights as it does
+      from any periodic checkpoint, instead of from the average.
+    """
+
+    def _follow_live(self, pl_module: L.LightningModule) -> None:
+        # n_averaged counts updates; the first one copies the weights in anyway
+        average = self._average_model
+        if average is not None and int(average.n_averaged) == 0:
+            self._copy_current_to_average(pl_module)
+
+    def _copy_current_to_average(self, pl_module: L.LightningModule) -> None:
+        assert self._average_model is not None
+        module = self._average_model.module
+        average = itertools.chain(module.parameters(), module.buffers())
+        current = itertools.chain(pl_module.parameters(), pl_module.buffers())
+        with torch.no_grad():
+            for avg, cur in zip(average, current, strict=True):
+                avg.copy_(cur)
+
+    def on_validation_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._follow_live(pl_module)
+        super().on_validation_epoch_start(trainer, pl_module)
+
+    def on_save_checkpoint(self, trainer: L.Trainer, pl_module: L.LightningModule,
+                           checkpoint: dict[str, Any]) -> None:
+        self._follow_live(pl_module)
+        super().on_save_checkpoint(trainer, pl_module, checkpoint)
 
     def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         pass
@@ -58,8 +90,8 @@ class _EMA(EMAWeightAveraging):
 
 def _ema_callback(cfg: RunConfig) -> EMAWeightAveraging:
     t = cfg.train
-    # Diffuser: EMA 0.995 updated every 10 steps from step 2000 (before that the average is
-    # reset to the weights, which AveragedModel does on its first update).
+    # Diffuser: EMA 0.995 updated every 10 steps from step 2000, the weights copied in
+    # before that (_EMA follows the live weights until its first update).
     return _EMA(decay=t.ema_decay, update_every_n_steps=t.ema_every,
                 update_starting_at_step=t.ema_start)
 
