@@ -93,3 +93,16 @@ def test_k1_mppi_is_exactly_open_loop_diffuser(tiny_unet_planner):
     np.testing.assert_array_equal(a.paths, b.paths)
     np.testing.assert_array_equal(a.returns, b.returns)
     assert mppi.stats.sample_calls == 1 and mppi.stats.trajectories == 3
+
+
+def test_select_breaks_ties_toward_the_preferred_candidate():
+    rng = np.random.default_rng(0)
+    plans = rng.normal(size=(3, 4, 2, 3))
+    w = softmax_weights(np.array([[2.0, 5.0, 5.0, 5.0], [9.0, 1.0, 1.0, 1.0],
+                                  [0.0, 0.0, 0.0, 0.0]]), 1.0)
+    _, chosen = COMBINERS["select"](plans, w, rng)
+    assert chosen.tolist() == [1, 0, 0]  # without a preference: the first best
+    best, chosen = COMBINERS["select"](plans, w, rng, prefer=3)
+    assert chosen.tolist() == [3, 0, 3]  # tied best: the preferred one; a better one wins
+    np.testing.assert_array_equal(best[0], plans[0, 3])
+    np.testing.assert_array_equal(best[1], plans[1, 0])

@@ -289,3 +289,19 @@ def test_arrival_fractions_give_each_candidate_a_goal_row_after_the_current_stat
     assert all(c["goal_rows"].tolist() == [8] * 5 for c in planner.calls)
     with pytest.raises(ValueError, match="arrival_fractions"):
         PlannerPolicy(RecordingPlanner(), arrival_fractions=[0.0, 1.0])
+
+
+def test_keep_previous_keeps_the_followed_plan_on_a_tie():
+    """Equal scores (common with integer step counts): the plan being followed stays. The
+    previous plan is the last candidate, so a plain argmax would switch to candidate 0."""
+    def flat(states, ctx):
+        return np.full(states.shape[:2], 7.0)
+
+    flat.knowledge = "none"
+    schedule = build_replanning("receding", H, every=5)
+    planner, policy, tracked = run_policy(schedule, steps=12, mppi=MPPI(flat, k=3, combine="select"),
+                                          keep_previous=True)
+    assert len(planner.calls) == 3 and policy.stats.kept_previous == 2 * 2  # 2 replans x 2 eps
+    assert (policy.plans[..., 3] == 0).all()  # still the reset's plan (y = its call index)
+    assert tracked == [min(t + 1, H - 1) for t in range(12)]  # as if never replanned
+

@@ -20,7 +20,8 @@ import numpy as np
 
 from vdiff.planning.scorers import ScoreContext, Scorer
 
-Combiner = Callable[[np.ndarray, np.ndarray, np.random.Generator], tuple[np.ndarray, np.ndarray]]
+# (plans [N, K, H, D], weights [N, K], rng, prefer) -> (plan [N, H, D], chosen [N])
+Combiner = Callable[..., tuple[np.ndarray, np.ndarray]]
 
 
 def softmax_weights(scores, temperature: float) -> np.ndarray:
@@ -47,19 +48,27 @@ def softmax_weights(scores, temperature: float) -> np.ndarray:
     return w / w.sum(axis=1, keepdims=True)
 
 
-def combine_mean(plans: np.ndarray, weights: np.ndarray, rng: np.random.Generator):
+def combine_mean(plans: np.ndarray, weights: np.ndarray, rng: np.random.Generator,
+                 prefer: int | None = None):
     """The paper's combination: the weighted mean trajectory; chosen = -1 (none)."""
     mean = np.einsum("nk,nk...->n...", weights, plans)  # [N, H, D]
     return mean, np.full(len(plans), -1, dtype=np.int64)
 
 
-def combine_select(plans: np.ndarray, weights: np.ndarray, rng: np.random.Generator):
-    """The candidate of largest weight (the best score; first one on ties)."""
+def combine_select(plans: np.ndarray, weights: np.ndarray, rng: np.random.Generator,
+                   prefer: int | None = None):
+    """The candidate of largest weight (the best score). Ties go to candidate `prefer` when
+    it is among the best (the plan being followed: a replan switches only to a better
+    plan), else to the first of them."""
     chosen = weights.argmax(axis=1)  # [N]
+    if prefer is not None:
+        tied = weights[:, prefer] == weights.max(axis=1)  # equal scores give equal weights
+        chosen = np.where(tied, prefer, chosen)
     return plans[np.arange(len(plans)), chosen], chosen
 
 
-def combine_sample(plans: np.ndarray, weights: np.ndarray, rng: np.random.Generator):
+def combine_sample(plans: np.ndarray, weights: np.ndarray, rng: np.random.Generator,
+                   prefer: int | None = None):
     """One candidate drawn with probability = its weight (MPPI as a posterior sample)."""
     cdf = np.cumsum(weights, axis=1)  # [N, K]
     u = rng.random((len(plans), 1)) * cdf[:, -1:]
@@ -120,8 +129,10 @@ class MPPI:
         """True when decisions use the true simulator (only scored decisions do: k > 1)."""
         return self.k > 1 and bool(getattr(self.scorer, "privileged", False))
 
-    def choose(self, candidates: np.ndarray, ctx: ScoreContext, action_dim: int) -> Decision:
-        """candidates [N, K, H, D] -> the Decision; the scorer sees the states [N, K, H, S]."""
+    def choose(self, candidates: np.ndarray, ctx: ScoreContext, action_dim: int,
+               prefer: int | None = None) -> Decision:
+        """candidates [N, K, H, D] -> the Decision; the scorer sees the states [N, K, H, S].
+        prefer: the candidate that wins ties under `select` (the plan being followed)."""
         candidates = np.asarray(candidates, dtype=np.float64)
         if candidates.ndim != 4:
             raise ValueError(f"candidates must be [N, K, H, D], got {candidates.shape}")
@@ -134,5 +145,5 @@ class MPPI:
         if scores.shape != (n, k):
             raise ValueError(f"scorer returned {scores.shape}, expected ({n}, {k})")
         weights = softmax_weights(scores, self.temperature)
-        plans, chosen = COMBINERS[self.combine](candidates, weights, self.rng)
+        plans, chosen = COMBINERS[self.combine](candidates, weights, self.rng, prefer=prefer)
         return Decision(plans, candidates, scores, weights, chosen)

@@ -68,7 +68,8 @@ class PlannerPolicy:
     replanning: a schedule from `vdiff.planning.replanning` (None: plan once, open loop).
     warm_start: a `WarmStart` for replans (None: every plan from pure noise).
     keep_previous: on a replan the plan being followed (re-timed) is scored beside the K
-        new candidates, so the policy switches only to a better one (needs a scorer).
+        new candidates, so the policy switches only to a better one (a tie keeps it under
+        `select`; needs a scorer).
     generator: torch.Generator of the sampler (reproducible plans).
     keep_history: keep every followed plan, for figures (`plan_history`).
     episode_steps: the episodes' length, when known: scorers then see the steps left.
@@ -220,16 +221,18 @@ class PlannerPolicy:
         previous = self._previous(idx, row) if replan else None
         start = time.perf_counter()
         candidates, steps, warm = self._sample(states, idx, current, previous, row)
+        prefer = None
         if previous is not None and self.keep_previous:
             # the plan being followed competes with the new ones: a replan only switches
-            # to a candidate that scores better than carrying on
+            # to a candidate that scores better than carrying on (ties keep it)
             candidates = np.concatenate([candidates, previous[:, None]], axis=1)
+            prefer = k
         sampled = time.perf_counter()
         envs = None if self.envs is None else [self.envs[i] for i in idx]
         left = None if self.episode_steps is None else self.episode_steps - self.steps[idx]
         ctx = ScoreContext(obs=obs[idx], goal=self._goals[idx], rows=np.full(len(idx), row),
                            envs=envs, steps_left=left)
-        decision = self.mppi.choose(candidates, ctx, p.action_dim)
+        decision = self.mppi.choose(candidates, ctx, p.action_dim, prefer=prefer)
         kept = int((decision.chosen == k).sum()) if candidates.shape[1] > k else 0
         self.stats.add(PlanStats(
             sample_calls=1, episode_plans=len(idx), trajectories=len(idx) * k,
