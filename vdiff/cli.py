@@ -54,8 +54,10 @@ def _print_eval(report: dict) -> None:
     extra = f", {report['seeds']} training seeds (SE between seeds)" if "seeds" in report else ""
     if "decisions_per_second" in report:
         extra += f", {report['decisions_per_second']:.0f} decisions/s"
+    if report.get("knowledge", "none") != "none":
+        extra += f", knows {report['knowledge']}"
     if report.get("privileged"):
-        extra += ", PRIVILEGED (the scorer used the simulator)"
+        extra += " (PRIVILEGED: the scorer used the simulator)"
     print(f"{report['env_id']} ({report['task']} task, {report['episodes']} episodes, "
           f"{report['planner']}): return {report['return_mean']:.1f} +- {report['return_se']:.1f}, "
           f"normalized score {report['score_mean']:.3f} +- {report['score_se']:.3f}, "
@@ -63,8 +65,9 @@ def _print_eval(report: dict) -> None:
 
 
 # command-line flag -> eval.planner field; a flag left out keeps the preset's value
-_PLANNER_FLAGS = ("k", "scorer", "combine", "temperature", "replan", "replan_every",
-                  "num_segments", "warm_start", "keep_previous", "arrival_fractions")
+_PLANNER_FLAGS = ("k", "scorer", "combine", "temperature", "score", "rollout", "rollout_from",
+                  "replan", "replan_every", "num_segments", "warm_start", "keep_previous",
+                  "arrival_fractions")
 
 
 def _eval_config(args: argparse.Namespace):
@@ -88,15 +91,25 @@ def _fractions(text: str) -> list[float]:
 
 
 def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None:
+    from vdiff.config.schema import ROLLOUT_FROM, ROLLOUTS, SCORE_SCALES
+
     p.add_argument("--planner", default=default_planner,
                    help="a preset of conf/planner/ (open_loop, mppi, paper); the flags below "
                         f"override its fields (default: {default_planner})")
     p.add_argument("--k", type=int, default=None, help="candidate plans per decision")
     p.add_argument("--scorer", choices=("plan", "model", "sim"), default=None,
-                   help="plan: from the plan itself; model: tracked on the point-mass model; "
-                        "sim: tracked in the true simulator (privileged)")
+                   help="plan: from the plan itself (knows dynamics+map); model: tracked on "
+                        "the point mass's equations and the wall map (dynamics+map); sim: "
+                        "tracked in the true simulator (simulator, privileged)")
     p.add_argument("--combine", choices=("mean", "select", "sample"), default=None)
     p.add_argument("--temperature", type=float, default=None, help="of softmax(score / T)")
+    p.add_argument("--score", choices=SCORE_SCALES, default=None,
+                   help="model / sim: the return in steps, or D4RL's normalized score of it")
+    p.add_argument("--rollout", choices=ROLLOUTS, default=None,
+                   help="model / sim rollouts: to the episode's end, or H - 1 steps")
+    p.add_argument("--rollout-from", choices=ROLLOUT_FROM, default=None, dest="rollout_from",
+                   help="model / sim rollouts track from the current state's row, or from "
+                        "row 0 of every plan (the seed paper's code)")
     p.add_argument("--replan", choices=("none", "anchored", "receding"), default=None)
     p.add_argument("--replan-every", type=int, default=None, dest="replan_every",
                    help="steps between plans (default: horizon / num_segments)")
@@ -167,7 +180,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     goal = _parse_point(args.goal, (2,), "goal")
     system = load_system(args.checkpoint)
     eval_cfg = _eval_config(args)
-    decision, privileged = plan_decision(system, start, goal, eval_cfg, seed=args.seed)
+    decision, knowledge = plan_decision(system, start, goal, eval_cfg, seed=args.seed)
+    privileged = knowledge == "simulator"
     a = system.action_dim
     p = eval_cfg.planner
     title = (f"{p.name}: k={p.k}, scorer {p.scorer}{' (privileged)' if privileged else ''}, "
@@ -177,7 +191,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     fig.savefig(args.out, dpi=150)
     print(json.dumps({"out": args.out, "k": p.k, "scores": decision.scores[0].tolist(),
                       "weights": [round(w, 4) for w in decision.weights[0].tolist()],
-                      "chosen": int(decision.chosen[0]), "privileged": privileged}))
+                      "chosen": int(decision.chosen[0]), "knowledge": knowledge,
+                      "privileged": privileged}))
     return 0
 
 

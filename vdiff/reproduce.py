@@ -600,7 +600,8 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
         "is read by the sampler only; its config link is the training's, eta=0). "
         "VD+MPPI+Replan is the VD eta=0 checkpoint under the `mppi` preset "
         "(conf/planner/mppi.yaml: 16 candidates arriving on rows (1, 3/4, 1/2, 1/4) x (H-1), "
-        "scored on the point mass's equations and the map, no simulator, receding "
+        "scored on a hand-written copy of the simulator, the point mass's equations and the "
+        "wall map (it knows dynamics+map, which Diffuser, CQL and IQL never get), receding "
         "replanning); the paper scored candidates in the simulator (our `paper` preset).",
         "- Train and eval minutes are wall time summed over seeds, on whatever machine ran them "
         "(training: Lightning's Timer / d3rlpy's clock; MPPI has no training). VD eta=0.5's "

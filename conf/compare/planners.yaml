@@ -1,27 +1,37 @@
 # Issue 4's comparison: the same checkpoints and episodes through every planner below.
 #   python -m vdiff.evaluation.compare CHECKPOINT... --grid planners --episodes 50
-# Each row is a preset of conf/planner/ and field overrides of eval.planner. `sim` scorers
-# roll candidates out in a copy of the true simulator: privileged, marked in the table.
+# Each row is a preset of conf/planner/ and field overrides of eval.planner. Labels say
+# what each scorer knows beyond the dataset and the goal: `sim` rolls candidates out in a
+# copy of the true simulator (simulator: privileged, marked in the table); `model` tracks
+# them on the point mass's equations and the wall map, and `plan` penalises walls and
+# steps the point mass cannot make (both dynamics+map).
 # K = 16 candidates everywhere MPPI is on; replan_every = H / num_segments = 32 on U-Maze.
 # Receding rows keep the plan being followed as a candidate (keep_previous): every receding
 # plan puts the goal on row H - 1, so without it each replan pushes the arrival ~100 steps
 # further out and the agent never arrives.
+# The rows built on `paper` with *steps_t1 keep the settings they were measured with:
+# returns in reward steps, softmax at temperature 1 (nearly an argmax), rollouts to the
+# episode's end; the paper's own weights are the `paper` preset (the last two rows).
+steps_t1: &steps_t1 {temperature: 1.0, score: steps, rollout: episode}
 rows:
-  - {label: "open loop (Diffuser)", preset: open_loop}
-  # the paper's MPPI: simulator scores, weighted mean of the trajectories
-  - {label: "sim + mean, anchored (the paper)", preset: paper}
-  - {label: "sim + mean, receding", preset: paper, set: {replan: receding, replan_every: 32, keep_previous: true}}
-  - {label: "sim + select, anchored", preset: paper, set: {combine: select}}
-  - {label: "sim + select, receding", preset: paper, set: {combine: select, replan: receding, replan_every: 32, keep_previous: true}}
-  - {label: "sim + select, receding, warm 0.25", preset: paper, set: {combine: select, replan: receding, replan_every: 32, warm_start: 0.25, keep_previous: true}}
-  # no simulator: scored from the plan itself, or from the plan tracked on the point-mass model
-  - {label: "plan + select, anchored", preset: paper, set: {scorer: plan, combine: select}}
-  - {label: "plan + select, receding", preset: paper, set: {scorer: plan, combine: select, replan: receding, replan_every: 32, keep_previous: true}}
-  - {label: "plan + select, receding, warm 0.25", preset: paper, set: {scorer: plan, combine: select, replan: receding, replan_every: 32, warm_start: 0.25, keep_previous: true}}
-  # the model scorer (no simulator); "arrival": candidate j puts the goal on row
-  # (1, 3/4, 1/2, 1/4)[j % 4] x (H - 1) and holds it (the mppi preset's arrival_fractions)
-  - {label: "model + select, anchored, arrival", preset: mppi, set: {replan: anchored, replan_every: null, warm_start: 0.0, keep_previous: false}}
-  - {label: "model + select, receding, arrival", preset: mppi, set: {warm_start: 0.0}}
-  - {label: "model + select, receding, warm 0.25", preset: mppi, set: {arrival_fractions: null}}
-  - {label: "model + select, receding, warm 0.25, arrival (the mppi preset)", preset: mppi}
-  - {label: "sim + select, receding, warm 0.25, arrival", preset: paper, set: {combine: select, replan: receding, replan_every: 32, warm_start: 0.25, keep_previous: true, arrival_fractions: [1.0, 0.75, 0.5, 0.25]}}
+  - {label: "open loop (Diffuser; knows none)", preset: open_loop}
+  - {label: "sim + mean, anchored, steps at T 1 (simulator)", preset: paper, set: {<<: *steps_t1}}
+  - {label: "sim + mean, receding, steps at T 1 (simulator)", preset: paper, set: {<<: *steps_t1, replan: receding, replan_every: 32, keep_previous: true}}
+  - {label: "sim + select, anchored (simulator)", preset: paper, set: {<<: *steps_t1, combine: select}}
+  - {label: "sim + select, receding (simulator)", preset: paper, set: {<<: *steps_t1, combine: select, replan: receding, replan_every: 32, keep_previous: true}}
+  - {label: "sim + select, receding, warm 0.25 (simulator)", preset: paper, set: {<<: *steps_t1, combine: select, replan: receding, replan_every: 32, warm_start: 0.25, keep_previous: true}}
+  # scored from the plan itself: walls from the map, steps checked on the point mass's equations
+  - {label: "plan + select, anchored (dynamics+map)", preset: paper, set: {<<: *steps_t1, scorer: plan, combine: select}}
+  - {label: "plan + select, receding (dynamics+map)", preset: paper, set: {<<: *steps_t1, scorer: plan, combine: select, replan: receding, replan_every: 32, keep_previous: true}}
+  - {label: "plan + select, receding, warm 0.25 (dynamics+map)", preset: paper, set: {<<: *steps_t1, scorer: plan, combine: select, replan: receding, replan_every: 32, warm_start: 0.25, keep_previous: true}}
+  # the model scorer (a hand-written copy of the simulator); "arrival": candidate j puts
+  # the goal on row (1, 3/4, 1/2, 1/4)[j % 4] x (H - 1) and holds it (the mppi preset's
+  # arrival_fractions)
+  - {label: "model + select, anchored, arrival (dynamics+map)", preset: mppi, set: {replan: anchored, replan_every: null, warm_start: 0.0, keep_previous: false}}
+  - {label: "model + select, receding, arrival (dynamics+map)", preset: mppi, set: {warm_start: 0.0}}
+  - {label: "model + select, receding, warm 0.25 (dynamics+map)", preset: mppi, set: {arrival_fractions: null}}
+  - {label: "model + select, receding, warm 0.25, arrival (the mppi preset; dynamics+map)", preset: mppi}
+  - {label: "sim + select, receding, warm 0.25, arrival (simulator)", preset: paper, set: {<<: *steps_t1, combine: select, replan: receding, replan_every: 32, warm_start: 0.25, keep_previous: true, arrival_fractions: [1.0, 0.75, 0.5, 0.25]}}
+  # the seed paper's MPPI: normalized scores of H - 1 simulator steps, exp(score / 4), mean
+  - {label: "sim + mean, anchored, normalized at T 4 (the paper preset; simulator)", preset: paper}
+  - {label: "the paper preset, rollouts from row 0 as the seed's code (simulator)", preset: paper, set: {rollout_from: start}}

@@ -1,8 +1,10 @@
-# MPPI without the simulator: K candidates scored by tracking each on the point mass's
-# equations and the maze map (the `model` scorer), the best one followed, receding-horizon
-# replanning for the whole episode, each replan warm-started from the last plan (a quarter
-# of the denoising steps) with the plan being followed kept as a candidate (without it,
-# receding plans that end on row H-1 never arrive). The candidates arrive at different
+# MPPI on a hand-written copy of the simulator: K candidates scored by tracking each on the
+# point mass's equations (point.xml's constants, MuJoCo's implicit-damping step) and the
+# maze's wall map (the `model` scorer; knowledge: dynamics+map, which Diffuser, CQL and
+# IQL never get), the best one followed, receding-horizon replanning for the whole
+# episode, each replan warm-started from the last plan (a quarter of the denoising steps)
+# with the plan being followed kept as a candidate (without it, receding plans that end on
+# row H-1 never arrive). The candidates arrive at different
 # rows: candidate j conditions the goal on row (1, 3/4, 1/2, 1/4)[j % 4] x (H - 1) and
 # holds it, so a start near the goal need not take the whole horizon to get there.
 # U-Maze cpu models, 2 seeds x 50 episodes (results/planners/): 1.314 +- 0.003 with

@@ -144,6 +144,13 @@ def test_later_settings_at_their_neutral_values_stay_out_of_a_configs_plain_form
     back = OmegaConf.create(config_to_yaml(cfg))
     assert list(back.eval.planner.arrival_fractions) == [1.0, 0.5]
     assert "accumulate_grad_batches" not in plain["train"]
+    # the score scale and rollout settings: out of every config that leaves them alone (the
+    # mppi preset of Table I's column), in the paper preset that sets them
+    mppi = config_to_dict(load_config(["planner=mppi"]))["eval"]["planner"]
+    paper = config_to_dict(load_config(["planner=paper"]))["eval"]["planner"]
+    for key, value in (("score", "normalized"), ("rollout", "horizon")):
+        assert key not in plain["eval"]["planner"] and key not in mppi and paper[key] == value
+    assert "rollout_from" not in paper  # the default, our correction
     paper = load_config(["budget=paper"])
     assert config_to_dict(paper)["train"]["accumulate_grad_batches"] == 2
     assert to_run_config(config_to_dict(paper)).train.accumulate_grad_batches == 2

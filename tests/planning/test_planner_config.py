@@ -19,6 +19,10 @@ def test_presets():
     assert load_config().eval.planner.k == 1  # the default is Diffuser's open loop
     paper = load_config(["planner=paper"]).eval.planner
     assert (paper.scorer, paper.combine, paper.replan) == ("sim", "mean", "anchored")
+    # the seed paper's code: 16 candidates, exp(normalized score / 4), H - 1 step rollouts
+    assert (paper.k, paper.temperature, paper.score, paper.rollout) == (16, 4.0, "normalized",
+                                                                        "horizon")
+    assert paper.rollout_from == "current" and paper.num_segments == 4  # our correction
     mppi = load_config(["planner=mppi", "eval.planner.k=4"]).eval.planner
     assert (mppi.name, mppi.scorer, mppi.replan, mppi.k) == ("mppi", "model", "receding", 4)
     assert mppi.keep_previous and 0 < mppi.warm_start < 1
@@ -27,7 +31,9 @@ def test_presets():
 
 @pytest.mark.parametrize("override", ["eval.planner.k=0", "eval.planner.scorer=oracle",
                                       "eval.planner.temperature=-1", "eval.planner.replan=often",
-                                      "eval.planner.warm_start=1.5", "eval.planner.replan_every=0"])
+                                      "eval.planner.warm_start=1.5", "eval.planner.replan_every=0",
+                                      "eval.planner.score=raw", "eval.planner.rollout=forever",
+                                      "eval.planner.rollout_from=middle"])
 def test_bad_values_name_the_key(override):
     with pytest.raises(ConfigError, match=override.split("=")[0].replace(".", r"\.")):
         load_config([override])
@@ -53,3 +59,14 @@ def test_arrival_fractions_are_checked_and_a_grid_error_names_its_row(tmp_path):
         "  - {label: floats, preset: mppi, set: {arrival_fractions: [1.0, 0.5]}}\n")
     ints, floats = load_grid("g", root=tmp_path)
     assert ints.key == floats.key  # one setting, one result file
+
+
+def test_rollout_settings_need_a_scorer_that_rolls_out():
+    """score / rollout / rollout_from apply to the model and sim scorers; the plan scorer
+    neither rolls out nor returns a return."""
+    for override in ("eval.planner.score=normalized", "eval.planner.rollout=horizon",
+                     "eval.planner.rollout_from=start"):
+        with pytest.raises(ConfigError, match=override.split("=")[0].replace(".", r"\.")
+                           + ": applies to the scorers"):
+            load_config(["planner=mppi", "eval.planner.scorer=plan", override])
+        assert load_config(["planner=mppi", override]).eval.planner.scorer == "model"

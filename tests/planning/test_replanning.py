@@ -174,7 +174,7 @@ def test_anchored_keep_previous_scores_and_keeps_the_previous_plan_unshifted():
         scores[:, -1] = 1.0
         return scores
 
-    prefer_last.privileged = False
+    prefer_last.knowledge = "none"
     planner, policy, tracked = run_policy(build_replanning("anchored", H, every=4), steps=9,
                                           mppi=MPPI(prefer_last, k=2, combine="select"),
                                           keep_previous=True)
@@ -262,7 +262,7 @@ def test_keep_previous_carries_on_with_the_followed_plan_when_it_scores_best():
         scores[:, -1] = 1.0
         return scores
 
-    prefer_last.privileged = False
+    prefer_last.knowledge = "none"
     schedule = build_replanning("receding", H, every=5)
     planner, policy, tracked = run_policy(schedule, steps=12, mppi=MPPI(prefer_last, k=2, combine="select"),
                                           keep_previous=True)
@@ -305,3 +305,13 @@ def test_keep_previous_keeps_the_followed_plan_on_a_tie():
     assert (policy.plans[..., 3] == 0).all()  # still the reset's plan (y = its call index)
     assert tracked == [min(t + 1, H - 1) for t in range(12)]  # as if never replanned
 
+
+@pytest.mark.parametrize("horizon", [16, 32, 64, 128, 256, 384])
+def test_anchored_replans_when_the_seed_paper_does(horizon):
+    """The seed's code replans when t % (H // num_segments) == 0 and t < H; ours (t > 0:
+    t = 0 is the reset's plan) stops before row t reaches the goal row H - 1, which differs
+    only where H // num_segments divides H - 1, never for H divisible by num_segments."""
+    t = np.arange(1, 3 * horizon)
+    seed = t[(t % (horizon // 4) == 0) & (t < horizon)]
+    ours = t[build_replanning("anchored", horizon, num_segments=4).due(t, horizon)]
+    assert ours.tolist() == seed.tolist() == [horizon // 4, horizon // 2, 3 * horizon // 4]

@@ -6,9 +6,18 @@ import pytest
 
 from vdiff.envs.maze2d import GOAL_RADIUS, MAX_VELOCITY, Maze2DEnv
 from vdiff.envs.policies import ExpertPolicy
-from vdiff.planning import SCORERS, PlanScorer, ScoreContext, SimScorer, track
+from vdiff.planning import (
+    KNOWLEDGE,
+    SCORERS,
+    D4RLNormalized,
+    PlanScorer,
+    ScoreContext,
+    SimScorer,
+    knowledge_of,
+    track,
+)
 from vdiff.planning.scorers import GOAL_RADIUS as SCORER_RADIUS
-from vdiff.planning.scorers import ModelScorer, PointMassLimits
+from vdiff.planning.scorers import ModelScorer, PointMassLimits, Rollout
 
 START = np.array([3.0, 1.0, 0.0, 0.0])  # U-Maze, bottom-left; the goal (1, 1) is behind a wall
 GOAL = np.array([1.0, 1.0])
@@ -133,7 +142,7 @@ def test_model_scorer_predicts_the_simulator_without_touching_it():
     sim = SimScorer()(cands, ScoreContext(obs[None], GOAL[None], np.zeros(1, int), envs=[env],
                                           steps_left=left))
     model = ModelScorer("umaze")
-    assert not model.privileged and SCORERS["model"] is not None
+    assert model.knowledge == "dynamics+map" and SCORERS["model"] is not None
     pred = model(cands, ScoreContext(obs[None], GOAL[None], np.zeros(1, int), steps_left=left))
     # free-space steps are exact; wall contact is approximated (the plan through the wall)
     assert abs(pred[0, 0] - sim[0, 0]) <= 2 and pred[0, 1] == sim[0, 1] == 0
@@ -177,3 +186,61 @@ def test_sim_scorer_scores_each_episode_from_its_own_env_goal_row_and_steps_left
     swapped = SimScorer()(cands[1:], ScoreContext(obs[1:], goals[1:], rows[:1], envs=[envs[1]],
                                                   steps_left=left[:1]))
     assert swapped[0, 0] != scores[1, 0]
+
+
+def test_each_scorer_declares_what_it_knows_beyond_the_dataset_and_the_goal():
+    assert KNOWLEDGE == ("simulator", "dynamics+map", "map", "none")
+    assert SimScorer().knowledge == "simulator"
+    assert ModelScorer("umaze").knowledge == "dynamics+map"
+    # the plan scorer's wall penalty reads the map, its dynamics hinge point.xml's constants
+    assert PlanScorer("umaze").knowledge == "dynamics+map"
+    assert PlanScorer("umaze", dynamics_weight=0.0).knowledge == "map"
+    assert PlanScorer("umaze", dynamics_weight=0.0, wall_weight=0.0).knowledge == "none"
+    assert D4RLNormalized(SimScorer(), "umaze").knowledge == "simulator"
+    with pytest.raises(ValueError, match="declares knowledge None"):
+        knowledge_of(lambda states, ctx: None)
+
+
+def test_normalized_scores_are_d4rl_s_normalized_returns():
+    returns = np.array([[0.0, 23.85, 161.86, 100.0]])  # U-Maze's ref_min 23.85, ref_max 161.86
+
+    def stub(states, ctx):
+        return returns
+
+    stub.knowledge = "none"
+    scores = D4RLNormalized(stub, "umaze")(np.zeros((1, 4, 3, 4)), None)
+    np.testing.assert_allclose(scores, (returns - 23.85) / (161.86 - 23.85), atol=1e-12)
+    np.testing.assert_allclose(scores[0, 1:3], [0.0, 1.0], atol=1e-12)
+
+
+def test_rollouts_run_from_the_current_row_or_the_seeds_row_zero_for_at_most_their_steps():
+    ctx = ScoreContext(np.zeros((2, 4)), np.zeros((2, 2)), np.array([5, 9]),
+                       steps_left=np.array([100, 3]))
+    rows, steps = Rollout(rollout_steps=10).rows_and_steps(ctx, horizon=16)
+    assert rows.tolist() == [5, 9] and steps.tolist() == [10, 3]
+    rows, steps = Rollout(from_start=True).rows_and_steps(ctx, horizon=16)
+    assert rows.tolist() == [0, 0] and steps.tolist() == [100, 3]
+    unknown = ScoreContext(ctx.obs, ctx.goal, ctx.rows)  # no steps_left: the plan's rows
+    assert Rollout().rows_and_steps(unknown, 16)[1].tolist() == [10, 6]
+    assert Rollout(from_start=True).rows_and_steps(unknown, 16)[1].tolist() == [15, 15]
+
+
+def test_sim_scorer_from_start_tracks_row_zero_on_from_the_current_state():
+    """A plan re-sampled at t = 20 holds the current state on row 20; from_start (the seed
+    paper's code) tracks its rows 1.. from that state instead, scoring it as if row 0 held it."""
+    env = Maze2DEnv("umaze")
+    obs, _ = env.reset(options={"start": tuple(START), "goal": tuple(GOAL)})
+    row = 20
+    good = expert_states(240 - row)
+    plan = np.vstack([np.repeat(np.array([[1.0, 3.0, 0, 0]]), row, 0), good])  # rows 0..19 away
+    cands = plan[None, None]
+    ctx = ScoreContext(obs[None], GOAL[None], np.array([row]), envs=[env], steps_left=[220])
+    at_row = SimScorer()(cands, ctx)
+    seed = SimScorer(from_start=True)(cands, ctx)
+    zero = SimScorer()(cands, ScoreContext(obs[None], GOAL[None], np.zeros(1, int), envs=[env],
+                                           steps_left=[220]))
+    np.testing.assert_array_equal(seed, zero)
+    assert at_row[0, 0] > 0 and seed[0, 0] < at_row[0, 0]
+    model = ModelScorer("umaze", from_start=True)(cands, ctx)
+    assert model[0, 0] == ModelScorer("umaze")(cands, ScoreContext(
+        obs[None], GOAL[None], np.zeros(1, int), steps_left=[220]))[0, 0]

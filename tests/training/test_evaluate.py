@@ -14,6 +14,7 @@ from vdiff.cli import main
 from vdiff.config import ConfigError, config_to_dict, load_config
 from vdiff.config.schema import EvalConfig, PlannerConfig
 from vdiff.data.normalizers import LimitsNormalizer
+from vdiff.planning import ScoreContext
 from vdiff.training.evaluate import build_policy, evaluate_checkpoint, evaluate_system
 from vdiff.training.system import DiffuserSystem
 
@@ -89,6 +90,7 @@ def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
     data = json.loads(capsys.readouterr().out)
     assert data["planner"] == "mppi" and data["planner_settings"]["k"] == 2
     assert data["planner_settings"]["replan_every"] == 150 and data["privileged"] is False
+    assert data["knowledge"] == "dynamics+map"  # the plan scorer: walls and point-mass limits
     assert data["planner_settings"]["arrival_fractions"] == [1.0, 0.75, 0.5, 0.25]  # the preset's
     assert data["video"]["backend"] == "matplotlib" and gif.stat().st_size > 1000
     assert main(["eval", str(checkpoint), "--k", "0", "--episodes", "1"]) == 2  # one-line error
@@ -106,6 +108,7 @@ def test_cli_plan_draws_candidates(checkpoint, tmp_path, capsys):
     assert rc == 0 and out.stat().st_size > 1000
     data = json.loads(capsys.readouterr().out)
     assert len(data["weights"]) == 4 and data["privileged"] is True
+    assert data["knowledge"] == "simulator"
     assert abs(sum(data["weights"]) - 1) < 1e-3
     # the weights are the scores' softmax at the preset's temperature (1), not any weights
     temperature = load_config([]).eval.planner.temperature
@@ -130,7 +133,7 @@ def test_compare_grid_caches_each_result_and_renders_a_table(checkpoint, tmp_pat
     assert compare(argv) == 0  # served from disk: nothing re-measured
     assert [f.stat().st_mtime_ns for f in files] == stamp
     table = (tmp_path / "planners.md").read_text()
-    assert "| open loop (Diffuser) | " in table and table.count("not run") == len(rows) - 2
+    assert "| open loop (Diffuser; knows none) | " in table and table.count("not run") == len(rows) - 2
     data = json.loads(files[0].read_text())
     assert data["episodes"] == 2 and len(data["returns"]) == 2 and "label" in data
     with pytest.raises(SystemExit):
@@ -143,3 +146,56 @@ def test_compare_grid_caches_each_result_and_renders_a_table(checkpoint, tmp_pat
             compare([*map(str, ckpts), "--episodes", "2", "--rows", "0", "--out", str(tmp_path)])
         assert exit_.value.code == 2
     assert [f.stat().st_mtime_ns for f in files] == stamp and len(list(files[0].parent.glob("*.json"))) == 2
+
+
+def test_paper_preset_weights_are_exp_of_normalized_returns_over_4_and_it_follows_their_mean():
+    """planner=paper as the seed paper's code: 16 candidates, simulator rollouts of H - 1
+    steps from the current row, D4RL-normalized returns, weights exp(score / 4) normalized,
+    the followed plan their weighted mean. The weights are computed here by hand."""
+    system = tiny_system()
+    paper = load_config(["planner=paper"]).eval
+    policy = build_policy(system, paper)
+    assert (policy.mppi.k, policy.mppi.combine, policy.mppi.temperature) == (16, "mean", 4.0)
+    assert policy.replanning.name == "anchored" and policy.replanning.every == 16 // 4
+    sim = policy.mppi.scorer.scorer  # inside the D4RL normalization
+    assert (sim.knowledge, sim.rollout_steps, sim.from_start) == ("simulator", 15, False)
+    assert policy.knowledge == "simulator" and policy.privileged
+    seed = build_policy(system, replace(paper, planner=replace(paper.planner,
+                                                               rollout_from="start")))
+    assert seed.mppi.scorer.scorer.from_start
+
+    returns = np.linspace(0.0, 150.0, 16)[None]  # [N = 1, K = 16] reward steps
+
+    def fixed(states, ctx):
+        return returns
+
+    fixed.knowledge = "simulator"
+    policy.mppi.scorer.scorer = fixed
+    candidates = np.random.default_rng(0).normal(size=(1, 16, 16, 6))
+    ctx = ScoreContext(np.zeros((1, 4)), np.ones((1, 2)), np.zeros(1, int))
+    decision = policy.mppi.choose(candidates, ctx, action_dim=2)
+    score = (returns[0] - 23.85) / (161.86 - 23.85)  # D4RL's U-Maze references
+    w = np.exp(score / 4.0)
+    w /= w.sum()
+    np.testing.assert_allclose(decision.scores[0], score, atol=1e-12)
+    np.testing.assert_allclose(decision.weights[0], w, atol=1e-12)
+    assert decision.weights[0].max() / decision.weights[0].min() == pytest.approx(
+        np.exp(150.0 / (161.86 - 23.85) / 4.0))  # 1.31: close to the plain mean
+    expected = sum(w[j] * candidates[0, j] for j in range(16))
+    np.testing.assert_allclose(decision.plans[0], expected, atol=1e-12)
+    assert decision.chosen.tolist() == [-1]
+
+
+def test_results_say_what_the_planner_knows():
+    system = tiny_system()
+    expect = {"sim": "simulator", "model": "dynamics+map", "plan": "dynamics+map"}
+    for scorer, knowledge in expect.items():
+        report = evaluate_system(system, episodes=1, progress=False,
+                                 eval_cfg=mppi_cfg(scorer=scorer, replan_every=150))
+        assert report.knowledge == report.to_json()["knowledge"] == knowledge
+        assert report.to_json()["privileged"] is (knowledge == "simulator")
+    open_loop = evaluate_system(system, episodes=1, progress=False, eval_cfg=EvalConfig())
+    assert open_loop.to_json()["knowledge"] == "none" and not open_loop.privileged
+    # the normalized scale keeps what the scorer knows
+    model = build_policy(system, mppi_cfg(scorer="model", score="normalized"))
+    assert model.knowledge == "dynamics+map"

@@ -62,6 +62,7 @@ def test_smoke_training_writes_checkpoint_logs_and_eval(tmp_path, data_dir):
     assert [h["step"] for h in history] == [30, 60]
     assert 0 < history[0]["train_seconds"] < history[1]["train_seconds"]
     assert all(h["planner"] == "open_loop" and h["privileged"] is False for h in history)
+    assert all(h["knowledge"] == "none" for h in history)
     assert all(h["episodes"] == cfg.eval.episodes for h in history)
     ev = metrics["eval"]
     assert ev["episodes"] == cfg.eval.final_episodes

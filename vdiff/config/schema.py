@@ -21,6 +21,11 @@ SEGMENTATIONS = ("fixed_goal", "timeouts", "none")
 SCORERS = ("plan", "model", "sim")
 COMBINERS = ("mean", "select", "sample")
 REPLANNING = ("none", "anchored", "receding")
+# eval.planner's score scale, rollout length and rollout start (PlannerConfig)
+SCORE_SCALES = ("steps", "normalized")
+ROLLOUTS = ("episode", "horizon")
+ROLLOUT_FROM = ("current", "start")
+ROLLOUT_SCORERS = ("model", "sim")  # the scorers that roll candidates out and return a return
 LR_SCHEDULES = ("constant", "cosine")
 
 
@@ -39,6 +44,9 @@ def _check(ok: bool, key: str, message: str, value: Any) -> None:
 #: setting out while it has that value, so results recorded before it existed keep matching.
 OMITTED_AT: dict[str, Any] = {
     "eval.planner.arrival_fractions": None,
+    "eval.planner.score": "steps",
+    "eval.planner.rollout": "episode",
+    "eval.planner.rollout_from": "current",
     "train.accumulate_grad_batches": 1,
 }
 
@@ -149,11 +157,20 @@ class PlannerConfig:
 
     name: str = "open_loop"  # the preset's label, recorded with the results
     k: int = 1  # candidate plans per decision (MPPI); 1 = plain Diffuser
-    # plan: from the plan itself; model: the plan tracked on the point mass's equations and
-    # the maze map (no simulator); sim: tracked in the true simulator (privileged)
+    # what each knows beyond the dataset and the goal in brackets: plan: from the plan
+    # itself [dynamics+map]; model: the plan tracked on the point mass's equations and the
+    # maze map [dynamics+map]; sim: tracked in the true simulator [simulator, privileged]
     scorer: str = "plan"
     combine: str = "select"  # mean: the paper's weighted mean; select: best; sample: by weight
-    temperature: float = 1.0  # softmax(score / temperature), in the scorer's units (reward steps)
+    temperature: float = 1.0  # softmax(score / temperature), in the units of `score`
+    # model / sim scorers: steps: the return in reward steps; normalized: D4RL's normalized
+    # score of it, (R - ref_min) / (ref_max - ref_min), the seed paper's scale
+    score: str = "steps"
+    # model / sim rollouts: episode: to the episode's end; horizon: H - 1 steps (the seed's)
+    rollout: str = "episode"
+    # model / sim rollouts track from: current: the row holding the current state; start:
+    # row 0 of every plan, also when re-sampled at t > 0 (the seed's code; a defect)
+    rollout_from: str = "current"
     replan: str = "none"  # none | anchored (the paper's code) | receding
     replan_every: int | None = None  # steps between plans; None: horizon // num_segments
     num_segments: int = 4  # the paper's segments of the horizon
@@ -172,6 +189,14 @@ class PlannerConfig:
                self.combine)
         _check(self.temperature >= 0, "eval.planner.temperature", "must be >= 0 (0: argmax)",
                self.temperature)
+        for key, value, allowed, neutral in (
+                ("score", self.score, SCORE_SCALES, "steps"),
+                ("rollout", self.rollout, ROLLOUTS, "episode"),
+                ("rollout_from", self.rollout_from, ROLLOUT_FROM, "current")):
+            _check(value in allowed, f"eval.planner.{key}", f"must be one of {allowed}", value)
+            # the plan scorer neither rolls out nor returns a return
+            _check(value == neutral or self.scorer in ROLLOUT_SCORERS, f"eval.planner.{key}",
+                   f"applies to the scorers {ROLLOUT_SCORERS}, not {self.scorer!r}", value)
         _check(self.replan in REPLANNING, "eval.planner.replan", f"must be one of {REPLANNING}",
                self.replan)
         _check(self.replan_every is None or self.replan_every >= 1, "eval.planner.replan_every",

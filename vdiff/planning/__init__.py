@@ -10,21 +10,28 @@ from vdiff.planning.planner import Planner
 from vdiff.planning.policy import OpenLoopPlannerPolicy, PlannerPolicy, PlanStats
 from vdiff.planning.replanning import REPLANNING, Replanning, WarmStart, build_replanning
 from vdiff.planning.scorers import (
+    KNOWLEDGE,
     SCORERS,
+    D4RLNormalized,
+    Knowledge,
     ModelScorer,
     PlanScorer,
     ScoreContext,
     SimScorer,
     build_scorer,
+    knowledge_of,
 )
 
 __all__ = [
     "COMBINERS",
+    "KNOWLEDGE",
     "MPPI",
     "ModelScorer",
     "REPLANNING",
     "SCORERS",
+    "D4RLNormalized",
     "Decision",
+    "Knowledge",
     "OpenLoopPlannerPolicy",
     "PlanScorer",
     "PlanStats",
@@ -36,6 +43,7 @@ __all__ = [
     "WarmStart",
     "build_replanning",
     "build_scorer",
+    "knowledge_of",
     "softmax_weights",
     "track",
 ]

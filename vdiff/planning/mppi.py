@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vdiff.planning.scorers import ScoreContext, Scorer
+from vdiff.planning.scorers import Knowledge, ScoreContext, Scorer, knowledge_of
 
 # (plans [N, K, H, D], weights [N, K], rng, prefer) -> (plan [N, H, D], chosen [N])
 Combiner = Callable[..., tuple[np.ndarray, np.ndarray]]
@@ -125,9 +125,15 @@ class MPPI:
         self.rng = np.random.default_rng(seed)
 
     @property
+    def knowledge(self) -> Knowledge:
+        """What decisions use beyond the dataset and the goal: the scorer's knowledge when
+        they are scored (k > 1), else nothing."""
+        return knowledge_of(self.scorer) if self.k > 1 else "none"
+
+    @property
     def privileged(self) -> bool:
-        """True when decisions use the true simulator (only scored decisions do: k > 1)."""
-        return self.k > 1 and bool(getattr(self.scorer, "privileged", False))
+        """True when decisions use the true simulator."""
+        return self.knowledge == "simulator"
 
     def choose(self, candidates: np.ndarray, ctx: ScoreContext, action_dim: int,
                prefer: int | None = None) -> Decision:

@@ -20,7 +20,7 @@ import torch
 from vdiff.planning.controller import track
 from vdiff.planning.mppi import MPPI, Decision
 from vdiff.planning.replanning import Replanning, WarmStart, plan_conditions, shift_plans
-from vdiff.planning.scorers import ScoreContext
+from vdiff.planning.scorers import Knowledge, ScoreContext, knowledge_of
 
 
 def _reset_inputs(obs, goal, mask, plans):
@@ -81,8 +81,8 @@ class PlannerPolicy:
 
     Every episode due for a plan at a step is planned in one batched sampling call of
     (episodes due) x K trajectories; in `evaluate` the episodes step in lockstep, so all
-    of them replan together. `bind_envs(envs)` hands the episodes' simulators to a
-    privileged scorer. With mppi=None and replanning=None this is exactly
+    of them replan together. `bind_envs(envs)` hands the episodes' simulators to a scorer
+    that knows the simulator; `knowledge` says what the scorer uses. With mppi=None and replanning=None this is exactly
     `OpenLoopPlannerPolicy` (same generator, same plans, same actions), which is this class
     with those defaults.
     """
@@ -124,10 +124,16 @@ class PlannerPolicy:
         self._goals = np.zeros((0, 2))
 
     @property
-    def privileged(self) -> bool:
-        """True when a simulator-peeking scorer chooses plans (k > 1 or keep_previous)."""
+    def knowledge(self) -> Knowledge:
+        """What choosing plans uses beyond the dataset and the goal: the scorer's knowledge
+        when plans are scored (k > 1 or keep_previous), else nothing (`KNOWLEDGE`)."""
         scored = self.mppi.k > 1 or self.keep_previous
-        return scored and bool(getattr(self.mppi.scorer, "privileged", False))
+        return knowledge_of(self.mppi.scorer) if scored else "none"
+
+    @property
+    def privileged(self) -> bool:
+        """True when the true simulator chooses plans."""
+        return self.knowledge == "simulator"
 
     def goal_rows(self, row: int) -> np.ndarray:
         """[K] the candidates' goal rows for a plan with the current state on ``row``:

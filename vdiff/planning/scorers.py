@@ -3,19 +3,23 @@
 A scorer is called as `scorer(states [N, K, H, S], ctx) -> scores [N, K]` with the planned
 states (raw, D4RL's frame; x, y, vx, vy first) of K candidates for each of N episodes and
 a `ScoreContext` (current observations, goals, the plan row that holds the current state,
-and, for scorers that peek, the episodes' simulators). `privileged` says whether a
-scorer uses the true simulator; every result that uses such a scorer must say so.
+and, for scorers that peek, the episodes' simulators). Each scorer declares `knowledge`,
+what it uses beyond the dataset and the goal (`KNOWLEDGE`): every result says it, and a
+planner's `privileged` (its scorer uses the true simulator) follows from it.
 
-- `sim` (the paper's): track each candidate with the controller in the true simulator,
-  started from the episode's exact MuJoCo state, and count the steps within the goal
-  radius. Rollouts run in scratch envs of the same maze, so the episode's own env is only
-  read (`get_sim_state`), never stepped.
-- `plan`: no simulator. The sparse reward the plan itself earns (its future states within
-  the goal radius), minus penalties for planned states inside walls (`maps.is_free`) and
-  for steps the point mass cannot make (`PointMassLimits`).
-- `model`: no simulator. The return of tracking the plan on the point mass's equations
-  (`PointMassLimits`) from the current observation, walls from the maze map: known
-  dynamics and map, a model-based estimate of what `sim` measures, ~50x faster.
+- `sim` (the paper's; knows the simulator): track each candidate with the controller in
+  the true simulator, started from the episode's exact MuJoCo state, and count the steps
+  within the goal radius. Rollouts run in scratch envs of the same maze, so the episode's
+  own env is only read (`get_sim_state`), never stepped.
+- `plan` (knows dynamics+map): the sparse reward the plan itself earns (its future states
+  within the goal radius), minus penalties for planned states inside walls (the maze map,
+  `maps.is_free`) and for steps the point mass cannot make (point.xml's constants,
+  `PointMassLimits`).
+- `model` (knows dynamics+map): the return of tracking the plan on a hand-written copy of
+  the simulator (point.xml's constants, MuJoCo's implicit-damping step, `PointMassLimits`)
+  from the current observation, walls from the maze map: `sim`'s score, ~50x faster.
+
+`D4RLNormalized` maps a scorer's return to D4RL's normalized score (the paper's scale).
 """
 
 from __future__ import annotations
@@ -23,14 +27,30 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 
 from vdiff.envs.maps import MazeSpec, get_maze, is_free
+from vdiff.evaluation.scores import normalized_score
 from vdiff.planning.controller import track
 
 GOAL_RADIUS = 0.5  # D4RL's sparse-reward threshold (vdiff.envs.maze2d.GOAL_RADIUS; tested)
+
+#: What a scorer (and so a planner) uses beyond the dataset and the goal, most first:
+#: the true simulator; the point mass's equations and the wall map; the wall map; nothing.
+Knowledge = Literal["simulator", "dynamics+map", "map", "none"]
+KNOWLEDGE: tuple[str, ...] = get_args(Knowledge)
+
+
+def knowledge_of(scorer: Any) -> Knowledge:
+    """The `knowledge` a scorer declares; one that declares none is refused, so that no
+    result can leave out what its planner knew."""
+    knowledge = getattr(scorer, "knowledge", None)
+    if knowledge not in KNOWLEDGE:
+        raise ValueError(f"scorer {scorer!r} declares knowledge {knowledge!r}; "
+                         f"expected one of {KNOWLEDGE}")
+    return knowledge
 
 
 @dataclass(frozen=True)
@@ -45,7 +65,7 @@ class ScoreContext:
 
 
 class Scorer(Protocol):
-    privileged: bool
+    knowledge: Knowledge
 
     def __call__(self, states: np.ndarray, ctx: ScoreContext) -> np.ndarray: ...
 
@@ -94,6 +114,32 @@ class PointMassLimits:
         return pos, action
 
 
+class Rollout:
+    """Where a tracking rollout starts in each candidate and how many steps it runs.
+
+    rollout_steps: at most this many steps (None: to the episode's end, `ctx.steps_left`,
+    else the plan's remaining rows). from_start: track from row 0 of every plan, whatever
+    row holds the current state (the seed paper's code, which tracks rows 1.. of a plan
+    re-sampled at t > 0 from the state at t); the default tracks from that row.
+    """
+
+    def __init__(self, rollout_steps: int | None = None, from_start: bool = False) -> None:
+        if rollout_steps is not None and rollout_steps < 1:
+            raise ValueError(f"rollout_steps must be >= 1, got {rollout_steps}")
+        self.rollout_steps = rollout_steps
+        self.from_start = from_start
+
+    def rows_and_steps(self, ctx: ScoreContext, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+        """([N] the row each rollout tracks from, [N] its steps, >= 1)."""
+        rows = np.asarray(ctx.rows, dtype=np.int64)
+        if self.from_start:
+            rows = np.zeros_like(rows)
+        steps = horizon - 1 - rows if ctx.steps_left is None else np.asarray(ctx.steps_left)
+        if self.rollout_steps is not None:
+            steps = np.minimum(steps, self.rollout_steps)
+        return rows, np.maximum(steps, 1).astype(np.int64)
+
+
 def _future(rows: np.ndarray, horizon: int) -> np.ndarray:
     """[N, H] bool: plan rows at or after each episode's current row."""
     return np.arange(horizon)[None] >= np.asarray(rows)[:, None]
@@ -110,9 +156,8 @@ class PlanScorer:
     The dynamics hinge is zero for a step the point mass can make (positions to `pos_tol`);
     it is a mean, not a sum, because sampled plans are never exactly feasible and a sum
     would outweigh the reward; a plan into a wall is what makes tracking fail.
+    Knows the wall map (wall_weight > 0) and the point mass's constants (dynamics_weight > 0).
     """
-
-    privileged = False
 
     def __init__(
         self,
@@ -129,6 +174,14 @@ class PlanScorer:
         self.dynamics_weight = dynamics_weight
         self.pos_tol = pos_tol
         self.limits = limits or PointMassLimits()
+
+    @property
+    def knowledge(self) -> Knowledge:
+        # the dynamics hinge reads dt, mass, damping, gear and the velocity clip; without
+        # walls it would know the dynamics alone, which has no label: say the one above
+        if self.dynamics_weight > 0:
+            return "dynamics+map"
+        return "map" if self.wall_weight > 0 else "none"
 
     def terms(self, states: np.ndarray, ctx: ScoreContext) -> dict[str, np.ndarray]:
         """The score's parts, each [N, K]: goal_steps, wall_states, dynamics."""
@@ -151,28 +204,28 @@ class PlanScorer:
                 - self.dynamics_weight * t["dynamics"])
 
 
-class ModelScorer:
-    """Track each candidate on a model of the point mass instead of the simulator.
+class ModelScorer(Rollout):
+    """Track each candidate on a hand-written copy of the simulator instead of the simulator.
 
     The controller (`track`'s formula, clipped) drives `PointMassLimits`' exact free-space
-    step from the current observation; a move that would bring the particle (radius
-    `particle_radius`) into a wall square is cancelled on that axis with the velocity
-    zeroed, an inelastic stand-in for MuJoCo's contact. Score = steps within `goal_radius`
-    to the episode's end (`ctx.steps_left`, else the plan's remaining rows), as `sim`, but
-    from the observation, the maze map and the point mass's equations only: no simulator
-    state, not privileged. All N x K rollouts step together in numpy.
+    step (point.xml's constants, MuJoCo's implicit-damping update) from the current
+    observation; a move that would bring the particle (radius `particle_radius`) into a
+    wall square of the maze map is cancelled on that axis with the velocity zeroed, an
+    inelastic stand-in for MuJoCo's contact. Score = steps within `goal_radius` over the
+    `Rollout`'s steps, as `sim`, without the simulator's state but with its dynamics and
+    walls: knowledge "dynamics+map". All N x K rollouts step together in numpy.
     """
 
-    privileged = False
+    knowledge: Knowledge = "dynamics+map"
 
     def __init__(self, maze: str | MazeSpec, goal_radius: float = GOAL_RADIUS, clip: float = 1.0,
                  limits: PointMassLimits | None = None, particle_radius: float = 0.1,
-                 rollout_steps: int | None = None) -> None:
+                 rollout_steps: int | None = None, from_start: bool = False) -> None:
+        super().__init__(rollout_steps, from_start)
         self.spec = get_maze(maze) if isinstance(maze, str) else maze
         self.goal_radius = goal_radius
         self.clip = clip
         self.limits = limits or PointMassLimits()
-        self.rollout_steps = rollout_steps
         r = particle_radius
         self._probe = np.array([[0, 0], [r, 0], [-r, 0], [0, r], [0, -r]], dtype=np.float64)
 
@@ -183,10 +236,7 @@ class ModelScorer:
     def __call__(self, states: np.ndarray, ctx: ScoreContext) -> np.ndarray:
         states = np.asarray(states, dtype=np.float64)  # [N, K, H, S]
         n, k, horizon = states.shape[:3]
-        rows = np.asarray(ctx.rows, dtype=np.int64)
-        left = (horizon - 1 - rows) if ctx.steps_left is None else np.asarray(ctx.steps_left)
-        left = np.maximum(left if self.rollout_steps is None
-                          else np.minimum(left, self.rollout_steps), 1)  # [N]
+        rows, left = self.rows_and_steps(ctx, horizon)  # [N], [N]
         lim = self.limits
         obs = np.asarray(ctx.obs, dtype=np.float64)
         x = np.repeat(obs[:, None, :2], k, axis=1)  # [N, K, 2]
@@ -211,28 +261,26 @@ class ModelScorer:
         return returns
 
 
-class SimScorer:
+class SimScorer(Rollout):
     """The paper's scorer: each candidate's return when tracked in the true simulator.
 
     For episode n, K scratch envs of the same maze are set to `ctx.envs[n]`'s MuJoCo state
     (`get_sim_state` / `set_sim_state`, microseconds; never a deep copy, which loses the
     state) and step in lockstep, each tracking one candidate with the controller from the
-    current row, to the end of the episode (`ctx.steps_left`; the plan's remaining rows when
-    unknown), at most `rollout_steps` steps. The score is the number of steps within
-    `goal_radius`: the return the episode would get from here. Privileged information.
-    Rolling out only the plan's rows would score every candidate 0 whenever the goal is
-    more than H steps of driving away (U-Maze's far corner is ~165 steps, H = 128), and
-    the softmax of equal scores is uniform: the tracking controller holds the last row
-    past the plan's end, so the episode's remainder is well defined.
+    current row (see `Rollout`), to the end of the episode (`ctx.steps_left`; the plan's
+    remaining rows when unknown), at most `rollout_steps` steps. The score is the number of
+    steps within `goal_radius`: the return the episode would get from here. Knowledge
+    "simulator" (privileged). Rolling out only the plan's rows would score every candidate
+    0 whenever the goal is more than H steps of driving away (U-Maze's far corner is ~165
+    steps, H = 128), and the softmax of equal scores is uniform: the tracking controller
+    holds the last row past the plan's end, so the episode's remainder is well defined.
     """
 
-    privileged = True
+    knowledge: Knowledge = "simulator"
 
     def __init__(self, rollout_steps: int | None = None, goal_radius: float = GOAL_RADIUS,
-                 clip: float = 1.0) -> None:
-        if rollout_steps is not None and rollout_steps < 1:
-            raise ValueError(f"rollout_steps must be >= 1, got {rollout_steps}")
-        self.rollout_steps = rollout_steps
+                 clip: float = 1.0, from_start: bool = False) -> None:
+        super().__init__(rollout_steps, from_start)
         self.goal_radius = goal_radius
         self.clip = clip
         self._pool: list[Any] = []  # scratch envs, one per candidate
@@ -253,13 +301,11 @@ class SimScorer:
                              "through the policy's bind_envs")
         states = np.asarray(states, dtype=np.float64)
         n, k, horizon = states.shape[:3]
+        rows, steps = self.rows_and_steps(ctx, horizon)
         scores = np.zeros((n, k))
         for e in range(n):
-            row = int(ctx.rows[e])
-            steps = max(horizon - 1 - row, 1) if ctx.steps_left is None else int(ctx.steps_left[e])
-            if self.rollout_steps is not None:
-                steps = min(steps, self.rollout_steps)
-            scores[e] = self._rollout(ctx.envs[e], states[e], row, ctx.goal[e], max(steps, 1))
+            scores[e] = self._rollout(ctx.envs[e], states[e], int(rows[e]), ctx.goal[e],
+                                      int(steps[e]))
         return scores
 
     def _rollout(self, env: Any, plans: np.ndarray, row: int, goal: np.ndarray,
@@ -293,7 +339,24 @@ def _build_model(maze: str, **kwargs: Any) -> ModelScorer:
     return ModelScorer(maze, **kwargs)
 
 
-#: name -> builder(maze, **kwargs); `privileged` of what it builds says if it peeks.
+class D4RLNormalized:
+    """A return-valued scorer's scores as D4RL's normalized score of the maze,
+    (R - ref_min) / (ref_max - ref_min) on the 0..1 scale (the seed paper's scale: its
+    weights are exp(normalized score / 4)). Knows what the wrapped scorer knows."""
+
+    def __init__(self, scorer: Scorer, maze: str | MazeSpec) -> None:
+        self.scorer = scorer
+        self.spec = get_maze(maze) if isinstance(maze, str) else maze
+
+    @property
+    def knowledge(self) -> Knowledge:
+        return knowledge_of(self.scorer)
+
+    def __call__(self, states: np.ndarray, ctx: ScoreContext) -> np.ndarray:
+        return normalized_score(self.scorer(states, ctx), self.spec)
+
+
+#: name -> builder(maze, **kwargs); the `knowledge` of what it builds says what it uses.
 SCORERS: dict[str, Callable[..., Scorer]] = {
     "plan": _build_plan, "model": _build_model, "sim": _build_sim,
 }

@@ -17,8 +17,9 @@ class PlanningEvalCallback(L.Callback):
     ``cfg.planner`` describes (open loop, or MPPI + replanning on a small budget such as
     ``planner=mppi eval.planner.k=4 eval.episodes=10``) and log eval/score, eval/success,
     eval/return and eval/decisions_per_second, plus a figure of the rollouts against the
-    plans they followed. Each line of ``eval_history.jsonl`` names the planner and says
-    whether it used the simulator (``privileged``).
+    plans they followed. Each line of ``eval_history.jsonl`` names the planner, what it
+    knows beyond the dataset and the goal (``knowledge``) and whether that is the simulator
+    (``privileged``).
 
     Validation runs with the EMA weights swapped in by ``EMAWeightAveraging``; this callback
     must come *before* it in the trainer's callback list so that its ``on_validation_epoch_end``
@@ -51,7 +52,8 @@ class PlanningEvalCallback(L.Callback):
         pl_module.log_dict(metrics, rank_zero_only=True)
         elapsed = _train_seconds(trainer, self._fit_start)
         self.last = {"step": trainer.global_step, "train_seconds": elapsed, **summary,
-                     "planner": result.meta["planner"], "privileged": result.meta["privileged"]}
+                     "planner": result.meta["planner"], "knowledge": result.meta["knowledge"],
+                     "privileged": result.meta["privileged"]}
         # One line per evaluation: the score-against-training-time curve of the run.
         history = Path(trainer.default_root_dir) / "eval_history.jsonl"
         with history.open("a") as fh:

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from vdiff import __version__
-from vdiff.config.schema import EvalConfig, omit_neutral
+from vdiff.config.schema import ROLLOUT_SCORERS, EvalConfig, PlannerConfig, omit_neutral
 from vdiff.envs.maps import get_maze
 from vdiff.evaluation.runner import evaluate
 from vdiff.evaluation.scores import summarize_seeds
@@ -21,7 +21,7 @@ from vdiff.planning.mppi import MPPI, Decision
 from vdiff.planning.planner import Planner
 from vdiff.planning.policy import PlannerPolicy
 from vdiff.planning.replanning import WarmStart, build_replanning
-from vdiff.planning.scorers import build_scorer
+from vdiff.planning.scorers import D4RLNormalized, Knowledge, Scorer, build_scorer
 from vdiff.training.checkpoint import git_commit
 from vdiff.training.loading import load_system
 from vdiff.training.system import DiffuserSystem
@@ -40,6 +40,15 @@ class EvalReport:
     plans: Any = None  # [N, P, H, D] the followed plans (P decisions), when kept
     plan_steps: Any = None  # [P] the episode step of each decision, when kept
     goals: Any = None  # [N, 2]
+
+    @property
+    def knowledge(self) -> Knowledge:
+        """What choosing plans used beyond the dataset and the goal (`KNOWLEDGE`)."""
+        return self.meta["knowledge"]
+
+    @property
+    def privileged(self) -> bool:
+        return self.knowledge == "simulator"
 
     def to_json(self) -> dict[str, Any]:
         return {**self.meta, **{k: _plain(v) for k, v in self.summary.items()},
@@ -79,7 +88,7 @@ def build_policy(system: DiffuserSystem, eval_cfg: EvalConfig | None = None, see
     p = eval_cfg.planner
     planner = build_planner(system, eval_cfg)
     scored = p.k > 1 or (p.keep_previous and p.replan != "none")
-    scorer = build_scorer(p.scorer, system.cfg.maze.name) if scored else None
+    scorer = _scorer(p, system.cfg.maze.name, system.horizon) if scored else None
     mppi = MPPI(scorer, k=p.k, temperature=p.temperature, combine=p.combine, seed=seed)
     replanning = build_replanning(p.replan, system.horizon, p.replan_every, p.num_segments)
     warm = WarmStart(p.warm_start) if p.warm_start > 0 and p.replan != "none" else None
@@ -91,12 +100,23 @@ def build_policy(system: DiffuserSystem, eval_cfg: EvalConfig | None = None, see
                          arrival_fractions=p.arrival_fractions)
 
 
+def _scorer(p: PlannerConfig, maze: str, horizon: int) -> Scorer:
+    """The scorer ``p`` names, with its rollout settings (model / sim) and score scale."""
+    kwargs: dict[str, Any] = {}
+    if p.scorer in ROLLOUT_SCORERS:
+        kwargs = {"rollout_steps": horizon - 1 if p.rollout == "horizon" else None,
+                  "from_start": p.rollout_from == "start"}
+    scorer = build_scorer(p.scorer, maze, **kwargs)
+    return D4RLNormalized(scorer, maze) if p.score == "normalized" else scorer
+
+
 def planner_meta(policy: PlannerPolicy, eval_cfg: EvalConfig) -> dict[str, Any]:
-    """The planner settings a result must carry; ``privileged`` when the simulator scored."""
+    """The planner settings a result must carry: ``knowledge``, what choosing plans used
+    beyond the dataset and the goal, and ``privileged`` when that was the simulator."""
     return {"planner": eval_cfg.planner.name, "planner_settings": omit_neutral(asdict(eval_cfg.planner), "eval.planner"),
             "sampling_steps": eval_cfg.sampling_steps, "sampler": eval_cfg.sampler,
             "replan_every": getattr(policy.replanning, "every", None),
-            "privileged": policy.privileged}
+            "knowledge": policy.knowledge, "privileged": policy.privileged}
 
 
 def evaluate_system(system: DiffuserSystem, episodes: int, seed: int = 0, task: str = "single",
@@ -143,9 +163,9 @@ def evaluate_checkpoint(path: str | Path, episodes: int = 100, seed: int = 0,
 
 
 def plan_decision(system: DiffuserSystem, start, goal, eval_cfg: EvalConfig | None = None,
-                  seed: int = 0) -> tuple[Decision, bool]:
+                  seed: int = 0) -> tuple[Decision, Knowledge]:
     """One MPPI decision from `start` ((x, y) at rest or (x, y, vx, vy)) to `goal` (x, y)
-    -> (the Decision over ``eval_cfg.planner.k`` candidates, privileged). The `sim` scorer
+    -> (the Decision over ``eval_cfg.planner.k`` candidates, the planner's knowledge). The `sim` scorer
     rolls the candidates out from an env reset to `start`."""
     from vdiff.envs.maze2d import Maze2DEnv
 
@@ -154,7 +174,7 @@ def plan_decision(system: DiffuserSystem, start, goal, eval_cfg: EvalConfig | No
     obs, _ = env.reset(options={"start": tuple(start), "goal": tuple(goal)})
     policy.bind_envs([env])
     policy.reset(obs[None], np.asarray(goal, dtype=np.float64)[None])
-    return policy.history[0][2], policy.privileged
+    return policy.history[0][2], policy.knowledge
 
 
 def pool_seeds(reports: list[EvalReport]) -> dict[str, Any]:
