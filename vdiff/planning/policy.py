@@ -20,7 +20,7 @@ import torch
 from vdiff.planning.controller import track
 from vdiff.planning.mppi import MPPI, Decision
 from vdiff.planning.replanning import Replanning, WarmStart, plan_conditions, shift_plans
-from vdiff.planning.scorers import ScoreContext
+from vdiff.planning.scorers import Knowledge, ScoreContext, knowledge_of
 
 
 def _reset_inputs(obs, goal, mask, plans):
@@ -68,7 +68,8 @@ class PlannerPolicy:
     replanning: a schedule from `vdiff.planning.replanning` (None: plan once, open loop).
     warm_start: a `WarmStart` for replans (None: every plan from pure noise).
     keep_previous: on a replan the plan being followed (re-timed) is scored beside the K
-        new candidates, so the policy switches only to a better one (needs a scorer).
+        new candidates, so the policy switches only to a better one (a tie keeps it under
+        `select`; needs a scorer).
     generator: torch.Generator of the sampler (reproducible plans).
     keep_history: keep every followed plan, for figures (`plan_history`).
     episode_steps: the episodes' length, when known: scorers then see the steps left.
@@ -80,8 +81,8 @@ class PlannerPolicy:
 
     Every episode due for a plan at a step is planned in one batched sampling call of
     (episodes due) x K trajectories; in `evaluate` the episodes step in lockstep, so all
-    of them replan together. `bind_envs(envs)` hands the episodes' simulators to a
-    privileged scorer. With mppi=None and replanning=None this is exactly
+    of them replan together. `bind_envs(envs)` hands the episodes' simulators to a scorer
+    that knows the simulator; `knowledge` says what the scorer uses. With mppi=None and replanning=None this is exactly
     `OpenLoopPlannerPolicy` (same generator, same plans, same actions), which is this class
     with those defaults.
     """
@@ -123,10 +124,16 @@ class PlannerPolicy:
         self._goals = np.zeros((0, 2))
 
     @property
-    def privileged(self) -> bool:
-        """True when a simulator-peeking scorer chooses plans (k > 1 or keep_previous)."""
+    def knowledge(self) -> Knowledge:
+        """What choosing plans uses beyond the dataset and the goal: the scorer's knowledge
+        when plans are scored (k > 1 or keep_previous), else nothing (`KNOWLEDGE`)."""
         scored = self.mppi.k > 1 or self.keep_previous
-        return scored and bool(getattr(self.mppi.scorer, "privileged", False))
+        return knowledge_of(self.mppi.scorer) if scored else "none"
+
+    @property
+    def privileged(self) -> bool:
+        """True when the true simulator chooses plans."""
+        return self.knowledge == "simulator"
 
     def goal_rows(self, row: int) -> np.ndarray:
         """[K] the candidates' goal rows for a plan with the current state on ``row``:
@@ -220,16 +227,18 @@ class PlannerPolicy:
         previous = self._previous(idx, row) if replan else None
         start = time.perf_counter()
         candidates, steps, warm = self._sample(states, idx, current, previous, row)
+        prefer = None
         if previous is not None and self.keep_previous:
             # the plan being followed competes with the new ones: a replan only switches
-            # to a candidate that scores better than carrying on
+            # to a candidate that scores better than carrying on (ties keep it)
             candidates = np.concatenate([candidates, previous[:, None]], axis=1)
+            prefer = k
         sampled = time.perf_counter()
         envs = None if self.envs is None else [self.envs[i] for i in idx]
         left = None if self.episode_steps is None else self.episode_steps - self.steps[idx]
         ctx = ScoreContext(obs=obs[idx], goal=self._goals[idx], rows=np.full(len(idx), row),
                            envs=envs, steps_left=left)
-        decision = self.mppi.choose(candidates, ctx, p.action_dim)
+        decision = self.mppi.choose(candidates, ctx, p.action_dim, prefer=prefer)
         kept = int((decision.chosen == k).sum()) if candidates.shape[1] > k else 0
         self.stats.add(PlanStats(
             sample_calls=1, episode_plans=len(idx), trajectories=len(idx) * k,
