@@ -49,15 +49,17 @@ def _plain_tensors(state: Mapping[str, torch.Tensor], prefix: str = "") -> dict[
     return {prefix + k: v.detach().to("cpu").contiguous().clone() for k, v in state.items()}
 
 
-def _diffusion_release(ckpt: Mapping[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-    """The EMA weights (Lightning's EMA callback stores them as ``state_dict``) and the
-    metadata planning needs; the raw weights and optimizer state stay behind."""
+def _diffusion_release(ckpt: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """The weights planning uses (the EMA weights; ``planning_weights``) and the metadata
+    planning needs; the raw weights and optimizer state stay behind."""
+    from vdiff.training.loading import planning_weights
+
     meta = dict(ckpt["vdiff"])
     meta.update(format=DIFFUSION_FORMAT, global_step=ckpt.get("global_step"))
     timer = next((s for k, s in ckpt.get("callbacks", {}).items() if k.startswith("Timer")), None)
     if timer and "time_elapsed" in timer:
         meta["train_seconds"] = round(float(timer["time_elapsed"].get("train", 0.0)), 1)
-    return _plain_tensors(ckpt["state_dict"]), meta
+    return _plain_tensors(planning_weights(ckpt)), meta
 
 
 #: d3rlpy module names a policy acts with; critics, value functions and optimizers stay out.
