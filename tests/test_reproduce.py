@@ -44,6 +44,9 @@ def test_smoke_table_end_to_end_then_from_the_cache(tmp_path, monkeypatch, capsy
         assert math.isfinite(row["score_mean"]) and math.isfinite(row["score_se"])
         assert row["episodes_per_seed"] == [2]
     assert rows["vd_mppi"]["paper"] == 1.379 and rows["mppi"]["privileged"]
+    assert rows["vd_mppi"]["knowledge"] == ["simulator"] and rows["vd_mppi"]["privileged"]
+    assert rows["vd_mppi_model"]["knowledge"] == ["dynamics+map"]
+    assert rows["vd"]["knowledge"] == rows["iql"]["knowledge"] == ["none"]
     md = (out / "table.md").read_text()
     line = next(line for line in md.splitlines() if line.startswith("| U-Maze |"))
     assert "(paper 1.341)" in line and "not run" not in line
@@ -129,7 +132,7 @@ def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch, c
                "--budget", "smoke", "--seeds", "1", *dirs, "--out-dir", str(checked)])
     assert rc == 0
     checks = {c["cell"]: c for c in json.loads((checked / "table.json").read_text())["checks"]}
-    for key in ("vd", "vd_eta05", "vd_mppi", "diffuser", "cql", "iql"):
+    for key in ("vd", "vd_eta05", "vd_mppi", "vd_mppi_model", "diffuser", "cql", "iql"):
         assert checks[f"{key} umaze seed0"]["status"] == "identical", checks
     assert checks["mppi umaze seed0"]["status"].startswith("no model")
     assert not (tmp_path / "runs" / "umaze").exists()  # nothing trained
@@ -148,7 +151,10 @@ def test_the_cache_key_ignores_where_and_how_fast_a_run_goes(tmp_path):
     assert other.config_hash != base.config_hash
     mppi = resolve_cell(_column("vd_mppi"), "umaze", 0, _opts(tmp_path))
     assert mppi.folder == base.folder and mppi.config_hash != base.config_hash
-    assert mppi.evaluated.eval.planner.name == "mppi"
+    assert mppi.evaluated.eval.planner.name == "paper"  # the paper's procedure
+    assert mppi.evaluated.eval.planner.scorer == "sim" and mppi.column.heading.endswith("†")
+    ours = resolve_cell(_column("vd_mppi_model"), "umaze", 0, _opts(tmp_path))
+    assert ours.evaluated.eval.planner.name == "mppi" and ours.folder == base.folder
 
 
 def test_eta_05_samples_the_eta_0_model_unless_eta_weighs_the_loss(tmp_path):

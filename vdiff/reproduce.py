@@ -78,6 +78,13 @@ class Column:
     evaluate: tuple[str, ...] = ()  # overrides of how ``depends``'s checkpoint is evaluated
     baseline: str | None = None  # vdiff.baselines name (mppi, cql, iql)
     depends: str | None = None  # the column whose training this one evaluates
+    # what its planner knows beyond the dataset and the goal (vdiff.planning.scorers.KNOWLEDGE)
+    knows: str = "none"
+
+    @property
+    def heading(self) -> str:
+        """The label, with † where the planner uses the simulator."""
+        return self.label + (" †" if self.knows == "simulator" else "")
 
     @property
     def is_baseline(self) -> bool:
@@ -87,7 +94,7 @@ class Column:
 #: The columns in the paper's order (SPEC.md section 4). Paper scores of the diffusion
 #: columns are from the paper's Table I; the baselines' live in vdiff.baselines.run.
 COLUMNS: tuple[Column, ...] = (
-    Column("mppi", "MPPI", PAPER_SCORES["mppi"], baseline="mppi"),
+    Column("mppi", "MPPI", PAPER_SCORES["mppi"], baseline="mppi", knows="simulator"),
     Column("cql", "CQL", PAPER_SCORES["cql"], baseline="cql"),
     Column("iql", "IQL", PAPER_SCORES["iql"], baseline="iql"),
     Column("diffuser", "Diffuser", {"umaze": 1.139, "medium": 1.215, "large": 1.230},
@@ -96,8 +103,12 @@ COLUMNS: tuple[Column, ...] = (
            train=("variant=vd",)),
     Column("vd_eta05", "VD eta=0.5", {"umaze": 1.355, "medium": 1.322, "large": 1.094},
            train=("variant=vd",), evaluate=("diffusion.eta=0.5",), depends="vd"),
+    # the paper's procedure: candidates scored in the simulator (conf/planner/paper.yaml)
     Column("vd_mppi", "VD+MPPI+Replan", {"umaze": 1.379, "medium": 1.391, "large": None},
-           train=("variant=vd",), evaluate=("planner=mppi",), depends="vd"),
+           train=("variant=vd",), evaluate=("planner=paper",), depends="vd", knows="simulator"),
+    # ours, not in the paper: candidates scored on the point mass's equations and the map
+    Column("vd_mppi_model", "VD+MPPI (dynamics+map)", {}, train=("variant=vd",),
+           evaluate=("planner=mppi",), depends="vd", knows="dynamics+map"),
 )
 COLUMN_KEYS = tuple(c.key for c in COLUMNS)
 _BY_KEY = {c.key: c for c in COLUMNS}
@@ -655,8 +666,8 @@ def summarize_column(maze: str, column: Column, cells: Sequence[Cell], seeds: in
         "eval_seconds": _total(r.get("eval_seconds") for r in done),
         "records": [str(c.cache) for c in recorded],
         "models": [r.get("model") for r in done],
-        "knowledge": sorted({str(r.get("knowledge") or ("simulator" if r.get("privileged")
-                                                       else "unknown")) for r in done}),
+        # records made before planners declared it know what their column says
+        "knowledge": sorted({str(r.get("knowledge") or column.knows) for r in done}),
         "per_seed": [{"seed": r["seed"], "score_mean": r["score_mean"],
                       "score_se": r["score_se"]} for r in done],
     })
@@ -689,7 +700,7 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
         "when there are several, else over episodes), the paper's Table I beside it. Every "
         "number is a run of vdiff; a cell we did not run says so.",
         "",
-        "| maze | " + " | ".join(c.label for c in COLUMNS) + " |",
+        "| maze | " + " | ".join(c.heading for c in COLUMNS) + " |",
         "|---|" + "---|" * len(COLUMNS),
     ]
     by_key = {(r["maze"], r["column"]): r for r in rows}
@@ -712,7 +723,7 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
         lines.append("| Single-task Avg | " + " | ".join(cells) + " |")
     lines += [
         "", "## Every column", "",
-        "| maze | column | ours | paper | seeds | episodes / seed | budget | true dynamics | "
+        "| maze | column | ours | paper | seeds | episodes / seed | budget | knows | "
         "train steps | train min | eval min | commit | records |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -728,23 +739,28 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
         lines.append(
             f"| {r['maze']} | {r['label']} | {_cell_text(r)} (SE over {r['se_over']}) | {paper} | "
             f"{r['seeds_done']} of {r['seeds']} | {', '.join(map(str, r['episodes_per_seed']))} | "
-            f"{', '.join(r['budget'])} | {'yes' if r['privileged'] else 'no'} | "
+            f"{', '.join(r['budget'])} | {', '.join(r['knowledge'])} | "
             f"{', '.join(sorted({str(s) for s in r['checkpoint_steps'] if s is not None}))} | "
             f"{_minutes(r['train_seconds'])} | {_minutes(r['eval_seconds'])} | "
             f"{', '.join(r['commits'])} | {links} |")
     lines += [
         "",
-        "- MPPI plans on the true simulator (privileged); CQL and IQL are d3rlpy on our "
-        "generated datasets. VD eta=0.5 is the VD eta=0 checkpoint sampled with eta=0.5 (eta "
-        "is read by the sampler only; its config link is the training's, eta=0). "
-        "VD+MPPI+Replan is the VD eta=0 checkpoint under the `mppi` preset "
+        "- \"knows\": what a column's planner uses beyond the dataset and the goal: "
+        "`simulator` (†: it plans on the true MuJoCo simulator), `dynamics+map` (a "
+        "hand-written copy of the point mass's equations and the wall map), `none`.",
+        "- MPPI plans on the true simulator; CQL and IQL are d3rlpy on our generated datasets. "
+        "VD eta=0.5 is the VD eta=0 model sampled with eta=0.5 (eta is read by the sampler "
+        "only). VD+MPPI+Replan is the VD eta=0 model under the paper's procedure (the `paper` "
+        "preset, conf/planner/paper.yaml: 16 candidates rolled out H-1 steps in the "
+        "simulator, weights exp(normalized score / 4), their weighted mean followed, "
+        "anchored replanning every H/4 steps while t < H), so it is marked † as the paper's "
+        "MPPI is. VD+MPPI (dynamics+map) is ours, not the paper's: the `mppi` preset "
         "(conf/planner/mppi.yaml: 16 candidates arriving on rows (1, 3/4, 1/2, 1/4) x (H-1), "
-        "scored on a hand-written copy of the simulator, the point mass's equations and the "
-        "wall map (it knows dynamics+map, which Diffuser, CQL and IQL never get), receding "
-        "replanning); the paper scored candidates in the simulator (our `paper` preset).",
+        "scored on the point mass's equations and the wall map, the best followed, receding "
+        "replanning).",
         "- Train and eval minutes are wall time summed over seeds, on whatever machine ran them "
-        "(training: Lightning's Timer / d3rlpy's clock; MPPI has no training). VD eta=0.5's "
-        "and VD+MPPI's training is VD eta=0's.",
+        "(training: Lightning's Timer / d3rlpy's clock; MPPI has no training). The columns "
+        "that evaluate the VD eta=0 model have no training time of their own.",
         *([f"- Where our numbers differ from the paper's, and what we believe causes it: "
            f"[{NOTES.name}]({os.path.relpath(NOTES, out_dir)})."]
           if budget == "cpu" and NOTES.is_file() else []),
@@ -757,7 +773,7 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
 
 
 CSV_FIELDS = ("maze", "column", "label", "score_mean", "score_se", "se_over", "paper",
-              "seeds_done", "seeds", "episodes_per_seed", "budget", "privileged", "status",
+              "seeds_done", "seeds", "episodes_per_seed", "budget", "privileged", "knowledge", "status",
               "train_seconds", "eval_seconds", "commits", "records")
 
 
@@ -773,14 +789,14 @@ def format_csv(rows: Sequence[Mapping[str, Any]]) -> str:
 
 #: The paper's "Single-task Avg" row (Table I); VD+MPPI+Replan has no Large score there.
 PAPER_AVERAGE = {"mppi": 0.162, "cql": 0.077, "iql": 0.470, "diffuser": 1.195, "vd": 1.272,
-                 "vd_eta05": 1.257, "vd_mppi": None}
+                 "vd_eta05": 1.257}
 
 
 def average_row(column: Column, rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """The mean over the mazes of one column's cells, with SE sqrt(sum SE^2) / n (the
     mazes are independent runs); filled only when every maze has the column."""
     row: dict[str, Any] = {"maze": "avg", "column": column.key, "label": column.label,
-                           "paper": PAPER_AVERAGE[column.key], "mazes": [r["maze"] for r in rows]}
+                           "paper": PAPER_AVERAGE.get(column.key), "mazes": [r["maze"] for r in rows]}
     if not rows or any("score_mean" not in r for r in rows):
         missing = [r["maze"] for r in rows if "score_mean" not in r]
         row["status"] = f"needs {', '.join(missing)}" if missing else "not run"
