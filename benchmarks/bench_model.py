@@ -266,9 +266,9 @@ def main():
         f"torch {torch.__version__} on {args.device} ({where}); a shared machine: min and "
         f"median of {args.reps} interleaved reps, expect +-20% noise on the median"
     )
-    print(f"2048^2 fp32 matmul: {matmul_gflops(device):.0f} GFLOP/s (NOTES.md's machine: ~300)")
+    print(f"2048^2 fp32 matmul: {matmul_gflops(device):.0f} GFLOP/s (the reference machine: ~300)")
     print(f"params: vdiff {n_params:,}  diffuser layout {n_ref:,}; max |out diff| {diff:.1e}")
-    print("NOTES.md reference (Diffuser's model, its machine): ~180 ms/train step at B 32, H 128")
+    print("Reference (Diffuser's model, a ~300 GFLOP/s machine): ~180 ms/train step at B 32, H 128")
     print()
 
     groups = []

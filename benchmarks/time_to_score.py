@@ -5,7 +5,7 @@ reference Diffuser recipe's curve.
 
 Each training run appends one line per in-training evaluation (open loop, `eval.episodes`
 episodes) with its step and training seconds. The reference curve was measured with an
-independent harness on a machine whose 2-core matmul rate was ~300 GFLOP/s (../shared/NOTES.md:
+independent harness on a machine whose 2-core matmul rate was ~300 GFLOP/s (
 x0, H 128, T 64, dim 32, mults 1,4,8, batch 32, Adam 2e-4, 150 episodes per point); this
 script prints this machine's matmul rate so the minutes can be compared fairly.
 """

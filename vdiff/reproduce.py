@@ -91,7 +91,7 @@ class Column:
         return self.baseline is not None
 
 
-#: The columns in the paper's order (SPEC.md section 4). Paper scores of the diffusion
+#: The columns in the paper's order (the paper's Table I). Paper scores of the diffusion
 #: columns are from the paper's Table I; the baselines' live in vdiff.baselines.run.
 COLUMNS: tuple[Column, ...] = (
     Column("mppi", "MPPI", PAPER_SCORES["mppi"], baseline="mppi", knows="simulator"),

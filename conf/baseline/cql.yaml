@@ -23,7 +23,7 @@ budgets:
   # What this 2-core machine trains in ~45 minutes. A CQL step here costs ~0.4 s of one
   # core (10 sampled actions x 3 sources x 2 critics at batch 256; measured 2026-12-13, one
   # thread, ~0.6 of a core free: 0.7 s/step), ~10x an IQL step, so 6k steps, not the 30k
-  # NOTES.md's faster machine suggested. A step count, not a wall-clock cap, so the budget
+  # a faster machine's timing suggested. A step count, not a wall-clock cap, so the budget
   # does not depend on the load. Far from converged: compare with `paper` (1M steps).
   cpu:
     train: {steps: 6000, ckpt_every: 1000, log_every: 250, num_threads: 2}

@@ -1,14 +1,9 @@
 # MPPI (Williams et al., 2017) on the true MuJoCo dynamics: privileged, no training.
 # vdiff baseline mppi umaze [budget=smoke|cpu|paper] [mppi.cost=dense] [key=value ...]
 #
-# Defaults from a small search on U-Maze, sparse cost, 8 episodes of evaluation seed 100
-# (not the reported seed 0), normalized score (N samples x L horizon, sigma, lambda):
-#   64x64 0.5 0.1: 0.25 | 64x64 1.0 0.1: 0.32 | 64x64 1.0 1.0: 0.32 | 128x64 1.0 0.1: 0.45
-#   256x32 1.0 0.1: 0.10 | 32x128 1.0 0.1: 0.71 | 64x128 0.5 0.1: 0.64 | 64x128 1.0 0.1: 0.93
-#   32x256 1.0 0.1: 1.06 (8 of 8 episodes reach the goal)
-# With a sparse reward a sample only counts once it reaches the goal within L steps, so
-# the horizon matters far more than the number of samples (at equal cost, 32x256 beats
-# 64x128 beats 128x64 beats 256x32); lambda hardly matters (returns are step counts).
+# Defaults from a small search on U-Maze (its scores: results/baselines_umaze_cpu.md): with
+# a sparse reward a sample only counts once it reaches the goal within its horizon, so the
+# horizon matters far more than the number of samples.
 budget: cpu
 mppi:
   samples: 32

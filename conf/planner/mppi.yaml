@@ -7,8 +7,7 @@
 # row H-1 never arrive). The candidates arrive at different
 # rows: candidate j conditions the goal on row (1, 3/4, 1/2, 1/4)[j % 4] x (H - 1) and
 # holds it, so a start near the goal need not take the whole horizon to get there.
-# U-Maze cpu models, 2 seeds x 50 episodes (results/planners/): 1.314 +- 0.003 with
-# arrival rows, 1.284 +- 0.004 without, 1.205 open loop.
+# Its scores: results/planners/.
 eval:
   planner: {name: mppi, k: 16, scorer: model, combine: select, temperature: 1.0,
             replan: receding, replan_every: 32, num_segments: 4, warm_start: 0.25,

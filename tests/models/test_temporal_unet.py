@@ -47,7 +47,7 @@ def n_params(m):
 
 def test_parameter_count_matches_diffuser():
     model = TemporalUnet(6)
-    assert n_params(model) == diffuser_param_count(6) == 3_682_118  # NOTES.md: ~3.68 M
+    assert n_params(model) == diffuser_param_count(6) == 3_682_118  # Diffuser's maze2d U-Net: ~3.68 M
     for d, mults in ((4, (1, 2)), (10, (1, 2, 4, 8))):
         assert n_params(TemporalUnet(d, dim=16, dim_mults=mults)) == diffuser_param_count(
             d, dim=16, dim_mults=mults

@@ -3,7 +3,7 @@
 MuJoCo's ``mujoco.batch.Batch`` keeps each simulation as an mjSTATE_INTEGRATION row (the
 state ``Maze2DEnv.get_sim_state`` returns, warm start included) and steps them in C,
 bit-identical to a loop of ``mj_step`` over one MjData each. What it cannot do is
-PointMaze's velocity clip to +-5 *before* every step, which lives in Python (NOTES.md:
+PointMaze's velocity clip to +-5 *before* every step, which lives in Python (measured:
 a plain ``mujoco.rollout`` drifts from ``env.step`` for that reason). So this steps one
 substep at a time and clips the rows' velocities in numpy in between: ~155k steps/s on
 one thread, physics-bound, against ~35k for ``sim_step`` in a Python loop.

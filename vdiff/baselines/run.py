@@ -27,7 +27,7 @@ log = logging.getLogger("vdiff.baselines")
 
 EVAL_FILE = "eval.json"
 
-#: The paper's Table I scores of the baselines (SPEC.md section 4), written beside ours.
+#: The paper's Table I scores of the baselines (the paper's Table I), written beside ours.
 PAPER_SCORES: dict[str, dict[str, float]] = {
     "mppi": {"umaze": 0.332, "medium": 0.102, "large": 0.051},
     "cql": {"umaze": 0.057, "medium": 0.050, "large": 0.125},

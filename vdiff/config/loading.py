@@ -83,10 +83,26 @@ def compose(overrides: Iterable[str] = (), root: Path | None = None) -> DictConf
                     f"{group}: unknown option {option!r}, choose from {group_options(group, root)}"
                 )
             layers.append(OmegaConf.load(path))
-        layers.append(OmegaConf.from_dotlist(dotted))
+        layers.append(from_dotlist(dotted))
         return OmegaConf.merge(*layers)
     except OmegaConfBaseException as err:
         raise ConfigError(_one_line(err)) from None
+
+
+def from_dotlist(dotted: Iterable[str]) -> DictConfig:
+    """``OmegaConf.from_dotlist``, with a value that is not YAML (``model.dim_mults=[1,2``)
+    refused in one line naming its key instead of a parser traceback."""
+    import yaml
+
+    layers = []
+    for item in dotted:
+        try:
+            layers.append(OmegaConf.from_dotlist([item]))
+        except yaml.YAMLError as err:
+            key, value = item.split("=", 1)
+            raise ConfigError(f"{key}: {value!r} is not a valid YAML value "
+                              f"({str(err).splitlines()[0]})") from None
+    return OmegaConf.merge(*layers) if layers else OmegaConf.create({})
 
 
 def to_validated(cfg: DictConfig | Mapping[str, Any], schema: type[T]) -> T:
