@@ -7,6 +7,7 @@
     vdiff plan CHECKPOINT --start X,Y --goal X,Y --out plan.png   draw one MPPI decision
     vdiff refscores MAZE                   random / expert / oracle reference returns
     vdiff reproduce-table [--mazes ...]    train and evaluate every column of Table I
+    vdiff release CHECKPOINT OUT           export a checkpoint as a released model (safetensors)
 """
 
 from __future__ import annotations
@@ -17,12 +18,39 @@ import logging
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+
+
+def writable_file(path: str | os.PathLike, what: str) -> Path:
+    """``path`` as a file this process can write, checked before any work: its folder is
+    made, and a path under a file, naming a folder, or in a folder that cannot be written
+    raises one line naming ``what``."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{what} {path}: is a directory, expected a file path")
+    writable_dir(path.parent, what)
+    return path
+
+
+def writable_dir(path: str | os.PathLike, what: str) -> Path:
+    """``path`` as a folder this process can write in (made if missing), checked before work."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise ValueError(f"{what} {path}: a file stands where a folder is needed") from None
+    except OSError as err:
+        raise ValueError(f"{what} {path}: cannot create it ({err.strerror})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ValueError(f"{what} {path}: not writable")
+    return path
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from vdiff.config import load_config
 
     cfg = load_config(args.overrides)  # fails here, in one line, before any work
+    writable_dir(cfg.run_dir, "run_dir")
     from vdiff.training.train import train
 
     metrics = train(cfg)
@@ -44,6 +72,8 @@ def _cmd_config(args: argparse.Namespace) -> int:
 def _cmd_data_generate(args: argparse.Namespace) -> int:
     from vdiff.data.generate import generate_dataset
 
+    if args.out:
+        writable_file(args.out, "--out")
     path = generate_dataset(args.env, steps=args.steps, seed=args.seed, out=args.out,
                             progress=not args.quiet)
     print(path)
@@ -131,6 +161,12 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
 
 def _cmd_eval(args: argparse.Namespace) -> int:
     from vdiff.training.evaluate import evaluate_checkpoint, pool_seeds
+
+    for flag, value in (("--out", args.out), ("--video", args.video)):
+        if value:
+            writable_file(value, flag)
+    if args.num_envs is not None and args.num_envs < 1:
+        raise ValueError(f"--num-envs: must be >= 1, got {args.num_envs} (omit it for all)")
 
     eval_cfg = _eval_config(args)
     reports = [evaluate_checkpoint(path, episodes=args.episodes, seed=args.seed, task=args.task,
@@ -306,8 +342,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     vlog.addHandler(handler)
     vlog.setLevel(logging.DEBUG if args.verbose else logging.INFO)
     from vdiff.config.schema import ConfigError
+    from vdiff.errors import NonFiniteLossError, RunExistsError
 
-    expected: tuple[type[BaseException], ...] = (ConfigError, FileNotFoundError, ValueError)
+    # a user's mistake or a refusal: one line (-v for the traceback); OSError covers an output
+    # path under a file, a directory given for a file, a folder that cannot be written
+    expected: tuple[type[BaseException], ...] = (ConfigError, OSError, ValueError,
+                                                 RunExistsError, NonFiniteLossError)
     try:
         from vdiff.data.io import DatasetError
 

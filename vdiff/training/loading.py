@@ -33,7 +33,11 @@ def load_system(path: str | Path, map_location: str = "cpu") -> DiffuserSystem:
                   if k.startswith("normalizer.")}
     normalizer = normalizer_from_state(meta["normalizer"], norm_state)
     system = DiffuserSystem(meta["config"], meta["action_dim"], meta["obs_dim"], normalizer)
-    system.load_state_dict(state)
+    try:
+        system.load_state_dict(state)
+    except RuntimeError as err:  # weights of another network than its config describes
+        raise ValueError(f"{path}: its weights do not fit the model its config describes "
+                         f"({str(err).splitlines()[0]})") from None
     system.checkpoint_meta = {**meta, "global_step": ckpt.get("global_step"), "path": str(path)}
     return system.eval().requires_grad_(False)
 

@@ -21,12 +21,9 @@ from torch import nn
 from vdiff import __version__
 from vdiff.config import RunConfig, config_to_dict, to_run_config
 from vdiff.diffusion import Conditioning, GaussianDiffusion, loss_weights
+from vdiff.errors import NonFiniteLossError
 from vdiff.models import TemporalUnet
 from vdiff.training.checkpoint import git_commit
-
-
-class NonFiniteLossError(RuntimeError):
-    """The loss became NaN or infinite; the run stops and keeps its last good checkpoint."""
 
 
 def lr_factor(step: int, warmup_steps: int, max_steps: int, schedule: str = "constant",
@@ -105,7 +102,8 @@ class DiffuserSystem(L.LightningModule):
         if not torch.isfinite(loss):
             raise NonFiniteLossError(
                 f"non-finite training loss ({loss.item()}) at step {self.global_step}; "
-                "the last good checkpoint is kept (resume=true continues from it)"
+                "the last good checkpoint is kept; resuming with the same settings would likely "
+                "diverge again: start a new run with a lower train.lr or train.grad_clip"
             )
         bs = batch["x"].shape[0]
         self.log("train/loss", loss, prog_bar=True, batch_size=bs)

@@ -23,15 +23,12 @@ from lightning.pytorch.loggers import TensorBoardLogger
 from vdiff.config import RunConfig, config_to_yaml
 from vdiff.data.datamodule import Maze2DDataModule
 from vdiff.data.io import ensure_dataset
+from vdiff.errors import RunExistsError
 from vdiff.training.callbacks import PlanningEvalCallback
 from vdiff.training.checkpoint import AtomicCheckpointIO, git_commit
 from vdiff.training.system import DiffuserSystem
 
 log = logging.getLogger("vdiff.train")
-
-
-class RunExistsError(RuntimeError):
-    """A run folder with a checkpoint exists and ``resume`` was not asked for."""
 
 
 def run_dir(cfg: RunConfig) -> Path:

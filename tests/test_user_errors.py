@@ -1,0 +1,87 @@
+"""A user's mistake is one line on stderr and exit code 2, never a traceback, and it is
+caught before any work (nothing trained, generated or written)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from vdiff.cli import main
+
+
+def _one_line_error(capsys, argv: list[str]) -> str:
+    rc = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert err.startswith("vdiff: error: ")
+    return err
+
+
+@pytest.fixture
+def a_file(tmp_path: Path) -> Path:
+    path = tmp_path / "a_file"
+    path.write_text("not a folder")
+    return path
+
+
+def test_override_that_is_not_yaml(capsys):
+    err = _one_line_error(capsys, ["train", "budget=smoke", "model.dim_mults=[1,2"])
+    assert "model.dim_mults" in err and "YAML" in err
+
+
+def test_run_dir_under_a_file_is_refused_before_training(capsys, a_file):
+    err = _one_line_error(capsys, ["train", "budget=smoke", f"run_dir={a_file}/runs"])
+    assert "run_dir" in err and "a file stands where a folder is needed" in err
+
+
+def test_a_run_that_exists_is_a_refusal_not_a_crash(capsys, tmp_path, monkeypatch):
+    monkeypatch.setenv("VDIFF_DATA_DIR", str(tmp_path / "data"))
+    ckpt = tmp_path / "runs" / "umaze" / "vd-v-T8-eta0-smoke" / "seed0" / "checkpoints"
+    ckpt.mkdir(parents=True)
+    (ckpt / "last.ckpt").write_bytes(b"")
+    err = _one_line_error(capsys, ["train", "budget=smoke", f"run_dir={tmp_path / 'runs'}"])
+    assert "resume=true" in err
+
+
+@pytest.mark.parametrize("out", ["{file}/x.json", "{dir}"])
+def test_eval_output_paths_are_checked_before_evaluating(capsys, a_file, tmp_path, out):
+    path = out.format(file=a_file, dir=tmp_path)
+    err = _one_line_error(capsys, ["eval", str(tmp_path / "missing.ckpt"), "--out", path])
+    assert "--out" in err  # refused for the output, before the checkpoint is even read
+
+
+def test_eval_num_envs_zero_is_refused(capsys, tmp_path):
+    err = _one_line_error(capsys, ["eval", str(tmp_path / "x.ckpt"), "--num-envs", "0"])
+    assert "--num-envs" in err
+
+
+@pytest.mark.parametrize("out", ["{file}/x.hdf5", "{dir}"])
+def test_data_generate_output_is_checked_before_generating(capsys, a_file, tmp_path, out):
+    err = _one_line_error(capsys, ["data", "generate", "umaze", "--steps", "100000",
+                                   "--out", out.format(file=a_file, dir=tmp_path)])
+    assert "--out" in err
+
+
+def test_a_checkpoint_of_another_network_is_one_line(capsys, tmp_path):
+    import torch
+
+    from vdiff.config import config_to_dict, load_config
+    from vdiff.data.normalizers import LimitsNormalizer
+    from vdiff.training.system import DiffuserSystem
+
+    cfg = load_config(["budget=smoke"])
+    norm = LimitsNormalizer(6).fit(torch.stack([torch.zeros(6), torch.ones(6)]))
+    system = DiffuserSystem(config_to_dict(cfg), 2, 4, norm)
+    meta = {"config": config_to_dict(load_config(["budget=smoke", "model.dim=16"])),
+            "action_dim": 2, "obs_dim": 4, "normalizer": cfg.data.normalizer}
+    path = tmp_path / "other.ckpt"
+    torch.save({"state_dict": system.state_dict(), "vdiff": meta, "global_step": 1}, path)
+    err = _one_line_error(capsys, ["eval", str(path), "--episodes", "1"])
+    assert "do not fit the model its config describes" in err
+
+
+def test_unknown_table_column(capsys):
+    err = _one_line_error(capsys, ["reproduce-table", "--columns", "nope", "--table-only"])
+    assert "nope" in err and "vd_mppi" in err
