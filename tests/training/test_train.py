@@ -222,3 +222,34 @@ def test_resume_after_kill_9_loses_at_most_one_checkpoint_interval(tmp_path, dat
     assert "Restoring states from the checkpoint path" in resumed.stderr
     final = load_checkpoint_dict(last)
     assert final["global_step"] == killed_at + 40
+
+
+def test_resume_refuses_changed_settings_and_continues_from_the_newest_step(tmp_path, data_dir):
+    """A resumed run may train longer, elsewhere, faster or be evaluated otherwise; a changed
+    model or optimizer is refused before anything is written. Resume takes the checkpoint
+    of the furthest step, whatever last.ckpt holds, and the eval history has one row a step."""
+    from vdiff.config import ConfigError
+    from vdiff.training.train import newest_checkpoint, run_dir
+
+    base = ("train.max_steps=20", "train.ckpt_every=10", "train.val_every=10",
+            "eval.episodes=1", "eval.final_episodes=0", "eval.figure=false")
+    cfg = _smoke(tmp_path, *base)
+    train(cfg)
+    out = run_dir(cfg)
+    stored = (out / "config.yaml").read_text()
+    for changed, key in (("train.lr=0.123", "train.lr"), ("model.dim=16", "model.dim")):
+        with pytest.raises(ConfigError, match=key):
+            train(_smoke(tmp_path, *base, "resume=true", changed))
+        assert (out / "config.yaml").read_text() == stored  # refused before any write
+
+    ckpts = out / "checkpoints"
+    stale = load_checkpoint_dict(ckpts / "last.ckpt")  # last.ckpt says step 10, as in a
+    stale["global_step"] = 10  # folder copied over an older run's
+    torch.save(stale, ckpts / "last.ckpt")
+    (ckpts / "x.ckpt.tmp").write_bytes(b"half a write")
+    assert newest_checkpoint(ckpts).name == "step00000020.ckpt"
+    train(_smoke(tmp_path, *base, "resume=true", "train.max_steps=30", "eval.episodes=2"))
+    assert load_checkpoint_dict(ckpts / "last.ckpt")["global_step"] == 30
+    assert not list(ckpts.glob("*.tmp")) and not list(ckpts.glob("last-v*.ckpt"))
+    steps = [json.loads(line)["step"] for line in (out / "eval_history.jsonl").read_text().splitlines()]
+    assert steps == [10.0, 20.0, 30.0]

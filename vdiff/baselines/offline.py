@@ -215,18 +215,6 @@ def load_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, An
     return ckpt
 
 
-def _identity_diff(old: Mapping[str, Any], new: Mapping[str, Any], prefix: str = "") -> list[str]:
-    keys = sorted(set(old) | set(new))
-    out: list[str] = []
-    for k in keys:
-        a, b = old.get(k), new.get(k)
-        if isinstance(a, Mapping) and isinstance(b, Mapping):
-            out += _identity_diff(a, b, f"{prefix}{k}.")
-        elif a != b:
-            out.append(f"{prefix}{k}: {a!r} -> {b!r}")
-    return out
-
-
 def _derived_seed(seed: int, *keys: int) -> int:
     """A seed that depends on (seed, keys) only: (0,) the initial weights, (1, step) the
     sampler from a checkpoint boundary on."""
@@ -261,7 +249,10 @@ def train_offline(cfg: BaselineConfig, out: Path) -> TrainOutcome:
     step, elapsed = 0, 0.0
     if ckpt_path.exists():
         ckpt = load_checkpoint(ckpt_path, map_location=t.device)
-        diff = _identity_diff(ckpt["identity"], training_identity(cfg))
+        from vdiff.config import differences
+
+        diff = [f"{key}: {a!r} -> {b!r}"
+                for key, a, b in differences(ckpt["identity"], training_identity(cfg))]
         if diff:
             raise ConfigError(f"{out}: its checkpoint was trained with other settings "
                               f"({'; '.join(diff)}); use another run_dir or seed, or delete it")

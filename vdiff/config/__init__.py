@@ -1,6 +1,13 @@
 """Typed configuration: schemas (``schema``) and composition of ``conf/`` (``loading``)."""
 
-from vdiff.config.loading import compose, config_to_dict, config_to_yaml, load_config, to_run_config
+from vdiff.config.loading import (
+    compose,
+    config_to_dict,
+    config_to_yaml,
+    differences,
+    load_config,
+    to_run_config,
+)
 from vdiff.config.schema import ConfigError, RunConfig
 
 __all__ = [
@@ -9,6 +16,7 @@ __all__ = [
     "compose",
     "config_to_dict",
     "config_to_yaml",
+    "differences",
     "load_config",
     "to_run_config",
 ]

@@ -138,3 +138,13 @@ def config_to_dict(cfg: RunConfig) -> dict[str, Any]:
 
 def config_to_yaml(cfg: RunConfig) -> str:
     return OmegaConf.to_yaml(config_to_dict(cfg))
+
+
+def differences(old: Any, new: Any, prefix: str = "") -> list[tuple[str, Any, Any]]:
+    """``(dotted key, old value, new value)`` for every leaf where two nested dicts differ."""
+    if isinstance(old, Mapping) and isinstance(new, Mapping):
+        out: list[tuple[str, Any, Any]] = []
+        for key in sorted(set(old) | set(new)):
+            out += differences(old.get(key), new.get(key), f"{prefix}{key}.")
+        return out
+    return [] if old == new else [(prefix.rstrip("."), old, new)]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
@@ -55,16 +56,31 @@ class PlanningEvalCallback(L.Callback):
                      "planner": result.meta["planner"], "knowledge": result.meta["knowledge"],
                      "privileged": result.meta["privileged"]}
         # One line per evaluation: the score-against-training-time curve of the run.
-        history = Path(trainer.default_root_dir) / "eval_history.jsonl"
-        with history.open("a") as fh:
-            fh.write(json.dumps({k: (float(v) if isinstance(v, int | float) and
-                                     not isinstance(v, bool) else v)
-                                 for k, v in self.last.items()}) + "\n")
+        append_history(Path(trainer.default_root_dir) / "eval_history.jsonl", self.last)
         if self.cfg.figure and trainer.logger is not None and hasattr(trainer.logger, "experiment"):
             fig = result.figure(title=f"step {trainer.global_step}, {result.meta['planner']}: "
                                       f"score {metrics['eval/score']:.2f}")
             if fig is not None:
                 trainer.logger.experiment.add_figure("eval/plans", fig, trainer.global_step)
+
+
+def append_history(path: Path, row: dict) -> None:
+    """Add ``row`` to the run's eval history, dropping the rows of its step and later ones:
+    a run killed after an evaluation and resumed from an earlier checkpoint evaluates those
+    steps again, and each step must appear once. Written atomically."""
+    plain = {k: (float(v) if isinstance(v, int | float) and not isinstance(v, bool) else v)
+             for k, v in row.items()}
+    kept = []
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                if float(json.loads(line).get("step", -1)) < plain["step"]:
+                    kept.append(line)
+            except (json.JSONDecodeError, AttributeError, TypeError):
+                continue  # a line cut by a kill mid-write
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text("".join(f"{line}\n" for line in [*kept, json.dumps(plain)]))
+    os.replace(tmp, path)
 
 
 def _train_seconds(trainer: L.Trainer, fit_start: float | None) -> float:

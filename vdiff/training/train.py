@@ -93,6 +93,50 @@ def _ema_callback(cfg: RunConfig) -> EMAWeightAveraging:
                 update_starting_at_step=t.ema_start)
 
 
+#: What a resumed run may set differently from the run it continues: how long it trains,
+#: where and how fast it runs, and how it is evaluated. Anything else (the model, the data,
+#: the optimizer, the diffusion) would make the files say something the weights did not do.
+RESUMABLE = ("run_dir", "resume", "train.max_steps", "train.max_minutes", "train.num_threads",
+             "train.progress", "train.log_every", "train.ckpt_every", "train.val_every",
+             "train.devices", "train.accelerator", "data.num_workers", "eval")
+
+
+def check_resumable(stored: Path, cfg: RunConfig) -> None:
+    """Refuse, in one line naming the keys, to resume the run whose config is ``stored``
+    with settings outside ``RESUMABLE`` changed."""
+    if not stored.is_file():
+        return
+    from omegaconf import OmegaConf
+
+    from vdiff.config import ConfigError, config_to_dict, differences
+    from vdiff.config.schema import omit_neutral
+
+    old = omit_neutral(OmegaConf.to_container(OmegaConf.load(stored)))  # type: ignore[arg-type]
+    changed = [f"{key} ({a!r} -> {b!r})" for key, a, b in differences(old, config_to_dict(cfg))
+               if not any(key == k or key.startswith(k + ".") for k in RESUMABLE)]
+    if changed:
+        raise ConfigError(f"resume=true: {stored.parent} was trained with other settings: "
+                          f"{', '.join(changed[:6])}; only {', '.join(RESUMABLE)} may change "
+                          "on resume (start a new run_dir or seed for the others)")
+
+
+def newest_checkpoint(ckpt_dir: Path) -> Path | None:
+    """The checkpoint of the furthest step in ``ckpt_dir`` (``last.ckpt`` on a tie), so a
+    folder holding an older ``last.ckpt`` beside newer files resumes from the newest."""
+    from vdiff.training.checkpoint import load_checkpoint_dict
+
+    best: tuple[int, int, Path] | None = None
+    for path in ckpt_dir.glob("*.ckpt"):
+        try:
+            step = int(load_checkpoint_dict(path).get("global_step", -1))
+        except (ValueError, FileNotFoundError):
+            continue  # unreadable: never resumed from
+        rank = (step, path.name == "last.ckpt", path)
+        if best is None or rank[:2] > best[:2]:
+            best = rank
+    return None if best is None else best[2]
+
+
 def _timer(minutes: float | None) -> Timer:
     """Always present, so the training time it saves in checkpoints adds up across resumes
     (eval_history's train_seconds); it stops the run only when ``train.max_minutes`` is set."""
@@ -107,10 +151,15 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
     git_commit()  # pins the commit this process records to the code it started with
     out = run_dir(cfg)
     ckpt_dir = out / "checkpoints"
-    last = ckpt_dir / "last.ckpt"
-    if last.exists() and not cfg.resume:
+    for leftover in ckpt_dir.glob("*.tmp"):  # a write a kill interrupted: never complete
+        leftover.unlink(missing_ok=True)
+    resume_from = newest_checkpoint(ckpt_dir)
+    if any(ckpt_dir.glob("*.ckpt")) and not cfg.resume:
         raise RunExistsError(f"{out} already has a checkpoint: pass resume=true to continue it, "
                              "or choose another seed= or run_dir=")
+    if resume_from is not None:
+        check_resumable(out / "config.yaml", cfg)  # before anything is written
+    last = ckpt_dir / "last.ckpt"
     if cfg.train.num_threads:
         torch.set_num_threads(cfg.train.num_threads)
     L.seed_everything(cfg.seed, workers=True, verbose=False)
@@ -129,7 +178,10 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
     t = cfg.train
     checkpointing = ModelCheckpoint(dirpath=ckpt_dir, filename="step{step:08d}",
                                     auto_insert_metric_name=False, every_n_train_steps=t.ckpt_every,
-                                    save_top_k=1, monitor=None, save_last=True)
+                                    save_top_k=1, monitor=None, save_last=True,
+                                    # a copied or moved run overwrites its own last.ckpt
+                                    # instead of writing last-v1.ckpt beside a stale one
+                                    enable_version_counter=False)
     callbacks: list[L.Callback] = [
         # Before the EMA callback: it must see the EMA weights swapped in for validation.
         PlanningEvalCallback(cfg.eval, cfg.maze.name, cfg.maze.task),
@@ -151,7 +203,7 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
         callbacks=callbacks, plugins=[AtomicCheckpointIO()],
         enable_progress_bar=t.progress, enable_model_summary=False, default_root_dir=str(out),
     )
-    ckpt_path = str(last) if cfg.resume and last.exists() else None
+    ckpt_path = str(resume_from) if cfg.resume and resume_from is not None else None
     if cfg.resume and ckpt_path is None:
         log.info("resume=true but %s has no checkpoint: starting a new run", out)
     start = time.perf_counter()
