@@ -1,0 +1,75 @@
+"""A dynamics model as one safetensors file: the weights and normalization buffers as
+tensors, everything else as one JSON string in the header's metadata (the training
+config, the architecture, the dataset's identity and maze, the code's commit). Nothing is
+unpickled on load, so a model file can never run code."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from vdiff.models.dynamics import DynamicsEnsemble
+
+FORMAT = "vdiff-dynamics"
+FORMAT_VERSION = 1
+_META_KEY = "vdiff"
+
+
+def save_dynamics(path: str | Path, model: DynamicsEnsemble, meta: dict[str, Any]) -> Path:
+    """Write ``model``'s state dict and ``meta`` (plain JSON data) atomically to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    header = {"format": FORMAT, "format_version": FORMAT_VERSION,
+              "architecture": {"state_dim": model.state_dim, "action_dim": model.action_dim,
+                               "members": model.members, "hidden": list(model.hidden)},
+              **meta}
+    tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    save_file(tensors, str(tmp), metadata={_META_KEY: json.dumps(header, sort_keys=True)})
+    os.replace(tmp, path)
+    return path
+
+
+def read_dynamics_meta(path: str | Path) -> dict[str, Any]:
+    """The JSON metadata of a model file, without loading its tensors."""
+    from safetensors import safe_open
+
+    path = _existing(path)
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            raw = (f.metadata() or {}).get(_META_KEY)
+    except (SafetensorError, OSError) as err:
+        raise ValueError(f"{path}: not a safetensors file ({str(err).splitlines()[0]})") from None
+    if raw is None:
+        raise ValueError(f"{path}: not a vdiff dynamics model (no '{_META_KEY}' metadata)")
+    meta = json.loads(raw)
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{path}: not a vdiff dynamics model (format {meta.get('format')!r})")
+    return meta
+
+
+def load_dynamics(path: str | Path, map_location: str = "cpu") -> DynamicsEnsemble:
+    """The ensemble in eval mode; ``.meta`` holds the file's metadata."""
+    meta = read_dynamics_meta(path)
+    arch = meta["architecture"]
+    model = DynamicsEnsemble(arch["state_dim"], arch["action_dim"], arch["members"],
+                             tuple(arch["hidden"]))
+    try:
+        model.load_state_dict(load_file(str(path), device=map_location))
+    except (SafetensorError, RuntimeError) as err:
+        raise ValueError(f"{path}: tensors do not match the stored architecture "
+                         f"({str(err).splitlines()[0]})") from None
+    model.meta = meta
+    return model.eval().requires_grad_(False)
+
+
+def _existing(path: str | Path) -> Path:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such dynamics model file")
+    return path

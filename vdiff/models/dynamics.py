@@ -1,0 +1,115 @@
+"""An ensemble of MLPs predicting the next state of a point in a maze: s' = f(s, a).
+
+Each member predicts a residual over a constant-velocity prior,
+
+    s' = prior(s) + r,   prior([x, v]) = [x + tau v, v],
+
+where ``tau`` (the position's step per unit of velocity) is fitted to the data by least
+squares, so the network only learns what the prior misses: the action's effect, damping,
+and the contacts the data shows. Inputs ``[s, a]`` and residuals are normalized with
+statistics kept as buffers, so a saved state dict is the whole model. The members' layers
+are batched (weights ``[E, in, out]``), so E members cost one ``baddbmm`` per layer.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+
+class EnsembleLinear(nn.Module):
+    """E independent affine maps applied to ``[E, B, in]`` at once."""
+
+    def __init__(self, members: int, d_in: int, d_out: int) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(members, d_in, d_out))
+        self.bias = nn.Parameter(torch.zeros(members, 1, d_out))
+        # nn.Linear's default init, per member
+        bound = 1.0 / math.sqrt(d_in)
+        nn.init.uniform_(self.weight, -bound, bound)
+        nn.init.uniform_(self.bias, -bound, bound)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class DynamicsEnsemble(nn.Module):
+    """E MLPs ``[s, a] -> r`` (normalized residuals over the constant-velocity prior).
+
+    state_dim: S (x, y, vx, vy first: positions are ``[:S // 2]``, velocities the rest).
+    ``fit_normalization(states, actions, next_states)`` sets the buffers from training data
+    before training; ``step`` and ``members`` then work in raw units.
+    """
+
+    def __init__(self, state_dim: int = 4, action_dim: int = 2, members: int = 5,
+                 hidden: tuple[int, ...] = (128, 128, 128)) -> None:
+        super().__init__()
+        if state_dim % 2:
+            raise ValueError(f"state_dim must be even (positions then velocities), got {state_dim}")
+        self.state_dim, self.action_dim, self.members = state_dim, action_dim, members
+        self.hidden = tuple(int(h) for h in hidden)
+        sizes = [state_dim + action_dim, *hidden, state_dim]
+        layers: list[nn.Module] = []
+        for i, (d_in, d_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+            layers.append(EnsembleLinear(members, d_in, d_out))
+            if i < len(sizes) - 2:
+                layers.append(nn.SiLU())
+        self.net = nn.Sequential(*layers)
+        d_in = state_dim + action_dim
+        self.register_buffer("in_mean", torch.zeros(d_in))
+        self.register_buffer("in_std", torch.ones(d_in))
+        self.register_buffer("out_mean", torch.zeros(state_dim))
+        self.register_buffer("out_std", torch.ones(state_dim))
+        self.register_buffer("tau", torch.zeros(()))
+
+    # ---------------------------------------------------------------- statistics
+    def prior(self, state: Tensor) -> Tensor:
+        half = self.state_dim // 2
+        pos, vel = state[..., :half], state[..., half:]
+        return torch.cat([pos + self.tau.to(state.dtype) * vel, vel], dim=-1)
+
+    @torch.no_grad()
+    def fit_normalization(self, states: Tensor, actions: Tensor, next_states: Tensor) -> None:
+        """tau by least squares of the position step on the velocity, then the mean and
+        standard deviation of the inputs and of the residuals over the prior."""
+        half = self.state_dim // 2
+        s, s1 = states.double(), next_states.double()
+        vel, step = s[:, half:], s1[:, :half] - s[:, :half]
+        self.tau.copy_((vel * step).sum() / (vel * vel).sum().clamp_min(1e-12))
+        inputs = torch.cat([s, actions.double()], dim=-1)
+        resid = s1 - self.prior(s)
+        self.in_mean.copy_(inputs.mean(0))
+        self.in_std.copy_(inputs.std(0).clamp_min(1e-6))
+        self.out_mean.copy_(resid.mean(0))
+        self.out_std.copy_(resid.std(0).clamp_min(1e-8))
+
+    # ------------------------------------------------------------------ forward
+    def forward(self, state: Tensor, action: Tensor) -> Tensor:
+        """Normalized residuals ``[E, B, S]`` of every member for ``state [B, S]``,
+        ``action [B, A]`` (or ``[E, B, .]``: one batch per member, for bootstrapping)."""
+        x = torch.cat([state, action], dim=-1)
+        x = (x - self.in_mean.to(x.dtype)) / self.in_std.to(x.dtype)
+        if x.ndim == 2:
+            x = x.expand(self.members, *x.shape)
+        return self.net(x)
+
+    def residual_target(self, state: Tensor, next_state: Tensor) -> Tensor:
+        """The normalized residual a member should predict for the observed next state."""
+        resid = next_state - self.prior(state)
+        return (resid - self.out_mean.to(resid.dtype)) / self.out_std.to(resid.dtype)
+
+    def members_next(self, state: Tensor, action: Tensor) -> Tensor:
+        """``[E, B, S]`` every member's next state in raw units."""
+        z = self(state, action)
+        return self.prior(state) + z * self.out_std.to(z.dtype) + self.out_mean.to(z.dtype)
+
+    def step(self, state: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
+        """(the members' mean next state ``[B, S]``, their disagreement ``[B]``): the
+        standard deviation over members of the normalized residual, averaged over S."""
+        z = self(state, action)  # [E, B, S]
+        mean_z = z.mean(0)
+        nxt = self.prior(state) + mean_z * self.out_std.to(z.dtype) + self.out_mean.to(z.dtype)
+        spread = z.std(0, correction=0).mean(-1) if self.members > 1 else z.new_zeros(z.shape[1])
+        return nxt, spread
