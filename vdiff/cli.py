@@ -6,6 +6,7 @@
     vdiff eval CHECKPOINT [--episodes N]   evaluate a trained planner in the environment
     vdiff plan CHECKPOINT --start X,Y --goal X,Y --out plan.png   draw one MPPI decision
     vdiff refscores MAZE                   random / expert / oracle reference returns
+    vdiff dynamics train [key=value ...]   learn the dynamics from the dataset (`learned` scorer)
     vdiff reproduce-table [--mazes ...]    train and evaluate every column of Table I
 """
 
@@ -251,6 +252,9 @@ def build_parser() -> argparse.ArgumentParser:
     from vdiff.reproduce import add_parser as add_reproduce_parser
 
     add_reproduce_parser(sub)  # vdiff reproduce-table [--mazes ...] [--budget ...]
+    from vdiff.dynamics.cli import add_parser as add_dynamics_parser
+
+    add_dynamics_parser(sub)  # vdiff dynamics train [key=value ...]
     return parser
 
 

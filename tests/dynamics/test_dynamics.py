@@ -1,0 +1,163 @@
+"""The learned dynamics: episodes never crossed, a known linear system learned to a stated
+tolerance through `train_dynamics`, a pickle-free file that round-trips bit for bit, and a
+config that refuses bad values in one line."""
+
+from __future__ import annotations
+
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from vdiff.cli import main
+from vdiff.config import ConfigError
+from vdiff.data.io import write_dataset
+from vdiff.dynamics import load_dynamics, save_dynamics
+from vdiff.dynamics.config import load_dynamics_config
+from vdiff.dynamics.data import episode_transitions
+from vdiff.dynamics.train import train_dynamics
+from vdiff.models.dynamics import DynamicsEnsemble
+
+EPISODE = 50
+DT, DECAY, GAIN = 0.05, 0.9, 0.5  # x' = x + DT v', v' = DECAY v + GAIN u
+
+
+def linear_stream(n: int = 6000, seed: int = 0) -> dict[str, np.ndarray]:
+    """A known linear point mass; every EPISODE steps the state jumps to a fresh random one
+    (a timeout), so a transition across an episode end is a large, unlearnable error."""
+    rng = np.random.default_rng(seed)
+    obs = np.empty((n, 4))
+    act = rng.uniform(-1, 1, size=(n, 2))
+    for t in range(n):
+        if t % EPISODE == 0:
+            obs[t] = np.concatenate([rng.uniform(0.5, 3.5, 2), rng.uniform(-2, 2, 2)])
+        else:
+            v = DECAY * obs[t - 1, 2:] + GAIN * act[t - 1]
+            obs[t] = np.concatenate([obs[t - 1, :2] + DT * v, v])
+    timeouts = np.zeros(n, dtype=bool)
+    timeouts[EPISODE - 1::EPISODE] = True
+    o = obs.astype(np.float32)
+    return {"observations": o, "actions": act.astype(np.float32),
+            "rewards": np.zeros(n, np.float32), "terminals": np.zeros(n, bool),
+            "timeouts": timeouts, "infos/goal": np.zeros((n, 2), np.float32),
+            "infos/qpos": np.ascontiguousarray(o[:, :2]), "infos/qvel": np.ascontiguousarray(o[:, 2:])}
+
+
+def test_transitions_stay_inside_episodes():
+    from vdiff.data.windows import episode_bounds, segment_ends
+
+    data = linear_stream(n=500)
+    bounds = episode_bounds(segment_ends(data, "timeouts"))
+    tr = episode_transitions(data["observations"], data["actions"], bounds)
+    assert len(bounds) == 10 and len(tr.states) == 500 - 10  # one lost per episode end
+    # each kept pair is one step of the known dynamics: no pair spans a jump
+    v = DECAY * tr.states[:, 2:] + GAIN * tr.actions
+    np.testing.assert_allclose(tr.next_states[:, 2:], v, atol=1e-5)
+    whole = episode_transitions(data["observations"], data["actions"], np.array([[0, 500]]))
+    jumps = np.abs(whole.next_states[:, 2:] - DECAY * whole.states[:, 2:] - GAIN * whole.actions)
+    assert (jumps.max(1) > 0.1).sum() == 9  # what the cut removes: the 9 jumps
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("dyn")
+    path = write_dataset(root / "linear.hdf5", linear_stream(), {"maze": "umaze"})
+    cfg = load_dynamics_config([
+        "maze=umaze", "budget=smoke", f"run_dir={root / 'runs'}", f"data.path={path}",
+        "model.members=2", "model.hidden=[64,64]", "train.max_steps=1500", "train.lr=3e-3",
+        "train.val_every=500", "train.progress=false", "eval.rollout_steps=16",
+        "eval.windows=50", "eval.probe_starts=10", "data.val_fraction=0.1"])
+    return cfg, train_dynamics(cfg)
+
+
+def test_ensemble_learns_a_known_linear_system(trained):
+    cfg, metrics = trained
+    one = metrics["learned"]["one_step"]
+    # velocities span ~+-2.5 and positions move ~0.1 a step: errors 100x below that
+    assert one["vel_rmse"] < 0.02 and one["pos_rmse"] < 1e-3, one
+    assert metrics["learned"]["open_loop"]["final_pos_error_mean"] < 0.02
+    model = load_dynamics(metrics["model"])
+    assert model.meta["maze"] == "umaze" and model.meta["train_steps"] == 1500
+    assert model.meta["dataset"]["segmentation"] == "timeouts"
+    assert model.meta["config"]["model"]["hidden"] == [64, 64]
+    # the fitted prior's tau: the position step per unit of the *current* velocity
+    assert float(model.tau) == pytest.approx(DT * DECAY, rel=0.05)
+    s = torch.tensor([[1.0, 2.0, 0.5, -1.0]])
+    u = torch.tensor([[0.3, -0.7]])
+    nxt, spread = model.step(s, u)
+    v = DECAY * s[:, 2:] + GAIN * u
+    torch.testing.assert_close(nxt, torch.cat([s[:, :2] + DT * v, v], 1), atol=0.02, rtol=0)
+    assert spread.shape == (1,) and float(spread) >= 0
+    saved = json.loads((Path(metrics["model"]).parent / "metrics.json").read_text())
+    assert saved["learned"]["one_step"] == one
+
+
+def test_a_second_run_into_the_same_folder_is_refused(trained):
+    cfg, _ = trained
+    with pytest.raises(ValueError, match="exists"):
+        train_dynamics(cfg)
+
+
+def test_save_load_round_trips_bit_for_bit_without_pickle(tmp_path):
+    torch.manual_seed(0)
+    model = DynamicsEnsemble(4, 2, members=3, hidden=(16, 8))
+    s, a = torch.randn(100, 4, dtype=torch.float64), torch.randn(100, 2, dtype=torch.float64)
+    model.fit_normalization(s, a, s + 0.1 * torch.randn_like(s))
+    path = save_dynamics(tmp_path / "m.safetensors", model, {"maze": "umaze", "note": "x"})
+    loaded = load_dynamics(path)
+    original, back = model.state_dict(), loaded.state_dict()
+    assert original.keys() == back.keys()
+    for key in original:
+        assert original[key].dtype == back[key].dtype and torch.equal(original[key], back[key]), key
+    x, u = torch.randn(7, 4), torch.randn(7, 2)
+    assert torch.equal(model.members_next(x, u), loaded.members_next(x, u))
+    assert loaded.meta["note"] == "x" and loaded.meta["architecture"]["hidden"] == [16, 8]
+    # the file is a JSON header and raw tensor bytes, nothing else (safetensors' layout)
+    raw = path.read_bytes()
+    (n,) = struct.unpack("<Q", raw[:8])
+    header = json.loads(raw[8:8 + n])
+    tensor_bytes = sum(v.numel() * v.element_size() for v in original.values())
+    assert len(raw) == 8 + n + tensor_bytes
+    assert set(header) - {"__metadata__"} == set(original)
+
+
+def test_load_refuses_missing_and_foreign_files_in_one_line(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no such dynamics model file"):
+        load_dynamics(tmp_path / "none.safetensors")
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"not a model")
+    with pytest.raises(ValueError, match="not a safetensors file"):
+        load_dynamics(junk)
+    from safetensors.torch import save_file
+
+    save_file({"w": torch.zeros(2)}, str(tmp_path / "other.safetensors"))
+    with pytest.raises(ValueError, match="not a vdiff dynamics model"):
+        load_dynamics(tmp_path / "other.safetensors")
+
+
+@pytest.mark.parametrize("override, key", [
+    ("model.members=0", "model.members"),
+    ("model.hidden=[]", "model.hidden"),
+    ("train.lr=-1", "train.lr"),
+    ("data.segmentation=fixed_goal", "data.segmentation"),
+    ("eval.rollout_steps=0", "eval.rollout_steps"),
+    ("maze=castle", "maze"),
+    ("train.lr=fast", "train.lr"),
+    ("model.width=3", "model.width"),
+    ("budget=huge", "budget"),
+])
+def test_config_refuses_bad_values_in_one_line(override, key):
+    with pytest.raises(ConfigError) as err:
+        load_dynamics_config([override])
+    assert str(err.value).startswith(key) and "\n" not in str(err.value)
+
+
+def test_cli_reports_a_bad_config_in_one_line_with_exit_code_2(capsys):
+    assert main(["dynamics", "train", "model.members=0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("vdiff: error: model.members: must be >= 1") and "\n" not in err
+    assert main(["dynamics", "train", "budget=smoke", "--show-config"]) == 0
+    assert "run folder: runs/umaze/dynamics-smoke/seed0" in capsys.readouterr().out
