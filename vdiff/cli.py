@@ -65,7 +65,8 @@ def _print_eval(report: dict) -> None:
 
 # command-line flag -> eval.planner field; a flag left out keeps the preset's value
 _PLANNER_FLAGS = ("k", "scorer", "combine", "temperature", "replan", "replan_every",
-                  "num_segments", "warm_start", "keep_previous", "arrival_fractions")
+                  "num_segments", "warm_start", "keep_previous", "arrival_fractions",
+                  "dynamics", "uncertainty_weight")
 
 
 def _eval_config(args: argparse.Namespace):
@@ -93,9 +94,15 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
                    help="a preset of conf/planner/ (open_loop, mppi, paper); the flags below "
                         f"override its fields (default: {default_planner})")
     p.add_argument("--k", type=int, default=None, help="candidate plans per decision")
-    p.add_argument("--scorer", choices=("plan", "model", "sim"), default=None,
+    p.add_argument("--scorer", choices=("plan", "model", "sim", "learned"), default=None,
                    help="plan: from the plan itself; model: tracked on the point-mass model; "
-                        "sim: tracked in the true simulator (privileged)")
+                        "sim: tracked in the true simulator (privileged); learned: tracked on "
+                        "dynamics learned from the dataset alone (needs --dynamics)")
+    p.add_argument("--dynamics", default=None, metavar="PATH",
+                   help="the learned scorer's model (vdiff dynamics train writes it)")
+    p.add_argument("--uncertainty-weight", type=float, default=None, dest="uncertainty_weight",
+                   help="learned scorer: reward steps lost per unit of ensemble disagreement "
+                        "summed over the rollout (default 0)")
     p.add_argument("--combine", choices=("mean", "select", "sample"), default=None)
     p.add_argument("--temperature", type=float, default=None, help="of softmax(score / T)")
     p.add_argument("--replan", choices=("none", "anchored", "receding"), default=None)

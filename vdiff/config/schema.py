@@ -18,7 +18,7 @@ MAZE_NAMES = ("umaze", "medium", "large")
 TIMESTEP_WEIGHTINGS = ("none", "uniform", "snr", "snr_plus_one", "truncated_snr", "min_snr_5")
 SEGMENTATIONS = ("fixed_goal", "timeouts", "none")
 # Names of vdiff.planning's SCORERS, COMBINERS and REPLANNING registries (a test checks them).
-SCORERS = ("plan", "model", "sim")
+SCORERS = ("plan", "model", "sim", "learned")
 COMBINERS = ("mean", "select", "sample")
 REPLANNING = ("none", "anchored", "receding")
 LR_SCHEDULES = ("constant", "cosine")
@@ -39,6 +39,8 @@ def _check(ok: bool, key: str, message: str, value: Any) -> None:
 #: setting out while it has that value, so results recorded before it existed keep matching.
 OMITTED_AT: dict[str, Any] = {
     "eval.planner.arrival_fractions": None,
+    "eval.planner.dynamics": None,
+    "eval.planner.uncertainty_weight": 0.0,
     "train.accumulate_grad_batches": 1,
 }
 
@@ -150,7 +152,8 @@ class PlannerConfig:
     name: str = "open_loop"  # the preset's label, recorded with the results
     k: int = 1  # candidate plans per decision (MPPI); 1 = plain Diffuser
     # plan: from the plan itself; model: the plan tracked on the point mass's equations and
-    # the maze map (no simulator); sim: tracked in the true simulator (privileged)
+    # the maze map (no simulator); sim: tracked in the true simulator (privileged);
+    # learned: tracked on dynamics learned from the dataset alone (``dynamics``)
     scorer: str = "plan"
     combine: str = "select"  # mean: the paper's weighted mean; select: best; sample: by weight
     temperature: float = 1.0  # softmax(score / temperature), in the scorer's units (reward steps)
@@ -163,11 +166,20 @@ class PlannerConfig:
     # goal on row r + round(f (H - 1 - r)), f = arrival_fractions[j % len], and stays there
     # (PlannerPolicy.goal_rows); null: all on row H - 1 (Diffuser)
     arrival_fractions: list[float] | None = None
+    # the learned scorer's model file (``vdiff dynamics train`` writes it), and the reward
+    # steps it takes off per unit of the ensemble's disagreement, summed over the rollout
+    dynamics: str | None = None
+    uncertainty_weight: float = 0.0
 
     def validate(self) -> PlannerConfig:
         _check(self.k >= 1, "eval.planner.k", "must be >= 1", self.k)
         _check(self.scorer in SCORERS, "eval.planner.scorer", f"must be one of {SCORERS}",
                self.scorer)
+        _check(self.scorer != "learned" or bool(self.dynamics), "eval.planner.dynamics",
+               "the learned scorer needs a model file (vdiff dynamics train writes one)",
+               self.dynamics)
+        _check(self.uncertainty_weight >= 0, "eval.planner.uncertainty_weight", "must be >= 0",
+               self.uncertainty_weight)
         _check(self.combine in COMBINERS, "eval.planner.combine", f"must be one of {COMBINERS}",
                self.combine)
         _check(self.temperature >= 0, "eval.planner.temperature", "must be >= 0 (0: argmax)",

@@ -16,6 +16,8 @@ scorer uses the true simulator; every result that uses such a scorer must say so
 - `model`: no simulator. The return of tracking the plan on the point mass's equations
   (`PointMassLimits`) from the current observation, walls from the maze map: known
   dynamics and map, a model-based estimate of what `sim` measures, ~50x faster.
+- `learned` (`vdiff.planning.learned`): `model`'s rollout on dynamics learned from the
+  offline dataset alone (`vdiff dynamics train`): no equations, no map, no simulator.
 """
 
 from __future__ import annotations
@@ -293,9 +295,15 @@ def _build_model(maze: str, **kwargs: Any) -> ModelScorer:
     return ModelScorer(maze, **kwargs)
 
 
+def _build_learned(maze: str, **kwargs: Any) -> Scorer:
+    from vdiff.planning.learned import build_learned  # it imports this module
+
+    return build_learned(maze, **kwargs)
+
+
 #: name -> builder(maze, **kwargs); `privileged` of what it builds says if it peeks.
 SCORERS: dict[str, Callable[..., Scorer]] = {
-    "plan": _build_plan, "model": _build_model, "sim": _build_sim,
+    "plan": _build_plan, "model": _build_model, "sim": _build_sim, "learned": _build_learned,
 }
 
 

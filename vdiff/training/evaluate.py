@@ -79,7 +79,9 @@ def build_policy(system: DiffuserSystem, eval_cfg: EvalConfig | None = None, see
     p = eval_cfg.planner
     planner = build_planner(system, eval_cfg)
     scored = p.k > 1 or (p.keep_previous and p.replan != "none")
-    scorer = build_scorer(p.scorer, system.cfg.maze.name) if scored else None
+    options = ({"dynamics": p.dynamics, "uncertainty_weight": p.uncertainty_weight}
+               if p.scorer == "learned" else {})
+    scorer = build_scorer(p.scorer, system.cfg.maze.name, **options) if scored else None
     mppi = MPPI(scorer, k=p.k, temperature=p.temperature, combine=p.combine, seed=seed)
     replanning = build_replanning(p.replan, system.horizon, p.replan_every, p.num_segments)
     warm = WarmStart(p.warm_start) if p.warm_start > 0 and p.replan != "none" else None

@@ -1,0 +1,144 @@
+"""The `learned` scorer: the `model` scorer's rollout with the dynamics swapped, so given
+the model scorer's own step it scores the same; its penalty; its registration, config and
+one-line refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from vdiff.cli import main
+from vdiff.config import ConfigError
+from vdiff.config.schema import PlannerConfig
+from vdiff.dynamics import save_dynamics
+from vdiff.envs.maps import get_maze, is_free
+from vdiff.models.dynamics import DynamicsEnsemble
+from vdiff.planning import ModelScorer, ScoreContext, build_scorer
+from vdiff.planning.learned import LearnedScorer
+
+
+def exact_step(scorer: ModelScorer):
+    """ModelScorer's step (point mass, wall map) as a learned scorer's step function."""
+    lim = scorer.limits
+
+    def step(state: torch.Tensor, action: torch.Tensor):
+        x, v = state[:, :2].numpy().copy(), state[:, 2:4].numpy()
+        v = np.clip(v, -lim.max_velocity, lim.max_velocity) * (1 - lim.decay) + lim.gain * action.numpy()
+        for axis in (0, 1):
+            moved = x.copy()
+            moved[..., axis] += lim.dt * v[..., axis]
+            hit = scorer._blocked(moved)
+            x = np.where(hit[..., None], x, moved)
+            v[..., axis] = np.where(hit, 0.0, v[..., axis])
+        nxt = torch.from_numpy(np.concatenate([x, v], -1))
+        return nxt, torch.zeros(len(nxt), dtype=nxt.dtype)
+
+    return step
+
+
+def candidates(n: int = 3, k: int = 6, horizon: int = 64, seed: int = 0):
+    """Plans from each start towards a goal ~1 cell away, some bent into the walls."""
+    rng = np.random.default_rng(seed)
+    starts = np.array([[3.0, 1.0], [1.0, 2.0], [3.0, 3.0]])[:n]
+    goals = np.array([[3.0, 2.0], [1.0, 1.0], [2.0, 3.0]])[:n]
+    s = np.linspace(0, 1, horizon)[None, None, :, None]
+    path = starts[:, None, None] + s * (goals - starts)[:, None, None]  # [N, 1, H, 2]
+    bend = rng.normal(scale=0.6, size=(n, k, 1, 2)) * np.sin(np.pi * s)
+    xy = path + bend
+    vel = np.gradient(xy, axis=2) / 0.01  # the point mass steps dt = 0.01
+    obs = np.concatenate([starts, np.zeros((n, 2))], 1)
+    return np.concatenate([xy, vel], -1), obs, goals
+
+
+@pytest.mark.parametrize("steps_left", [None, 60])
+def test_with_the_model_scorers_step_it_scores_what_the_model_scorer_scores(steps_left):
+    plans, obs, goals = candidates()
+    ctx = ScoreContext(obs=obs, goal=goals, rows=np.array([0, 3, 0]),
+                       steps_left=None if steps_left is None else np.full(3, steps_left))
+    model = ModelScorer("umaze")
+    expected = model(plans, ctx)
+    got = LearnedScorer(exact_step(model), dtype=torch.float64)(plans, ctx)
+    np.testing.assert_array_equal(got, expected)
+    assert expected.max() > 5 and len(np.unique(expected)) > 3  # the scores tell plans apart
+    # walls matter on these plans: free-space dynamics (no map) scores them otherwise
+    free = ModelScorer(get_maze("umaze"), particle_radius=0.0)
+    free._blocked = lambda xy: np.zeros(xy.shape[:-1], dtype=bool)
+    assert not np.array_equal(LearnedScorer(exact_step(free))(plans, ctx), expected)
+    assert (~is_free(get_maze("umaze"), plans[..., :2])).any()
+
+
+def test_the_penalty_takes_off_the_weighted_disagreement_of_the_steps_scored():
+    plans, obs, goals = candidates()
+    ctx = ScoreContext(obs=obs, goal=goals, rows=np.zeros(3, dtype=int), steps_left=np.array([10, 20, 40]))
+    model = ModelScorer("umaze")
+    base = exact_step(model)
+
+    def uncertain(state, action):
+        nxt, _ = base(state, action)
+        return nxt, torch.full((len(nxt),), 0.25, dtype=nxt.dtype)
+
+    plain = LearnedScorer(uncertain)(plans, ctx)
+    penalised = LearnedScorer(uncertain, uncertainty_weight=2.0)(plans, ctx)
+    np.testing.assert_allclose(plain - penalised, np.repeat([[5.0], [10.0], [20.0]], 6, 1))
+    np.testing.assert_array_equal(plain, model(plans, ctx))
+
+
+@pytest.fixture(scope="module")
+def dynamics_file(tmp_path_factory):
+    torch.manual_seed(0)
+    model = DynamicsEnsemble(4, 2, members=2, hidden=(8,))
+    return save_dynamics(tmp_path_factory.mktemp("dyn") / "umaze.safetensors", model,
+                         {"maze": "umaze"})
+
+
+def test_registered_unprivileged_knowing_nothing_and_refusing_another_maze(dynamics_file):
+    scorer = build_scorer("learned", "umaze", dynamics=str(dynamics_file), uncertainty_weight=0.5)
+    assert isinstance(scorer, LearnedScorer) and scorer.privileged is False
+    assert scorer.knowledge == "none" and scorer.uncertainty_weight == 0.5
+    plans, obs, goals = candidates()
+    scores = scorer(plans.astype(np.float32), ScoreContext(obs=obs, goal=goals, rows=np.zeros(3, int)))
+    assert scores.shape == (3, 6) and np.isfinite(scores).all()
+    with pytest.raises(ValueError, match="learned on 'umaze', planning in 'medium'"):
+        build_scorer("learned", "medium", dynamics=str(dynamics_file))
+    with pytest.raises(FileNotFoundError, match="no such dynamics model file"):
+        build_scorer("learned", "umaze", dynamics="nowhere.safetensors")
+    with pytest.raises(ValueError, match="needs a dynamics model"):
+        build_scorer("learned", "umaze")
+
+
+def test_config_needs_the_model_file_and_a_non_negative_weight():
+    with pytest.raises(ConfigError, match="^eval.planner.dynamics: the learned scorer needs"):
+        PlannerConfig(scorer="learned").validate()
+    with pytest.raises(ConfigError, match="^eval.planner.uncertainty_weight"):
+        PlannerConfig(scorer="learned", dynamics="m.safetensors", uncertainty_weight=-1).validate()
+    assert PlannerConfig(scorer="learned", dynamics="m.safetensors").validate().dynamics
+
+
+def test_mppi_preset_plans_with_the_learned_scorer(dynamics_file, tmp_path, capsys):
+    from vdiff.config import config_to_dict, load_config
+    from vdiff.data.normalizers import LimitsNormalizer
+    from vdiff.training.system import DiffuserSystem
+
+    torch.manual_seed(0)
+    cfg = load_config(["budget=smoke", "diffusion.n_timesteps=4", "maze.horizon=16"])
+    lo = np.array([-1.0, -1.0, 0.4, 0.5, -5.0, -5.0])
+    norm = LimitsNormalizer(6).fit(np.stack([lo, -lo + np.array([0, 0, 3.6, 3.7, 0, 0])]))
+    system = DiffuserSystem.from_run_config(cfg, 2, 4, norm)
+    ckpt = tmp_path / "tiny.ckpt"
+    torch.save({"state_dict": system.state_dict(), "global_step": 0,
+                "vdiff": {"config": config_to_dict(cfg), "action_dim": 2, "obs_dim": 4,
+                          "normalizer": "limits", "commit": "test"}}, ckpt)
+    common = ["eval", str(ckpt), "--planner", "mppi", "--episodes", "1", "--k", "2", "--json"]
+    assert main([*common, "--scorer", "learned", "--dynamics", str(dynamics_file)]) == 0
+    import json
+
+    out = json.loads(capsys.readouterr().out)
+    assert out["privileged"] is False and out["planner_settings"]["scorer"] == "learned"
+    assert out["planner_settings"]["dynamics"] == str(dynamics_file)
+    assert out["plan_stats"]["episode_plans"] >= 2  # it replanned, so it scored
+    for extra, message in ((["--dynamics", str(tmp_path / "gone.safetensors")], "no such dynamics"),
+                           ([], "eval.planner.dynamics: the learned scorer needs")):
+        assert main([*common, "--scorer", "learned", *extra]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and "\n" not in err

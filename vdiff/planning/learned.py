@@ -1,0 +1,90 @@
+"""The `learned` scorer: the `model` scorer's rollout on dynamics learned from the dataset.
+
+Each candidate is tracked with the controller (`track`) from the current observation, as
+`model` and `sim` do, but every step is the learned ensemble's prediction (the members'
+mean next state) instead of the point mass's equations and the wall map: the model knows
+what the dataset shows (how the particle moves, where the data's trajectories stop at
+walls) and nothing else. Score = steps within the goal radius to the episode's end
+(`ctx.steps_left`, else the plan's remaining rows), minus ``uncertainty_weight`` times the
+ensemble's disagreement summed over those steps. All N x K rollouts step together in torch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vdiff.planning.controller import track
+from vdiff.planning.scorers import GOAL_RADIUS, ScoreContext
+
+#: (state [B, 4], action [B, 2]) -> (next state [B, 4], disagreement [B])
+StepFn = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+
+
+class LearnedScorer:
+    """Score candidates by tracking them on a learned dynamics model.
+
+    step: a `DynamicsEnsemble` (its `step`) or any function with `StepFn`'s signature.
+    dtype: the precision the rollouts run in (the ensemble's own by default).
+    """
+
+    privileged = False
+    knowledge = "none"  # nothing but the dataset and the goal
+
+    def __init__(self, step, goal_radius: float = GOAL_RADIUS, clip: float = 1.0,
+                 rollout_steps: int | None = None, uncertainty_weight: float = 0.0,
+                 dtype: torch.dtype | None = None) -> None:
+        if uncertainty_weight < 0:
+            raise ValueError(f"uncertainty_weight must be >= 0, got {uncertainty_weight}")
+        self.model = step if isinstance(step, torch.nn.Module) else None
+        self.step: StepFn = step.step if self.model is not None else step
+        if dtype is None:
+            dtype = next(self.model.parameters()).dtype if self.model is not None else torch.float64
+        self.dtype = dtype
+        self.goal_radius = goal_radius
+        self.clip = clip
+        self.rollout_steps = rollout_steps
+        self.uncertainty_weight = float(uncertainty_weight)
+
+    def __call__(self, states: np.ndarray, ctx: ScoreContext) -> np.ndarray:
+        n, k, horizon = np.shape(states)[:3]
+        rows = np.asarray(ctx.rows, dtype=np.int64)
+        left = (horizon - 1 - rows) if ctx.steps_left is None else np.asarray(ctx.steps_left)
+        left = np.maximum(left if self.rollout_steps is None
+                          else np.minimum(left, self.rollout_steps), 1)  # [N]
+        plans = torch.as_tensor(np.asarray(states), dtype=self.dtype).reshape(n * k, horizon, -1)
+        obs = torch.as_tensor(np.asarray(ctx.obs)[:, :4], dtype=self.dtype)
+        state = obs.repeat_interleave(k, 0)  # [N*K, 4]
+        goal = torch.as_tensor(np.asarray(ctx.goal), dtype=self.dtype).repeat_interleave(k, 0)
+        t0 = torch.as_tensor(rows).repeat_interleave(k)
+        steps_left = torch.as_tensor(left).repeat_interleave(k)
+        returns = torch.zeros(n * k, dtype=torch.float64)
+        penalty = torch.zeros(n * k, dtype=torch.float64)
+        with torch.no_grad():
+            for step in range(int(left.max())):
+                u = track(plans, t0 + step, state, clip=self.clip)
+                state, spread = self.step(state, u)
+                live = step < steps_left
+                near = torch.hypot(state[:, 0] - goal[:, 0], state[:, 1] - goal[:, 1])
+                returns += ((near <= self.goal_radius) & live).double()
+                penalty += torch.where(live, spread.double(), 0.0)
+        scores = returns - self.uncertainty_weight * penalty
+        return scores.reshape(n, k).numpy()
+
+
+def build_learned(maze: str, dynamics: str | Path | None = None, uncertainty_weight: float = 0.0,
+                  **kwargs) -> LearnedScorer:
+    """The scorer for ``maze`` from a model file; a file for another maze is refused."""
+    if not dynamics:
+        raise ValueError("the learned scorer needs a dynamics model: eval.planner.dynamics=PATH "
+                         "(vdiff dynamics train writes one)")
+    from vdiff.dynamics.io import load_dynamics
+
+    model = load_dynamics(dynamics)
+    trained_on = model.meta.get("maze")
+    if trained_on != maze:
+        raise ValueError(f"{dynamics}: dynamics learned on {trained_on!r}, planning in {maze!r}")
+    return LearnedScorer(model, uncertainty_weight=uncertainty_weight, **kwargs)
