@@ -26,6 +26,10 @@ CONFIG_FILE = "ensemble"
 class DynamicsModelConfig:
     members: int = 5  # ensemble size E (>= 2 for a disagreement)
     hidden: list[int] = field(default_factory=lambda: [128, 128, 128])
+    # the learned map: grid cells of this side holding >= support_min_count of the
+    # dataset's positions are where the particle can be (0: no map, dynamics only)
+    support_cell: float = 0.05
+    support_min_count: int = 1
 
 
 @dataclass
@@ -83,6 +87,10 @@ class DynamicsConfig:
         _check(m.members >= 1, "model.members", "must be >= 1", m.members)
         _check(len(m.hidden) >= 1 and all(h >= 1 for h in m.hidden), "model.hidden",
                "must be a non-empty list of positive sizes", m.hidden)
+        _check(m.support_cell >= 0, "model.support_cell", "must be >= 0 (0: no map)",
+               m.support_cell)
+        _check(m.support_min_count >= 1, "model.support_min_count", "must be >= 1",
+               m.support_min_count)
         _check(d.generate_steps is None or d.generate_steps >= 1000, "data.generate_steps",
                "must be >= 1000", d.generate_steps)
         _check(d.segmentation in SEGMENTATIONS and d.segmentation != "fixed_goal",

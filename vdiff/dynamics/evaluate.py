@@ -131,6 +131,9 @@ def evaluate_dynamics(model, maze: str, observations: np.ndarray, actions: np.nd
     def learned(s, a):
         return model.step(s, a)[0]
 
+    def dynamics_only(s, a):
+        return model.step(s, a, use_support=False)[0]
+
     def disagreement(s, a):
         return model.step(s, a)[1]
 
@@ -141,12 +144,13 @@ def evaluate_dynamics(model, maze: str, observations: np.ndarray, actions: np.nd
                                   replace=False)]
     pm = point_mass_step()
     result = {"maze": maze}
-    for name, fn in (("learned", learned), ("point_mass", pm)):
+    named = [("learned", learned), ("learned_without_map", dynamics_only), ("point_mass", pm)]
+    for name, fn in named[:1] + named[1 if model.has_support else 2:]:
         result[name] = {
             "one_step": one_step_errors(fn, val.states, val.actions, val.next_states),
             "open_loop": rollout_errors(fn, observations, actions, starts, rollout_steps),
             "wall_probe": wall_probe(fn, maze, probe, rollout_steps,
-                                     spread=disagreement if name == "learned" else None),
+                                     spread=disagreement if name != "point_mass" else None),
         }
     model.float()
     return result

@@ -26,7 +26,8 @@ def save_dynamics(path: str | Path, model: DynamicsEnsemble, meta: dict[str, Any
     path.parent.mkdir(parents=True, exist_ok=True)
     header = {"format": FORMAT, "format_version": FORMAT_VERSION,
               "architecture": {"state_dim": model.state_dim, "action_dim": model.action_dim,
-                               "members": model.members, "hidden": list(model.hidden)},
+                               "members": model.members, "hidden": list(model.hidden),
+                               "support_shape": list(model.support.shape)},
               **meta}
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
     tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
@@ -58,7 +59,7 @@ def load_dynamics(path: str | Path, map_location: str = "cpu") -> DynamicsEnsemb
     meta = read_dynamics_meta(path)
     arch = meta["architecture"]
     model = DynamicsEnsemble(arch["state_dim"], arch["action_dim"], arch["members"],
-                             tuple(arch["hidden"]))
+                             tuple(arch["hidden"]), tuple(arch.get("support_shape", (0, 0))))
     try:
         model.load_state_dict(load_file(str(path), device=map_location))
     except (SafetensorError, RuntimeError) as err:

@@ -101,6 +101,9 @@ def train_dynamics(cfg: DynamicsConfig) -> dict[str, Any]:
                              tuple(cfg.model.hidden))
     s, a, s1 = train.tensors()
     model.fit_normalization(s, a, s1)
+    if cfg.model.support_cell > 0:  # every training position, the last rows' included
+        model.fit_support(torch.cat([s[:, :2], s1[:, :2]]), cfg.model.support_cell,
+                          cfg.model.support_min_count)
     vs, va, vs1 = val.tensors()
     with torch.no_grad():  # targets in float64, then stored as float32
         targets = model.double().residual_target(s, s1)

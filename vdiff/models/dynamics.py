@@ -9,6 +9,13 @@ squares, so the network only learns what the prior misses: the action's effect, 
 and the contacts the data shows. Inputs ``[s, a]`` and residuals are normalized with
 statistics kept as buffers, so a saved state dict is the whole model. The members' layers
 are batched (weights ``[E, in, out]``), so E members cost one ``baddbmm`` per layer.
+
+Walls: on a noisy expert's data the particle touches a wall in < 0.1% of transitions, so
+a regression on (s, a) learns free-space motion and next to nothing of contacts; inside a
+wall, where no data is, the members extrapolate straight through it. What the data does
+show is where the particle can be: ``fit_support`` keeps a grid of the positions the
+dataset visits, and ``step`` cancels a move, per axis, that would leave it (the velocity
+on that axis zeroed): a map of the maze learned from the dataset alone.
 """
 
 from __future__ import annotations
@@ -44,7 +51,8 @@ class DynamicsEnsemble(nn.Module):
     """
 
     def __init__(self, state_dim: int = 4, action_dim: int = 2, members: int = 5,
-                 hidden: tuple[int, ...] = (128, 128, 128)) -> None:
+                 hidden: tuple[int, ...] = (128, 128, 128),
+                 support_shape: tuple[int, int] = (0, 0)) -> None:
         super().__init__()
         if state_dim % 2:
             raise ValueError(f"state_dim must be even (positions then velocities), got {state_dim}")
@@ -63,6 +71,10 @@ class DynamicsEnsemble(nn.Module):
         self.register_buffer("out_mean", torch.zeros(state_dim))
         self.register_buffer("out_std", torch.ones(state_dim))
         self.register_buffer("tau", torch.zeros(()))
+        # visited-position grid: support[i, j] covers support_lo + cell * [i, i+1) x [j, j+1)
+        self.register_buffer("support", torch.zeros(support_shape, dtype=torch.bool))
+        self.register_buffer("support_lo", torch.zeros(2))
+        self.register_buffer("support_cell", torch.ones(()))
 
     # ---------------------------------------------------------------- statistics
     def prior(self, state: Tensor) -> Tensor:
@@ -85,6 +97,48 @@ class DynamicsEnsemble(nn.Module):
         self.out_mean.copy_(resid.mean(0))
         self.out_std.copy_(resid.std(0).clamp_min(1e-8))
 
+    @torch.no_grad()
+    def fit_support(self, xy: Tensor, cell: float, min_count: int = 1) -> None:
+        """The grid cells (side ``cell``) holding at least ``min_count`` of positions
+        ``xy [M, 2]``, over their bounding box plus one cell."""
+        xy = xy.double()
+        lo = xy.min(0).values - cell
+        shape = ((xy.max(0).values + cell - lo) / cell).ceil().long()
+        idx = ((xy - lo) / cell).floor().long()
+        counts = torch.zeros(int(shape[0]) * int(shape[1]), dtype=torch.long)
+        counts.index_add_(0, idx[:, 0] * int(shape[1]) + idx[:, 1], torch.ones(len(idx), dtype=torch.long))
+        self.support = (counts >= min_count).reshape(int(shape[0]), int(shape[1]))
+        self.support_lo.copy_(lo)
+        self.support_cell.fill_(cell)
+
+    @property
+    def has_support(self) -> bool:
+        return self.support.numel() > 0
+
+    def in_support(self, xy: Tensor) -> Tensor:
+        """``[..., 2]`` positions -> ``[...]`` bool: in a visited cell (all True unfitted)."""
+        if not self.has_support:
+            return torch.ones(xy.shape[:-1], dtype=torch.bool, device=xy.device)
+        idx = ((xy - self.support_lo.to(xy.dtype)) / self.support_cell.to(xy.dtype)).floor().long()
+        gx, gy = self.support.shape
+        inside = (idx[..., 0] >= 0) & (idx[..., 0] < gx) & (idx[..., 1] >= 0) & (idx[..., 1] < gy)
+        ix, iy = idx[..., 0].clamp(0, gx - 1), idx[..., 1].clamp(0, gy - 1)
+        return inside & self.support[ix, iy]
+
+    def stay_in_support(self, state: Tensor, nxt: Tensor) -> Tensor:
+        """``nxt`` with each axis' move cancelled (its velocity zeroed) where it would
+        leave the support: an inelastic contact with the learned map's edge."""
+        if not self.has_support or self.state_dim != 4:
+            return nxt
+        pos, vel = state[..., :2].clone(), nxt[..., 2:4].clone()
+        for axis in (0, 1):
+            moved = pos.clone()
+            moved[..., axis] = nxt[..., axis]
+            hit = ~self.in_support(moved)
+            pos = torch.where(hit[..., None], pos, moved)
+            vel[..., axis] = torch.where(hit, torch.zeros_like(vel[..., axis]), vel[..., axis])
+        return torch.cat([pos, vel], dim=-1)
+
     # ------------------------------------------------------------------ forward
     def forward(self, state: Tensor, action: Tensor) -> Tensor:
         """Normalized residuals ``[E, B, S]`` of every member for ``state [B, S]``,
@@ -105,11 +159,15 @@ class DynamicsEnsemble(nn.Module):
         z = self(state, action)
         return self.prior(state) + z * self.out_std.to(z.dtype) + self.out_mean.to(z.dtype)
 
-    def step(self, state: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
-        """(the members' mean next state ``[B, S]``, their disagreement ``[B]``): the
-        standard deviation over members of the normalized residual, averaged over S."""
+    def step(self, state: Tensor, action: Tensor, use_support: bool = True
+             ) -> tuple[Tensor, Tensor]:
+        """(the members' mean next state ``[B, S]``, kept in the support when fitted and
+        ``use_support``; their disagreement ``[B]``: the standard deviation over members of
+        the normalized residual, averaged over S)."""
         z = self(state, action)  # [E, B, S]
         mean_z = z.mean(0)
         nxt = self.prior(state) + mean_z * self.out_std.to(z.dtype) + self.out_mean.to(z.dtype)
+        if use_support:
+            nxt = self.stay_in_support(state, nxt)
         spread = z.std(0, correction=0).mean(-1) if self.members > 1 else z.new_zeros(z.shape[1])
         return nxt, spread
