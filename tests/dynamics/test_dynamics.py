@@ -67,7 +67,8 @@ def trained(tmp_path_factory):
     path = write_dataset(root / "linear.hdf5", linear_stream(), {"maze": "umaze"})
     cfg = load_dynamics_config([
         "maze=umaze", "budget=smoke", f"run_dir={root / 'runs'}", f"data.path={path}",
-        "model.members=2", "model.hidden=[64,64]", "train.max_steps=1500", "train.lr=3e-3",
+        "model.members=2", "model.hidden=[64,64]", "model.support_cell=0",  # no walls here
+        "train.max_steps=1500", "train.lr=3e-3",
         "train.val_every=500", "train.progress=false", "eval.rollout_steps=16",
         "eval.windows=50", "eval.probe_starts=10", "data.val_fraction=0.1"])
     return cfg, train_dynamics(cfg)
@@ -95,6 +96,19 @@ def test_ensemble_learns_a_known_linear_system(trained):
     assert saved["learned"]["one_step"] == one
 
 
+def test_the_support_map_stops_a_step_leaving_the_visited_positions_per_axis():
+    model = DynamicsEnsemble(4, 2, members=2, hidden=(8,))
+    xy = torch.cartesian_prod(torch.linspace(0, 1, 41), torch.linspace(0, 1, 41))  # [0, 1]^2
+    model.fit_support(xy, cell=0.1)
+    assert model.in_support(torch.tensor([[0.5, 0.5], [1.05, 0.5], [1.25, 0.5], [-0.5, 2.0]])).tolist() \
+        == [True, True, False, False]  # the grid reaches one cell past the data's box
+    state = torch.tensor([[0.9, 0.5, 3.0, 1.0], [0.5, 0.5, 1.0, 1.0]])
+    nxt = torch.tensor([[1.3, 0.6, 3.0, 1.0], [0.6, 0.6, 1.0, 1.0]])
+    kept = model.stay_in_support(state, nxt)
+    # the first leaves along x only: x stays, vx is zeroed, y moves on; the second is inside
+    torch.testing.assert_close(kept, torch.tensor([[0.9, 0.6, 0.0, 1.0], [0.6, 0.6, 1.0, 1.0]]))
+
+
 def test_a_second_run_into_the_same_folder_is_refused(trained):
     cfg, _ = trained
     with pytest.raises(ValueError, match="exists"):
@@ -106,6 +120,7 @@ def test_save_load_round_trips_bit_for_bit_without_pickle(tmp_path):
     model = DynamicsEnsemble(4, 2, members=3, hidden=(16, 8))
     s, a = torch.randn(100, 4, dtype=torch.float64), torch.randn(100, 2, dtype=torch.float64)
     model.fit_normalization(s, a, s + 0.1 * torch.randn_like(s))
+    model.fit_support(s[:, :2], cell=0.5)
     path = save_dynamics(tmp_path / "m.safetensors", model, {"maze": "umaze", "note": "x"})
     loaded = load_dynamics(path)
     original, back = model.state_dict(), loaded.state_dict()
@@ -115,6 +130,7 @@ def test_save_load_round_trips_bit_for_bit_without_pickle(tmp_path):
     x, u = torch.randn(7, 4), torch.randn(7, 2)
     assert torch.equal(model.members_next(x, u), loaded.members_next(x, u))
     assert loaded.meta["note"] == "x" and loaded.meta["architecture"]["hidden"] == [16, 8]
+    assert loaded.has_support and loaded.support.shape == model.support.shape
     # the file is a JSON header and raw tensor bytes, nothing else (safetensors' layout)
     raw = path.read_bytes()
     (n,) = struct.unpack("<Q", raw[:8])
@@ -144,6 +160,7 @@ def test_load_refuses_missing_and_foreign_files_in_one_line(tmp_path):
     ("train.lr=-1", "train.lr"),
     ("data.segmentation=fixed_goal", "data.segmentation"),
     ("eval.rollout_steps=0", "eval.rollout_steps"),
+    ("model.support_cell=-0.1", "model.support_cell"),
     ("maze=castle", "maze"),
     ("train.lr=fast", "train.lr"),
     ("model.width=3", "model.width"),
