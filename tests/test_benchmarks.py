@@ -50,3 +50,21 @@ def test_plan_arrival_finds_the_first_step_within_the_goal_radius():
     xy[0, 4:] = 0.1  # arrives at step 4
     xy[1, 0] = 0.0  # starts at the goal
     assert first_within(xy, goals, missing=10).tolist() == [4, 0, 10]  # the third never arrives
+
+
+def test_learned_scorer_agreement_runs_and_writes_its_rows(tmp_path, capsys):
+    import torch
+
+    from vdiff.dynamics import save_dynamics
+    from vdiff.models.dynamics import DynamicsEnsemble
+
+    torch.manual_seed(0)
+    path = save_dynamics(tmp_path / "m.safetensors", DynamicsEnsemble(4, 2, 2, (8,)), {"maze": "umaze"})
+    out = tmp_path / "agree.json"
+    assert _load("learned_scorer_agreement").main(
+        [str(path), "--episodes", "6", "--k", "3", "--weights", "0", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert set(rows) == {"random pick", "learned, weight 0", "learned without map, weight 0"}
+    for row in rows.values():
+        assert row["regret_steps"] >= 0 and 0 <= row["picks_a_best"] <= 1
+    assert "regret" in capsys.readouterr().out

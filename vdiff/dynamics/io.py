@@ -61,7 +61,11 @@ def load_dynamics(path: str | Path, map_location: str = "cpu") -> DynamicsEnsemb
     model = DynamicsEnsemble(arch["state_dim"], arch["action_dim"], arch["members"],
                              tuple(arch["hidden"]), tuple(arch.get("support_shape", (0, 0))))
     try:
-        model.load_state_dict(load_file(str(path), device=map_location))
+        tensors = load_file(str(path), device=map_location)
+        # files written before the learned map have none: the model's empty default
+        for key in ("support", "support_lo", "support_cell"):
+            tensors.setdefault(key, getattr(model, key))
+        model.load_state_dict(tensors)
     except (SafetensorError, RuntimeError) as err:
         raise ValueError(f"{path}: tensors do not match the stored architecture "
                          f"({str(err).splitlines()[0]})") from None
