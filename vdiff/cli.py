@@ -6,6 +6,7 @@
     vdiff eval CHECKPOINT [--episodes N]   evaluate a trained planner in the environment
     vdiff plan CHECKPOINT --start X,Y --goal X,Y --out plan.png   draw one MPPI decision
     vdiff refscores MAZE                   random / expert / oracle reference returns
+    vdiff dynamics train [key=value ...]   learn the dynamics from the dataset (`learned` scorer)
     vdiff reproduce-table [--mazes ...]    train and evaluate every column of Table I
     vdiff release CHECKPOINT OUT           export a checkpoint as a released model (safetensors)
 """
@@ -97,7 +98,7 @@ def _print_eval(report: dict) -> None:
 # command-line flag -> eval.planner field; a flag left out keeps the preset's value
 _PLANNER_FLAGS = ("k", "scorer", "combine", "temperature", "score", "rollout", "rollout_from",
                   "replan", "replan_every", "num_segments", "warm_start", "keep_previous",
-                  "arrival_fractions")
+                  "arrival_fractions", "dynamics", "uncertainty_weight")
 
 
 def _eval_config(args: argparse.Namespace):
@@ -127,10 +128,17 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
                    help="a preset of conf/planner/ (open_loop, mppi, paper); the flags below "
                         f"override its fields (default: {default_planner})")
     p.add_argument("--k", type=int, default=None, help="candidate plans per decision")
-    p.add_argument("--scorer", choices=("plan", "model", "sim"), default=None,
+    p.add_argument("--scorer", choices=("plan", "model", "sim", "learned"), default=None,
                    help="plan: from the plan itself (knows dynamics+map); model: tracked on "
                         "the point mass's equations and the wall map (dynamics+map); sim: "
-                        "tracked in the true simulator (simulator, privileged)")
+                        "tracked in the true simulator (simulator, privileged); learned: "
+                        "tracked on dynamics learned from the dataset alone (none; needs "
+                        "--dynamics)")
+    p.add_argument("--dynamics", default=None, metavar="PATH",
+                   help="the learned scorer's model (vdiff dynamics train writes it)")
+    p.add_argument("--uncertainty-weight", type=float, default=None, dest="uncertainty_weight",
+                   help="learned scorer: reward steps lost per unit of ensemble disagreement "
+                        "summed over the rollout (default 0)")
     p.add_argument("--combine", choices=("mean", "select", "sample"), default=None)
     p.add_argument("--temperature", type=float, default=None, help="of softmax(score / T)")
     p.add_argument("--score", choices=SCORE_SCALES, default=None,
@@ -328,6 +336,9 @@ def build_parser() -> argparse.ArgumentParser:
     from vdiff.reproduce import add_parser as add_reproduce_parser
 
     add_reproduce_parser(sub)  # vdiff reproduce-table [--mazes ...] [--budget ...]
+    from vdiff.dynamics.cli import add_parser as add_dynamics_parser
+
+    add_dynamics_parser(sub)  # vdiff dynamics train [key=value ...]
     return parser
 
 

@@ -18,6 +18,9 @@ planner's `privileged` (its scorer uses the true simulator) follows from it.
 - `model` (knows dynamics+map): the return of tracking the plan on a hand-written copy of
   the simulator (point.xml's constants, MuJoCo's implicit-damping step, `PointMassLimits`)
   from the current observation, walls from the maze map: `sim`'s score, ~50x faster.
+- `learned` (`vdiff.planning.learned`; knows nothing beyond the dataset): `model`'s
+  rollout on dynamics and a map learned from the offline dataset alone (`vdiff dynamics
+  train`): no equations, no map, no simulator.
 
 `D4RLNormalized` maps a scorer's return to D4RL's normalized score (the paper's scale).
 """
@@ -356,9 +359,15 @@ class D4RLNormalized:
         return normalized_score(self.scorer(states, ctx), self.spec)
 
 
+def _build_learned(maze: str, **kwargs: Any) -> Scorer:
+    from vdiff.planning.learned import build_learned  # it imports this module
+
+    return build_learned(maze, **kwargs)
+
+
 #: name -> builder(maze, **kwargs); the `knowledge` of what it builds says what it uses.
 SCORERS: dict[str, Callable[..., Scorer]] = {
-    "plan": _build_plan, "model": _build_model, "sim": _build_sim,
+    "plan": _build_plan, "model": _build_model, "sim": _build_sim, "learned": _build_learned,
 }
 
 
