@@ -47,6 +47,7 @@ def test_smoke_table_end_to_end_then_from_the_cache(tmp_path, monkeypatch, capsy
     assert rows["vd_mppi"]["knowledge"] == ["simulator"] and rows["vd_mppi"]["privileged"]
     assert rows["vd_mppi_model"]["knowledge"] == ["dynamics+map"]
     assert rows["vd"]["knowledge"] == rows["iql"]["knowledge"] == ["none"]
+    assert rows["vd_mppi_learned"]["knowledge"] == ["none"]  # the dataset alone
     md = (out / "table.md").read_text()
     line = next(line for line in md.splitlines() if line.startswith("| U-Maze |"))
     assert "(paper 1.341)" in line and "not run" not in line
@@ -86,7 +87,7 @@ def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch, c
 
     releases = tmp_path / "releases" / "smoke" / "umaze"
     assert sorted(p.parent.name for p in releases.rglob("seed0.safetensors")) == [
-        "cql", "diffuser", "iql", "vd"]  # every trained column, MPPI has no model
+        "cql", "diffuser", "dynamics", "iql", "vd"]  # every trained model, MPPI has none
     record = json.loads((tmp_path / "records" / "smoke" / "umaze" / "vd_mppi" /
                          "seed0.json").read_text())
     assert record["model"] == str(releases / "vd" / "seed0.safetensors")
@@ -132,7 +133,8 @@ def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch, c
                "--budget", "smoke", "--seeds", "1", *dirs, "--out-dir", str(checked)])
     assert rc == 0
     checks = {c["cell"]: c for c in json.loads((checked / "table.json").read_text())["checks"]}
-    for key in ("vd", "vd_eta05", "vd_mppi", "vd_mppi_model", "diffuser", "cql", "iql"):
+    for key in ("vd", "vd_eta05", "vd_mppi", "vd_mppi_model", "vd_mppi_learned", "diffuser",
+                "cql", "iql"):
         assert checks[f"{key} umaze seed0"]["status"] == "identical", checks
     assert checks["mppi umaze seed0"]["status"].startswith("no model")
     assert not (tmp_path / "runs" / "umaze").exists()  # nothing trained

@@ -144,7 +144,7 @@ def write_index(root: str | Path = RELEASES) -> Path:
         rel = path.relative_to(root)
         parts = rel.parts  # budget / maze / column / seedK.safetensors
         meta = read_meta(path)
-        step = meta.get("global_step", meta.get("step"))
+        step = meta.get("global_step", meta.get("step", meta.get("train_steps")))
         size = path.stat().st_size
         total += size
         cell = " / ".join(parts[:-1]) + f" / {path.stem}" if len(parts) == 4 else str(rel)
@@ -154,7 +154,9 @@ def write_index(root: str | Path = RELEASES) -> Path:
         "# Released models",
         "",
         "The final EMA weights, normalizer and resolved config of every trained cell of the "
-        "table (diffusion models), and the policy network of CQL / IQL, as safetensors "
+        "table (diffusion models), the policy network of CQL / IQL, and the learned "
+        "scorer's dynamics model of each maze (`<maze>/dynamics/`, trained on the dataset "
+        "alone; its held-out errors in the `.metrics.json` beside it), as safetensors "
         "(tensors and a JSON metadata string: nothing in them can run code). Optimizer state "
         "and raw weights are not kept. `vdiff eval FILE` takes one like a checkpoint; "
         "`vdiff reproduce-table --from-released` re-evaluates all of them against the "

@@ -109,6 +109,11 @@ COLUMNS: tuple[Column, ...] = (
     # ours, not in the paper: candidates scored on the point mass's equations and the map
     Column("vd_mppi_model", "VD+MPPI (dynamics+map)", {}, train=("variant=vd",),
            evaluate=("planner=mppi",), depends="vd", knows="dynamics+map"),
+    # ours: the same planner scored on dynamics and a map learned from the dataset alone
+    # (vdiff.dynamics; the maze's model is released like the diffusion models)
+    Column("vd_mppi_learned", "VD+MPPI (learned scorer)", {}, train=("variant=vd",),
+           evaluate=("planner=mppi", "eval.planner.scorer=learned",
+                     "eval.planner.dynamics={dynamics}"), depends="vd"),
 )
 COLUMN_KEYS = tuple(c.key for c in COLUMNS)
 _BY_KEY = {c.key: c for c in COLUMNS}
@@ -238,7 +243,9 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
                  f"run_dir={opts.run_dir}", "resume=true",
                  *(() if opts.progress else ("train.progress=false",)), *opts.overrides]
     cfg = load_config(overrides)
-    evaluated = load_config([*overrides, *column.evaluate]) if column.evaluate else None
+    dynamics = dynamics_path(opts, maze)
+    evaluate = [o.format(dynamics=dynamics) for o in column.evaluate]
+    evaluated = load_config([*overrides, *evaluate]) if evaluate else None
     if evaluated is not None:
         from vdiff.training.sweep import training_hash
 
@@ -249,6 +256,35 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
     config = comparable(config_to_dict(evaluated or cfg), "planner")
     return Cell(column, maze, seed, cfg, config, config_hash(config),
                 Path(cfg.run_dir) / cfg.run_name, cache, release, evaluated=evaluated)
+
+
+def dynamics_path(opts: Options, maze: str) -> Path:
+    """The released dynamics model the learned scorer of ``maze`` uses (one per maze: it
+    depends on the dataset only, not on a training seed)."""
+    return release_path(opts.budget, maze, "dynamics", 0, opts.releases_dir)
+
+
+def ensure_dynamics(opts: Options, maze: str) -> Path:
+    """The maze's dynamics model: its release, else trained now (``vdiff dynamics train``
+    at the table's budget, a few minutes) and released."""
+    path = dynamics_path(opts, maze)
+    if path.is_file():
+        return path
+    import shutil
+
+    from vdiff.dynamics.config import load_dynamics_config
+    from vdiff.dynamics.train import METRICS_FILE, train_dynamics
+
+    budget = opts.budget if opts.budget in ("smoke", "cpu") else "cpu"
+    cfg = load_dynamics_config([f"maze={maze}", f"budget={budget}",
+                                f"run_dir={opts.run_dir}", "train.progress=false"])
+    log.info("%s: training the learned scorer's dynamics model (%s budget)", maze, budget)
+    metrics = train_dynamics(cfg)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(metrics["model"], path)
+    shutil.copyfile(Path(metrics["model"]).with_name(METRICS_FILE),
+                    path.with_suffix(".metrics.json"))
+    return path
 
 
 def resolve_cells(mazes: Sequence[str], columns: Sequence[str], opts: Options) -> list[Cell]:
@@ -419,9 +455,11 @@ def _train_cell(cell: Cell) -> dict[str, Any]:
     return make_record(cell, metrics["eval"], source=str(cell.folder / "eval.json"))
 
 
-def _evaluate_cell(cell: Cell, dependency: Cell) -> dict[str, Any]:
+def _evaluate_cell(cell: Cell, dependency: Cell, opts: Options) -> dict[str, Any]:
     """The dependency's trained model (its checkpoint where it trained, else its release)
     evaluated with the column's overrides (planner, eta)."""
+    if cell.evaluated is not None and cell.evaluated.eval.planner.scorer == "learned":
+        ensure_dynamics(opts, cell.maze)
     obtain(dependency, force=False)
     if dependency.record is None:
         raise CellBusy(f"needs {dependency.name}: {dependency.status}")
@@ -561,7 +599,8 @@ def obtain(cell: Cell, force: bool = False, opts: Options | None = None,
         try:
             trained_here = cell.checkpoint is not None and cell.checkpoint.is_file()
             if cell.column.depends:
-                record = _evaluate_cell(cell, _dependency(cell, opts or Options()))
+                record = _evaluate_cell(cell, _dependency(cell, opts or Options()),
+                                        opts or Options())
             elif not trained_here and (model := usable_release(cell)) is not None:
                 # another machine trained it: evaluate its release instead of training again
                 record = make_record(cell, evaluate_model(cell, model), source=str(model))
