@@ -121,7 +121,9 @@ _BY_KEY = {c.key: c for c in COLUMNS}
 #: Keys that say where or how fast a run goes, not what it computes: left out of the hash.
 MACHINE_KEYS = {
     "planner": ("run_dir", "resume", "train.progress", "train.num_threads", "train.log_every",
-                "train.ckpt_every", "data.num_workers", "eval.figure"),
+                "train.ckpt_every", "data.num_workers", "eval.figure",
+                # what training watches: neither the weights nor the final evaluation
+                "eval.also", "eval.also_episodes"),
     "baseline": ("run_dir", "train.progress", "eval.progress", "train.num_threads",
                  "train.device", "train.log_every", "mppi.num_threads"),
 }

@@ -20,4 +20,5 @@ train:
   ckpt_every: 500
   val_every: 2000
   num_threads: 2
-eval: {episodes: 20, final_episodes: 100}
+# training watches open loop (20 episodes) and the mppi preset (10) at every validation
+eval: {episodes: 20, final_episodes: 100, also: [mppi], also_episodes: 10}

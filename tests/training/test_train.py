@@ -253,3 +253,29 @@ def test_resume_refuses_changed_settings_and_continues_from_the_newest_step(tmp_
     assert not list(ckpts.glob("*.tmp")) and not list(ckpts.glob("last-v*.ckpt"))
     steps = [json.loads(line)["step"] for line in (out / "eval_history.jsonl").read_text().splitlines()]
     assert steps == [10.0, 20.0, 30.0]
+
+
+def test_training_watches_the_also_planners_each_in_its_own_curve(tmp_path, data_dir):
+    """eval.also evaluates more presets at every validation: one eval_history line per
+    (step, planner) and TensorBoard scalars under eval/<preset>/."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    cfg = _smoke(tmp_path, "train.max_steps=10", "train.val_every=5", "eval.episodes=1",
+                 "eval.final_episodes=0", "eval.figure=false", "eval.also=[mppi]",
+                 "eval.also_episodes=1", "eval.planner.k=1")
+    out = Path(train(cfg)["run_dir"])
+    rows = [json.loads(line) for line in (out / "eval_history.jsonl").read_text().splitlines()]
+    assert [(r["step"], r["planner"]) for r in rows] == [
+        (5.0, "open_loop"), (5.0, "mppi"), (10.0, "open_loop"), (10.0, "mppi")]
+    assert {r["knowledge"] for r in rows if r["planner"] == "mppi"} == {"dynamics+map"}
+    events = EventAccumulator(str(out / "tensorboard"))
+    events.Reload()
+    steps = [e.step for e in events.Scalars("eval/score")]
+    assert len(steps) == 2 and [e.step for e in events.Scalars("eval/mppi/score")] == steps
+
+
+def test_an_unknown_also_preset_is_refused_at_config_time():
+    from vdiff.config import ConfigError
+
+    with pytest.raises(ConfigError, match="eval.also: unknown planner preset 'nope'"):
+        load_config(["budget=smoke", "eval.also=[nope]"])

@@ -126,7 +126,17 @@ def to_run_config(cfg: DictConfig | Mapping[str, Any]) -> RunConfig:
 
 def load_config(overrides: Iterable[str] = (), root: Path | None = None) -> RunConfig:
     """The validated config of a run: ``load_config(["maze=medium", "train.lr=1e-3"])``."""
-    return to_run_config(compose(overrides, root))
+    cfg = to_run_config(compose(overrides, root))
+    presets = group_options("planner", root)
+    for name in cfg.eval.also:
+        if name not in presets:
+            raise ConfigError(f"eval.also: unknown planner preset {name!r}, choose from {presets}")
+    return cfg
+
+
+def planner_preset(name: str, root: Path | None = None) -> Any:
+    """The ``PlannerConfig`` of the preset ``conf/planner/<name>.yaml``, validated."""
+    return load_config([f"planner={name}"], root).eval.planner
 
 
 def config_to_dict(cfg: RunConfig) -> dict[str, Any]:

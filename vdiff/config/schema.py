@@ -50,6 +50,8 @@ OMITTED_AT: dict[str, Any] = {
     "eval.planner.dynamics": None,
     "eval.planner.uncertainty_weight": 0.0,
     "train.accumulate_grad_batches": 1,
+    "eval.also": [],
+    "eval.also_episodes": 10,
 }
 
 
@@ -241,6 +243,10 @@ class EvalConfig:
     seed: int = 0
     figure: bool = True
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    # presets of conf/planner/ also evaluated at every validation, each on `also_episodes`
+    # episodes, with its own TensorBoard curves (eval/<preset>/...) and eval_history lines
+    also: list[str] = field(default_factory=list)
+    also_episodes: int = 10
 
     def validate(self, n_timesteps: int) -> EvalConfig:
         """Range checks; n_timesteps is the model's T (bounds sampling_steps)."""
@@ -252,6 +258,7 @@ class EvalConfig:
         _check(self.sampling_steps is None or 1 <= self.sampling_steps <= n_timesteps,
                "eval.sampling_steps", f"must be in [1, diffusion.n_timesteps={n_timesteps}]",
                self.sampling_steps)
+        _check(self.also_episodes >= 1, "eval.also_episodes", "must be >= 1", self.also_episodes)
         self.planner.validate()
         return self
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -39,42 +40,55 @@ class PlanningEvalCallback(L.Callback):
     def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.sanity_checking or not self.cfg.enabled:
             return
+        self.last = self._evaluate(trainer, pl_module, self.cfg, prefix="eval")
+        for name in self.cfg.also:  # e.g. the mppi preset beside open loop
+            from vdiff.config.loading import planner_preset
+
+            also = dataclasses.replace(self.cfg, planner=planner_preset(name),
+                                       episodes=self.cfg.also_episodes, figure=False)
+            self._evaluate(trainer, pl_module, also, prefix=f"eval/{name}")
+
+    def _evaluate(self, trainer: L.Trainer, pl_module: L.LightningModule, cfg: EvalConfig,
+                  prefix: str) -> dict:
         from vdiff.training.evaluate import evaluate_system  # env imports stay out of startup
 
-        result = evaluate_system(pl_module, episodes=self.cfg.episodes, seed=self.cfg.seed,
-                                 task=self.task, progress=False, eval_cfg=self.cfg,
-                                 keep_paths=self.cfg.figure)
+        result = evaluate_system(pl_module, episodes=cfg.episodes, seed=cfg.seed,
+                                 task=self.task, progress=False, eval_cfg=cfg,
+                                 keep_paths=cfg.figure)
         summary = result.summary
-        metrics = {"eval/score": float(summary["score_mean"]),
-                   "eval/score_se": float(summary["score_se"]),
-                   "eval/success": float(summary["success_rate"]),
-                   "eval/return": float(summary["return_mean"]),
-                   "eval/decisions_per_second": float(result.meta["decisions_per_second"])}
+        metrics = {f"{prefix}/score": float(summary["score_mean"]),
+                   f"{prefix}/score_se": float(summary["score_se"]),
+                   f"{prefix}/success": float(summary["success_rate"]),
+                   f"{prefix}/return": float(summary["return_mean"]),
+                   f"{prefix}/decisions_per_second": float(result.meta["decisions_per_second"])}
         pl_module.log_dict(metrics, rank_zero_only=True)
         elapsed = _train_seconds(trainer, self._fit_start)
-        self.last = {"step": trainer.global_step, "train_seconds": elapsed, **summary,
-                     "planner": result.meta["planner"], "knowledge": result.meta["knowledge"],
-                     "privileged": result.meta["privileged"]}
+        row = {"step": trainer.global_step, "train_seconds": elapsed, **summary,
+               "planner": result.meta["planner"], "knowledge": result.meta["knowledge"],
+               "privileged": result.meta["privileged"]}
         # One line per evaluation: the score-against-training-time curve of the run.
-        append_history(Path(trainer.default_root_dir) / "eval_history.jsonl", self.last)
-        if self.cfg.figure and trainer.logger is not None and hasattr(trainer.logger, "experiment"):
+        append_history(Path(trainer.default_root_dir) / "eval_history.jsonl", row)
+        if cfg.figure and trainer.logger is not None and hasattr(trainer.logger, "experiment"):
             fig = result.figure(title=f"step {trainer.global_step}, {result.meta['planner']}: "
-                                      f"score {metrics['eval/score']:.2f}")
+                                      f"score {metrics[f'{prefix}/score']:.2f}")
             if fig is not None:
-                trainer.logger.experiment.add_figure("eval/plans", fig, trainer.global_step)
+                trainer.logger.experiment.add_figure(f"{prefix}/plans", fig, trainer.global_step)
+        return row
 
 
 def append_history(path: Path, row: dict) -> None:
-    """Add ``row`` to the run's eval history, dropping the rows of its step and later ones:
-    a run killed after an evaluation and resumed from an earlier checkpoint evaluates those
-    steps again, and each step must appear once. Written atomically."""
+    """Add ``row`` to the run's eval history, dropping the rows of the same planner at its
+    step and later: a run killed after an evaluation and resumed from an earlier checkpoint
+    evaluates those steps again, and each (step, planner) must appear once. Atomic."""
     plain = {k: (float(v) if isinstance(v, int | float) and not isinstance(v, bool) else v)
              for k, v in row.items()}
     kept = []
     if path.is_file():
         for line in path.read_text().splitlines():
             try:
-                if float(json.loads(line).get("step", -1)) < plain["step"]:
+                old = json.loads(line)
+                if old.get("planner") != plain.get("planner") or \
+                        float(old.get("step", -1)) < plain["step"]:
                     kept.append(line)
             except (json.JSONDecodeError, AttributeError, TypeError):
                 continue  # a line cut by a kill mid-write
