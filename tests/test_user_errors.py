@@ -85,3 +85,14 @@ def test_a_checkpoint_of_another_network_is_one_line(capsys, tmp_path):
 def test_unknown_table_column(capsys):
     err = _one_line_error(capsys, ["reproduce-table", "--columns", "nope", "--table-only"])
     assert "nope" in err and "vd_mppi" in err
+
+
+def test_a_dataset_of_another_maze_is_refused(capsys, tmp_path, monkeypatch):
+    from vdiff.data.generate import generate_dataset
+
+    path = generate_dataset("umaze", steps=2000, out=str(tmp_path / "maze2d-umaze-v1.hdf5"),
+                            progress=False)
+    capsys.readouterr()  # what generating printed (gymnasium-robotics' registration warnings)
+    err = _one_line_error(capsys, ["train", "budget=smoke", "maze=medium", f"data.path={path}",
+                                   f"run_dir={tmp_path / 'runs'}"])
+    assert "a umaze dataset, but the run is maze=medium" in err

@@ -112,6 +112,12 @@ class Maze2DDataModule(L.LightningDataModule):
         """Build everything once; later calls (Lightning calls it per stage) are no-ops."""
         if self.train_set is not None:
             return
+        if self.maze is not None:  # a dataset of another maze would train silently
+            from vdiff.data.io import DatasetError, infer_maze
+
+            found = infer_maze(self.path)
+            if found is not None and found != self.maze:
+                raise DatasetError(self.path, f"a {found} dataset, but the run is maze={self.maze}")
         data = load_dataset(self.path, maze=self.maze)
         ends = segment_ends(data, self.segmentation, self._goal_xy())
         self.bounds = episode_bounds(ends)
