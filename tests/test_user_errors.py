@@ -64,7 +64,8 @@ def test_data_generate_output_is_checked_before_generating(capsys, a_file, tmp_p
     assert "--out" in err
 
 
-def test_a_checkpoint_of_another_network_is_one_line(capsys, tmp_path):
+def _tiny_checkpoint(path: Path, *described: str) -> Path:
+    """An untrained smoke system saved as a checkpoint whose config says ``described``."""
     import torch
 
     from vdiff.config import config_to_dict, load_config
@@ -74,12 +75,24 @@ def test_a_checkpoint_of_another_network_is_one_line(capsys, tmp_path):
     cfg = load_config(["budget=smoke"])
     norm = LimitsNormalizer(6).fit(torch.stack([torch.zeros(6), torch.ones(6)]))
     system = DiffuserSystem(config_to_dict(cfg), 2, 4, norm)
-    meta = {"config": config_to_dict(load_config(["budget=smoke", "model.dim=16"])),
+    meta = {"config": config_to_dict(load_config(["budget=smoke", *described])),
             "action_dim": 2, "obs_dim": 4, "normalizer": cfg.data.normalizer}
-    path = tmp_path / "other.ckpt"
     torch.save({"state_dict": system.state_dict(), "vdiff": meta, "global_step": 1}, path)
+    return path
+
+
+def test_a_checkpoint_of_another_network_is_one_line(capsys, tmp_path):
+    path = _tiny_checkpoint(tmp_path / "other.ckpt", "model.dim=16")
     err = _one_line_error(capsys, ["eval", str(path), "--episodes", "1"])
     assert "do not fit the model its config describes" in err
+
+
+def test_plan_refuses_a_start_outside_the_maze(capsys, tmp_path):
+    path = _tiny_checkpoint(tmp_path / "tiny.ckpt")
+    err = _one_line_error(capsys, ["plan", str(path), "--start", "100,100", "--goal", "1,1",
+                                   "--out", str(tmp_path / "plan.png")])
+    assert "--start 100,100: not a free position of maze2d-umaze-v1" in err
+    assert not (tmp_path / "plan.png").exists()
 
 
 def test_unknown_table_column(capsys):
@@ -96,3 +109,17 @@ def test_a_dataset_of_another_maze_is_refused(capsys, tmp_path, monkeypatch):
     err = _one_line_error(capsys, ["train", "budget=smoke", "maze=medium", f"data.path={path}",
                                    f"run_dir={tmp_path / 'runs'}"])
     assert "a umaze dataset, but the run is maze=medium" in err
+
+
+def test_a_checkpoint_that_would_run_code_is_refused_naming_the_global(capsys, tmp_path):
+    import torch
+
+    class Payload:
+        def __reduce__(self):
+            return (print, ("this must never print",))
+
+    path = tmp_path / "evil.ckpt"
+    torch.save({"state_dict": {}, "x": Payload()}, path)
+    err = _one_line_error(capsys, ["eval", str(path), "--episodes", "1"])
+    assert "holds objects vdiff does not load" in err and "blocked global: print" in err
+    assert "weights_only" not in err and "this must never print" not in capsys.readouterr().out

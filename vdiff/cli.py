@@ -222,7 +222,17 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
     start = _parse_point(args.start, (2, 4), "start")
     goal = _parse_point(args.goal, (2,), "goal")
+    writable_file(args.out, "--out")
     system = load_system(args.checkpoint)
+    import numpy as np
+
+    from vdiff.envs.maps import get_maze, is_free
+
+    spec = get_maze(system.cfg.maze.name)
+    for name, point in (("--start", start), ("--goal", goal)):
+        if not bool(is_free(spec, np.asarray(point[:2], dtype=float))):
+            raise ValueError(f"{name} {','.join(f'{v:g}' for v in point[:2])}: not a free "
+                             f"position of {spec.env_id} (outside the maze or inside a wall)")
     eval_cfg = _eval_config(args)
     decision, knowledge = plan_decision(system, start, goal, eval_cfg, seed=args.seed)
     privileged = knowledge == "simulator"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import os
+import re
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -46,6 +47,10 @@ def load_checkpoint_dict(path, map_location="cpu") -> dict[str, Any]:
     try:
         return torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:  # unpickling errors of every kind: name the file
+        blocked = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(err))
+        if blocked:  # not torch's advice to load it unsafely: vdiff never does
+            raise ValueError(f"{path}: holds objects vdiff does not load (a checkpoint is data "
+                             f"only; blocked global: {blocked.group(1)})") from None
         raise ValueError(f"{path}: not a loadable vdiff checkpoint ({err.__class__.__name__}: "
                          f"{str(err).splitlines()[0] if str(err) else ''})") from None
 
