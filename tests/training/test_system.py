@@ -76,3 +76,23 @@ def test_optimizer_follows_the_configured_schedule(system):
     np.testing.assert_allclose(rates, expected, rtol=1e-12)
     assert rates[0] == pytest.approx(3e-3 / 4) and rates[4] == pytest.approx(3e-3)
     assert rates[-1] == pytest.approx(3e-4)  # min_lr_ratio 0.1 after max_steps
+
+
+def test_validation_loss_is_the_mean_over_windows_not_over_batches(monkeypatch):
+    """val/loss is torchmetrics' MeanMetric weighted by batch size: a last, smaller batch
+    counts for its windows only (and DDP ranks reduce the same way)."""
+    import torch
+
+    from vdiff.config import config_to_dict, load_config
+    from vdiff.data.normalizers import LimitsNormalizer
+    from vdiff.training.system import DiffuserSystem
+
+    cfg = load_config(["budget=smoke"])
+    norm = LimitsNormalizer(6).fit(torch.stack([torch.zeros(6), torch.ones(6)]))
+    system = DiffuserSystem(config_to_dict(cfg), 2, 4, norm)
+    losses = iter([torch.tensor(1.0), torch.tensor(4.0)])
+    monkeypatch.setattr(system, "_loss", lambda batch: (next(losses), {}))
+    monkeypatch.setattr(system, "log", lambda *args, **kwargs: None)
+    system.validation_step({"x": torch.zeros(3, 32, 6)}, 0)
+    system.validation_step({"x": torch.zeros(1, 32, 6)}, 1)
+    assert system.val_loss.compute().item() == (3 * 1.0 + 1 * 4.0) / 4  # not (1 + 4) / 2

@@ -17,6 +17,7 @@ from typing import Any
 import lightning as L
 import torch
 from torch import nn
+from torchmetrics import MeanMetric
 
 from vdiff import __version__
 from vdiff.config import RunConfig, config_to_dict, to_run_config
@@ -75,6 +76,7 @@ class DiffuserSystem(L.LightningModule):
         self.model = build_model(self.cfg, self.transition_dim)
         self.diffusion = build_diffusion(self.cfg, action_dim)
         self.normalizer = normalizer
+        self.val_loss = MeanMetric()  # its states are not persistent: checkpoints are unchanged
         d = self.cfg.diffusion
         self.register_buffer(
             "loss_weights",
@@ -114,7 +116,10 @@ class DiffuserSystem(L.LightningModule):
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
         loss, _ = self._loss(batch)
-        self.log("val/loss", loss, prog_bar=True, batch_size=batch["x"].shape[0])
+        # the mean over every window of the validation set, weighted by batch size and
+        # reduced across DDP ranks by torchmetrics (a last, smaller batch counts for less)
+        self.val_loss.update(loss.detach(), weight=batch["x"].shape[0])
+        self.log("val/loss", self.val_loss, prog_bar=True, on_step=False, on_epoch=True)
 
     def configure_optimizers(self):
         t = self.cfg.train
