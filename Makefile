@@ -67,8 +67,8 @@ SAMPLER ?= grid
 sweep: install ## The halved-horizon Optuna study on MAZE/BUDGET (SAMPLER=grid|cross|tpe; resumable; STUDY=name)
 	$(PY) sweeps/horizon.py --maze $(MAZE) --budget $(BUDGET) --sampler $(SAMPLER) --study $(STUDY) $(ARGS)
 
-compare-planners: install ## Issue 4's planner grid on the cpu U-Maze seeds -> results/planners.md
-	$(PY) -m vdiff.evaluation.compare runs/$(MAZE)/vd-v-T32-eta0-$(BUDGET)/seed*/checkpoints/last.ckpt --episodes 50
+compare-planners: install ## The planner grid (conf/compare/planners.yaml) on the released VD models of MAZE/BUDGET
+	$(PY) -m vdiff.evaluation.compare releases/$(BUDGET)/$(MAZE)/vd/seed*.safetensors --episodes 50
 
 notebook-strip: install ## Strip outputs from notebooks/*.ipynb before committing
 	$(PY) notebooks/strip_outputs.py

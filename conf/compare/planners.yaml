@@ -35,3 +35,5 @@ rows:
   # the seed paper's MPPI: normalized scores of H - 1 simulator steps, exp(score / 4), mean
   - {label: "sim + mean, anchored, normalized at T 4 (the paper preset; simulator)", preset: paper}
   - {label: "the paper preset, rollouts from row 0 as the seed's code (simulator)", preset: paper, set: {rollout_from: start}}
+  # the mppi preset scored on dynamics and a map learned from the dataset alone (knows none)
+  - {label: "learned + select, receding, warm 0.25, arrival (knows none)", preset: mppi, set: {scorer: learned, dynamics: releases/cpu/umaze/dynamics/seed0.safetensors}}
