@@ -15,7 +15,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import fcntl
-import hashlib
 import json
 import os
 import statistics
@@ -29,52 +28,12 @@ import lightning as L
 import numpy as np
 import optuna
 
-from vdiff.config import RunConfig, config_to_dict
+from vdiff.config import RunConfig
+from vdiff.config.identity import UNHASHED, training_config, training_hash  # noqa: F401 (re-exported)
 from vdiff.config.schema import EvalConfig
 from vdiff.training.system import DiffuserSystem
 
-# Resolved-config keys that do not change the trained weights: evaluation and sampling, labels
-# whose values are already resolved elsewhere (variant's T table into diffusion.n_timesteps,
-# param into diffusion.parameterization, budget's values into train/model/data) and
-# bookkeeping. None drops the whole section. Everything else is hashed.
-UNHASHED: dict[str, tuple[str, ...] | None] = {
-    "eval": None,
-    "variant": None,
-    "param": None,
-    "budget": None,
-    "resume": None,
-    "run_dir": None,
-    "maze": ("task",),  # training windows come from the dataset, whatever the eval task
-    "train": ("progress", "num_threads", "log_every", "ckpt_every", "val_batches"),
-    "data": ("num_workers",),
-}
 MODEL_RECORD = "model.json"
-
-
-def training_config(cfg: RunConfig) -> dict[str, Any]:
-    """The resolved config less what only sampling, evaluation or bookkeeping reads.
-    ``diffusion.eta`` stays when ``diffusion.vlb_term`` is on: the paper's VLB weights
-    w_t = beta_t^2 / (2 sigma_t^2 (1 - abar_t) alpha_t) depend on it through sigma_t."""
-    d = config_to_dict(cfg)
-    for section, keys in UNHASHED.items():
-        if keys is None:
-            d.pop(section, None)
-        else:
-            for key in keys:
-                d[section].pop(key, None)
-    if not cfg.diffusion.vlb_term:
-        d["diffusion"].pop("eta")
-    return d
-
-
-def training_hash(cfg: RunConfig, seed: bool = True) -> str:
-    """The hash of ``training_config(cfg)``; ``seed=False``: the same for every training
-    seed of one model (what a folder of per-seed results may hold)."""
-    d = training_config(cfg)
-    if not seed:
-        d.pop("seed", None)
-    blob = json.dumps(d, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
 @dataclass
