@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from vdiff import reproduce
+from vdiff.config import load_config
 from vdiff.reproduce import COLUMN_KEYS, COLUMNS, Options, reproduce_table, resolve_cell
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,7 +97,7 @@ def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch, c
     assert record["threads"]["cpu_count"] >= 1 and record["config"]["eval"]["planner"]["name"]
     meta = read_meta(releases / "vd" / "seed0.safetensors")
     assert meta["global_step"] == 20 and meta["config"]["seed"] == 0
-    ckpt = tmp_path / "runs" / "umaze" / "vd-v-T8-eta0-smoke" / "seed0" / "checkpoints" / "last.ckpt"
+    ckpt = tmp_path / "runs" / load_config(["budget=smoke"]).run_name / "checkpoints" / "last.ckpt"
     assert (releases / "vd" / "seed0.safetensors").stat().st_size < ckpt.stat().st_size / 2
 
     import shutil

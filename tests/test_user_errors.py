@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from vdiff.cli import main
+from vdiff.config import load_config
 
 
 def _one_line_error(capsys, argv: list[str]) -> str:
@@ -38,7 +39,7 @@ def test_run_dir_under_a_file_is_refused_before_training(capsys, a_file):
 
 def test_a_run_that_exists_is_a_refusal_not_a_crash(capsys, tmp_path, monkeypatch):
     monkeypatch.setenv("VDIFF_DATA_DIR", str(tmp_path / "data"))
-    ckpt = tmp_path / "runs" / "umaze" / "vd-v-T8-eta0-smoke" / "seed0" / "checkpoints"
+    ckpt = tmp_path / "runs" / load_config(["budget=smoke"]).run_name / "checkpoints"
     ckpt.mkdir(parents=True)
     (ckpt / "last.ckpt").write_bytes(b"")
     err = _one_line_error(capsys, ["train", "budget=smoke", f"run_dir={tmp_path / 'runs'}"])

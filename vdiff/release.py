@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from vdiff.atomic import atomic_path
 
 SUFFIX = ".safetensors"
 DIFFUSION_FORMAT = "vdiff-release-diffusion/1"
@@ -95,10 +96,8 @@ def release_checkpoint(src: str | Path, dst: str | Path) -> dict[str, Any]:
     else:
         raise ValueError(f"{src}: neither a vdiff training nor a baseline checkpoint")
     dst = Path(dst)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
-    save_file(tensors, str(tmp), metadata={"vdiff": json.dumps(meta, sort_keys=True)})
-    os.replace(tmp, dst)
+    with atomic_path(dst) as tmp:
+        save_file(tensors, str(tmp), metadata={"vdiff": json.dumps(meta, sort_keys=True)})
     return {**meta, "sha256": sha256(dst), "bytes": dst.stat().st_size}
 
 

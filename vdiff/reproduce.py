@@ -58,6 +58,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from vdiff.atomic import write_text_atomic
 from vdiff.baselines.run import PAPER_SCORES
 from vdiff.config.schema import MAZE_NAMES, ConfigError
 from vdiff.release import RELEASES, release_path
@@ -303,12 +304,6 @@ def _read_json(path: Path) -> dict[str, Any] | None:
     except (OSError, json.JSONDecodeError):
         return None
 
-
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def cached_record(cell: Cell) -> dict[str, Any] | None:
@@ -632,7 +627,7 @@ def _keep(cell: Cell, record: dict[str, Any] | None, status: str) -> Cell:
         from vdiff.release import sha256
 
         record = {**record, "model": str(cell.release), "model_sha256": sha256(cell.release)}
-    _write_atomic(cell.cache, json.dumps(record, indent=2) + "\n")
+    write_text_atomic(cell.cache, json.dumps(record, indent=2) + "\n")
     cell.record, cell.status = record, status
     return cell
 
@@ -881,7 +876,7 @@ def write_table(table: Mapping[str, Any], out_dir: Path) -> list[Path]:
              json.dumps(table, indent=2) + "\n")
     paths = [out_dir / name for name in TABLE_FILES]
     for path, text in zip(paths, texts, strict=True):
-        _write_atomic(path, text)
+        write_text_atomic(path, text)
     return paths
 
 

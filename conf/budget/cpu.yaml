@@ -22,3 +22,9 @@ train:
   num_threads: 2
 # training watches open loop (20 episodes) and the mppi preset (10) at every validation
 eval: {episodes: 20, final_episodes: 100, also: [mppi], also_episodes: 10}
+# Medium and Large: the horizon and step count chosen per maze by an equal-training-time
+# measurement (docs/budgets.md); training watches open loop only there (the mppi preset over
+# 600-800 steps would cost a large share of these runs).
+per_maze:
+  medium: {maze: {horizon: 128}, train: {max_steps: 10000}, eval: {also: []}}
+  large: {maze: {horizon: 192}, train: {max_steps: 8000}, eval: {also: []}}

@@ -6,7 +6,7 @@ import sys
 import pytest
 
 from vdiff.config import ConfigError, config_to_dict, load_config, to_run_config
-from vdiff.config.loading import GROUPS, group_options
+from vdiff.config.loading import GROUPS, conf_dir, group_options
 
 
 def test_defaults_are_umaze_v_cpu():
@@ -23,7 +23,7 @@ def test_defaults_are_umaze_v_cpu():
      ("vd", "medium", 128, 256, "v"), ("vd", "large", 128, 384, "v")],
 )
 def test_variant_table(variant, maze, steps, horizon, param):
-    cfg = load_config([f"variant={variant}", f"maze={maze}"])
+    cfg = load_config([f"variant={variant}", f"maze={maze}", "budget=paper"])
     assert cfg.diffusion.n_timesteps == steps
     assert cfg.maze.horizon == horizon
     assert cfg.diffusion.parameterization == param
@@ -34,7 +34,7 @@ def test_param_group_overrides_variant_and_value_overrides_interpolation():
     assert cfg.diffusion.parameterization == "v"
     assert cfg.diffusion.n_timesteps == 16
     assert cfg.diffusion.eta == 0.5
-    assert "diffuser-v-T16-eta0.5-cpu/seed0" in cfg.run_name
+    assert "/diffuser-v-T16-H128-cpu-" in cfg.run_name and cfg.run_name.endswith("/seed0")
 
 
 def _chosen(cfg, group):
@@ -84,7 +84,7 @@ def test_paper_budget_is_diffusers_training_recipe(maze, steps, horizon):
     assert (d.parameterization, d.n_timesteps, cfg.maze.horizon) == ("x0", steps, horizon)
     assert (d.loss_type, d.eta, d.action_weight, d.discount) == ("l2", 0.0, 1.0, 1.0)
     assert (d.clip_denoised, d.vlb_term, d.timestep_weighting) == (True, False, "none")
-    assert cfg.run_name == f"{maze}/diffuser-x0-T{steps}-eta0-paper/seed0"
+    assert cfg.run_name.startswith(f"{maze}/diffuser-x0-T{steps}-H{horizon}-paper-")
     # the vd variant on the same budget: v with half the steps, the same recipe
     vd = load_config(["variant=vd", f"maze={maze}", "budget=paper"])
     assert (vd.diffusion.parameterization, vd.diffusion.n_timesteps) == ("v", steps // 2)
@@ -155,3 +155,43 @@ def test_later_settings_at_their_neutral_values_stay_out_of_a_configs_plain_form
     assert config_to_dict(paper)["train"]["accumulate_grad_batches"] == 2
     assert to_run_config(config_to_dict(paper)).train.accumulate_grad_batches == 2
     assert to_run_config(plain).train.accumulate_grad_batches == 1
+
+
+def test_run_folder_follows_what_is_trained():
+    base = ["maze=medium", "budget=cpu"]
+    folder = {tuple(o): load_config(base + o).run_name.rsplit("/", 1)[0]
+              for o in ([], ["maze.horizon=64"], ["train.lr=1e-4"], ["seed=3"],
+                        ["diffusion.eta=0.5"], ["train.num_threads=1"])}
+    # a setting that changes the weights gets its own folder, with its horizon in the name
+    assert len({folder[()], folder[("maze.horizon=64",)], folder[("train.lr=1e-4",)]}) == 3
+    assert "-H64-" in folder[("maze.horizon=64",)]
+    # seeds are subfolders of one model's folder; threads do not change what is trained
+    assert folder[("seed=3",)] == folder[("train.num_threads=1",)] == folder[()]
+    assert load_config(base + ["seed=3"]).run_name.endswith("/seed3")
+    # eta only changes sampling (no VLB term): one model, one folder; with the VLB term eta
+    # weighs the loss and names its own folder
+    assert folder[("diffusion.eta=0.5",)] == folder[()]
+    vlb = [load_config([*base, "diffusion.vlb_term=true", f"diffusion.eta={e}"]).run_name
+           for e in (0, 0.5)]
+    assert "-eta0.5-" in vlb[1] and vlb[0] != vlb[1]
+
+
+def test_a_groups_per_maze_settings_apply_to_that_maze_only(tmp_path):
+    import shutil
+
+    from vdiff.config.loading import compose
+
+    root = tmp_path / "conf"
+    shutil.copytree(conf_dir(), root)
+    budget = root / "budget" / "cpu.yaml"
+    budget.write_text(budget.read_text() + "per_maze:\n  medium: {train: {max_steps: 7}, "
+                      "maze: {horizon: 64}}\n")
+
+    def steps(*overrides):
+        cfg = to_run_config(compose(["budget=cpu", *overrides], root))
+        return cfg.train.max_steps, cfg.maze.horizon
+
+    assert steps("maze=medium") == (7, 64)
+    assert steps("maze=umaze") == (load_config(["maze=umaze"]).train.max_steps, 128)
+    assert steps("maze=large") == (load_config(["maze=large"]).train.max_steps, 384)
+    assert steps("maze=medium", "train.max_steps=9", "maze.horizon=32") == (9, 32)  # CLI wins

@@ -144,7 +144,7 @@ def test_pruning_stops_training_and_the_next_trial_resumes_it(workdir):
     assert model.trained and model.record["metrics"]["global_step"] == 30
     assert cache.lookup(cfg).checkpoint == model.checkpoint
     runs = sorted(cache.folder(cfg).glob("*/*/seed*"))
-    assert [r.parent.name for r in runs] == ["vd-v-T2-eta0-smoke"], runs
+    assert [r.parent.name for r in runs] == [Path(cfg.run_name).parent.name], runs
 
     # Sampling with another eta: new posterior variances, the same network.
     system = load_system(model.checkpoint)

@@ -15,7 +15,6 @@ resumed run repeats an uninterrupted one, and a finished run is never trained ag
 from __future__ import annotations
 
 import logging
-import os
 import sys
 import time
 from collections import defaultdict
@@ -28,6 +27,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from vdiff.atomic import atomic_path
 from vdiff.baselines.config import (
     BaselineConfig,
     baseline_config_to_dict,
@@ -190,19 +190,17 @@ def load_module_states(algo, states: Mapping[str, Any], partial: bool = False) -
 
 
 def save_checkpoint(path: Path, algo, cfg: BaselineConfig, step: int, elapsed: float) -> None:
-    """Write the checkpoint atomically (``.tmp`` then ``os.replace``)."""
+    """Write the checkpoint atomically (``vdiff.atomic``)."""
     from vdiff.training.checkpoint import git_commit
 
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format": CHECKPOINT_FORMAT, "algo": cfg.name, "step": int(step),
         "target_steps": int(cfg.train.steps), "elapsed_s": float(elapsed),
         "states": module_states(algo), "config": baseline_config_to_dict(cfg),
         "identity": training_identity(cfg), "commit": git_commit(),
     }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
 
 
 def load_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, Any]:

@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from vdiff.atomic import write_text_atomic
 from vdiff.baselines.config import BaselineConfig, baseline_config_to_dict, baseline_config_to_yaml
 from vdiff.envs.policies import Policy
 
@@ -89,11 +89,6 @@ def _comparable(config: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
 
 def _reusable(path: Path, config: dict[str, Any], meta: dict[str, Any]) -> dict[str, Any] | None:
     """The stored result when it was made with these settings from the same checkpoint."""
@@ -116,7 +111,7 @@ def run_baseline(cfg: BaselineConfig) -> dict[str, Any]:
     out = run_dir(cfg)
     out.mkdir(parents=True, exist_ok=True)
     prepared = BASELINES[cfg.name](cfg, out)
-    _write_atomic(out / "config.yaml", baseline_config_to_yaml(cfg))
+    write_text_atomic(out / "config.yaml", baseline_config_to_yaml(cfg))
     config = baseline_config_to_dict(cfg)
     result_path = out / EVAL_FILE
     old = _reusable(result_path, config, prepared.meta)
@@ -124,7 +119,7 @@ def run_baseline(cfg: BaselineConfig) -> dict[str, Any]:
         log.info("%s: reusing %s (same settings, same checkpoint)", out, EVAL_FILE)
         return old
     data = evaluate_baseline(cfg, prepared)
-    _write_atomic(result_path, json.dumps(data, indent=2) + "\n")
+    write_text_atomic(result_path, json.dumps(data, indent=2) + "\n")
     return data
 
 

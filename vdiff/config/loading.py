@@ -72,7 +72,7 @@ def compose(overrides: Iterable[str] = (), root: Path | None = None) -> DictConf
         unknown = set(choices) - set(GROUPS)
         if unknown:
             raise ConfigError(f"{sorted(unknown)[0]}: not a config group {GROUPS}")
-        layers = [schema, base]
+        layers, per_maze = [schema, base], []
         for group in GROUPS:
             option = choices.get(group, defaults.get(group))
             if option is None:
@@ -82,8 +82,16 @@ def compose(overrides: Iterable[str] = (), root: Path | None = None) -> DictConf
                 raise ConfigError(
                     f"{group}: unknown option {option!r}, choose from {group_options(group, root)}"
                 )
-            layers.append(OmegaConf.load(path))
-        layers.append(from_dotlist(dotted))
+            layer = OmegaConf.load(path)
+            per_maze.append(layer.pop("per_maze", {}))
+            layers.append(layer)
+        # A group's `per_maze: {<maze>: {...}}` holds what it sets differently on one maze (a
+        # budget's horizon and step count, measured per maze); it applies after every group
+        # and before the command line's overrides.
+        overrides = from_dotlist(dotted)
+        maze = OmegaConf.merge(*layers, overrides).maze.name
+        layers += [table[maze] for table in per_maze if maze in table]
+        layers.append(overrides)
         return OmegaConf.merge(*layers)
     except OmegaConfBaseException as err:
         raise ConfigError(_one_line(err)) from None

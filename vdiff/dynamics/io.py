@@ -6,13 +6,13 @@ unpickled on load, so a model file can never run code."""
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from vdiff.atomic import atomic_path
 from vdiff.models.dynamics import DynamicsEnsemble
 
 FORMAT = "vdiff-dynamics"
@@ -23,16 +23,14 @@ _META_KEY = "vdiff"
 def save_dynamics(path: str | Path, model: DynamicsEnsemble, meta: dict[str, Any]) -> Path:
     """Write ``model``'s state dict and ``meta`` (plain JSON data) atomically to ``path``."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     header = {"format": FORMAT, "format_version": FORMAT_VERSION,
               "architecture": {"state_dim": model.state_dim, "action_dim": model.action_dim,
                                "members": model.members, "hidden": list(model.hidden),
                                "support_shape": list(model.support.shape)},
               **meta}
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    save_file(tensors, str(tmp), metadata={_META_KEY: json.dumps(header, sort_keys=True)})
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        save_file(tensors, str(tmp), metadata={_META_KEY: json.dumps(header, sort_keys=True)})
     return path
 
 

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 from pathlib import Path
 
 import lightning as L
 from lightning.pytorch.utilities import rank_zero_only
 
+from vdiff.atomic import write_text_atomic
 from vdiff.config.schema import EvalConfig
 
 
@@ -92,9 +92,7 @@ def append_history(path: Path, row: dict) -> None:
                     kept.append(line)
             except (json.JSONDecodeError, AttributeError, TypeError):
                 continue  # a line cut by a kill mid-write
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text("".join(f"{line}\n" for line in [*kept, json.dumps(plain)]))
-    os.replace(tmp, path)
+    write_text_atomic(path, "".join(f"{line}\n" for line in [*kept, json.dumps(plain)]))
 
 
 def _train_seconds(trainer: L.Trainer, fit_start: float | None) -> float:

@@ -10,7 +10,6 @@ is therefore plain data.
 from __future__ import annotations
 
 import functools
-import os
 import re
 import subprocess
 from pathlib import Path
@@ -19,16 +18,15 @@ from typing import Any
 import torch
 from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
 
+from vdiff.atomic import atomic_path
+
 
 class AtomicCheckpointIO(TorchCheckpointIO):
-    """Write to ``<name>.tmp`` in the same folder, then ``os.replace`` it into place."""
+    """Checkpoints written through ``vdiff.atomic``: complete or absent."""
 
     def save_checkpoint(self, checkpoint: dict[str, Any], path, storage_options=None) -> None:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        super().save_checkpoint(checkpoint, tmp, storage_options)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            super().save_checkpoint(checkpoint, tmp, storage_options)
 
     def load_checkpoint(self, path, map_location=None, weights_only=None) -> dict[str, Any]:
         return load_checkpoint_dict(path, map_location=map_location)

@@ -16,7 +16,6 @@ import contextlib
 import copy
 import fcntl
 import json
-import os
 import statistics
 import time
 from collections.abc import Iterator, Sequence
@@ -28,6 +27,7 @@ import lightning as L
 import numpy as np
 import optuna
 
+from vdiff.atomic import write_text_atomic
 from vdiff.config import RunConfig
 from vdiff.config.identity import UNHASHED, training_config, training_hash  # noqa: F401 (re-exported)
 from vdiff.config.schema import EvalConfig
@@ -98,9 +98,7 @@ class ModelCache:
             record = {"key": folder.name, "checkpoint": str(checkpoint.relative_to(folder)),
                       "training_config": training_config(cfg),
                       "metrics": {k: v for k, v in metrics.items() if k != "eval"}}
-            partial = folder / f"{MODEL_RECORD}.partial"
-            partial.write_text(json.dumps(record, indent=2))
-            os.replace(partial, folder / MODEL_RECORD)
+            write_text_atomic(folder / MODEL_RECORD, json.dumps(record, indent=2))
             return CachedModel(folder.name, checkpoint, True, record)
 
 

@@ -20,6 +20,7 @@ from lightning.pytorch.callbacks import (
 )
 from lightning.pytorch.loggers import TensorBoardLogger
 
+from vdiff.atomic import remove_leftovers
 from vdiff.config import RunConfig, config_to_yaml
 from vdiff.data.datamodule import Maze2DDataModule
 from vdiff.data.io import ensure_dataset
@@ -151,8 +152,7 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
     git_commit()  # pins the commit this process records to the code it started with
     out = run_dir(cfg)
     ckpt_dir = out / "checkpoints"
-    for leftover in ckpt_dir.glob("*.tmp"):  # a write a kill interrupted: never complete
-        leftover.unlink(missing_ok=True)
+    remove_leftovers(ckpt_dir)  # writes a kill interrupted: never complete
     resume_from = newest_checkpoint(ckpt_dir)
     if any(ckpt_dir.glob("*.ckpt")) and not cfg.resume:
         raise RunExistsError(f"{out} already has a checkpoint: pass resume=true to continue it, "
