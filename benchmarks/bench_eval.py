@@ -54,10 +54,12 @@ sys.path.insert(0, str(HERE))
 from bench_model import matmul_gflops, reference_from  # noqa: E402
 from bench_planning import diffuser_style_sample  # noqa: E402
 
+from vdiff.cli import writable_file  # noqa: E402
 from vdiff.config import load_config  # noqa: E402
 from vdiff.config.schema import EvalConfig, PlannerConfig  # noqa: E402
 from vdiff.data.normalizers import LimitsNormalizer  # noqa: E402
 from vdiff.envs.maps import free_cells, get_maze  # noqa: E402
+from vdiff.errors import one_line_errors  # noqa: E402
 from vdiff.training.evaluate import evaluate_system  # noqa: E402
 from vdiff.training.loading import load_system  # noqa: E402
 from vdiff.training.system import DiffuserSystem  # noqa: E402
@@ -206,7 +208,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, help="default benchmarks/results/bench_eval[_quick].json")
     p.add_argument("--quick", action="store_true",
                    help="tiny models, 1 and 2 episodes, replanning every 100: for the test")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="a mistake's traceback, not its one line")
     args = p.parse_args(argv)
+    return one_line_errors(p.prog, args.verbose, lambda: bench(args))
+
+
+def bench(args: argparse.Namespace) -> int:
+    if args.json:
+        writable_file(args.json, "--json")
     if args.quick:
         args.decision_episodes, args.episodes, args.replan_every = 1, 2, 100
     torch.set_num_threads(args.threads)
@@ -214,10 +224,11 @@ def main(argv: list[str] | None = None) -> int:
     preset = replace(load_config(["planner=mppi"]).eval.planner, replan="receding",
                      replan_every=args.replan_every)
 
-    if args.checkpoint:
+    if args.checkpoint:  # a missing or broken checkpoint, another maze's: one line
         vdiff = load_system(args.checkpoint)
         if vdiff.cfg.maze.name != MAZE:
-            p.error(f"--checkpoint: a {MAZE} model is needed, got {vdiff.cfg.maze.name}")
+            raise ValueError(f"--checkpoint {args.checkpoint}: a {MAZE} model is needed, got "
+                             f"a {vdiff.cfg.maze.name} one")
     else:
         vdiff = untrained_system(VDIFF + shrink)
     systems = {"vdiff": vdiff, "diffuser": diffuser_reference(DIFFUSER + shrink)}

@@ -24,8 +24,10 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from vdiff.cli import writable_file  # noqa: E402
 from vdiff.dynamics import load_dynamics  # noqa: E402
 from vdiff.envs.maps import cell_center, free_cells, get_maze  # noqa: E402
+from vdiff.errors import one_line_errors  # noqa: E402
 from vdiff.planning import ModelScorer, ScoreContext  # noqa: E402
 from vdiff.planning.learned import LearnedScorer  # noqa: E402
 
@@ -76,8 +78,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--weights", default="0,1,10")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="also write the rows here")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="a mistake's traceback, not its one line")
     args = p.parse_args(argv)
-    model = load_dynamics(args.model)
+    return one_line_errors(p.prog, args.verbose, lambda: run(args))
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.json:
+        writable_file(args.json, "--json")
+    model = load_dynamics(args.model)  # a missing or broken model file: one line
     maze = model.meta["maze"]
     plans, obs, goal = candidates(maze, args.episodes, args.k, args.seed)
     ctx = ScoreContext(obs=obs, goal=goal, rows=np.zeros(args.episodes, dtype=np.int64),

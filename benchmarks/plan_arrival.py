@@ -25,9 +25,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from vdiff.envs.maps import free_cells, get_maze, is_free, xy_to_cell  # noqa: E402
+from vdiff.errors import one_line_errors  # noqa: E402
 from vdiff.evaluation.scores import normalized_score, summarize  # noqa: E402
 from vdiff.training.evaluate import evaluate_system  # noqa: E402
 from vdiff.training.loading import load_system  # noqa: E402
+from vdiff.training.system import DiffuserSystem  # noqa: E402
 
 GOAL_RADIUS = 0.5  # Maze2D's reward radius
 LOST_GAP = 1.0  # a cell: the agent that falls this far behind its plan has lost it
@@ -44,8 +46,7 @@ def start_cells(paths: np.ndarray) -> list[tuple[int, int]]:
     return [tuple(int(c) for c in xy_to_cell(xy)) for xy in paths[:, 0]]
 
 
-def arrival(checkpoint: str, episodes: int = 100, seed: int = 0) -> dict[str, float]:
-    system = load_system(checkpoint)
+def arrival(system: DiffuserSystem, episodes: int = 100, seed: int = 0) -> dict[str, float]:
     r = evaluate_system(system, episodes=episodes, seed=seed, progress=False, keep_paths=True)
     a = system.action_dim
     plans, goals, paths = np.asarray(r.plans), np.asarray(r.goals), np.asarray(r.paths)
@@ -95,7 +96,7 @@ def expert_arrival(maze: str = "umaze", episodes: int = 100, seed: int = 0) -> d
             for c in sorted(set(cells))}
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("checkpoint", nargs="*")
     p.add_argument("--expert", action="store_true",
@@ -104,15 +105,22 @@ def main(argv: list[str] | None = None) -> None:
                    help="maze of --expert (default: the first checkpoint's, else umaze)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="a mistake's traceback, not its one line")
     args = p.parse_args(argv)
+    return one_line_errors(p.prog, args.verbose, lambda: run(args))
+
+
+def run(args: argparse.Namespace) -> int:
+    # every checkpoint first: a missing or broken one is one line before any episode runs
+    systems = [(ckpt, load_system(ckpt)) for ckpt in args.checkpoint]
     if args.expert:
-        maze = args.maze or (load_system(args.checkpoint[0]).cfg.maze.name if args.checkpoint
-                             else "umaze")
+        maze = args.maze or (systems[0][1].cfg.maze.name if systems else "umaze")
         print(f"expert on {maze} (start cell: episodes, mean step at the goal):",
               {c: (n, round(m, 1)) for c, (n, m) in expert_arrival(maze, episodes=args.episodes,
                                                                       seed=args.seed).items()})
-    for ckpt in args.checkpoint:
-        m = arrival(ckpt, args.episodes, args.seed)
+    for ckpt, system in systems:
+        m = arrival(system, args.episodes, args.seed)
         print(f"{ckpt}: score {m['score']:.3f} ± {m['score_se']:.3f}; plan reaches the goal at row "
               f"{m['plan_row_mean']:.1f} (median {m['plan_row_median']:.0f}); agent at step "
               f"{m['agent_step_mean']:.1f} (median {m['agent_step_median']:.0f}); lag {m['lag']:.1f}; "
@@ -124,7 +132,8 @@ def main(argv: list[str] | None = None) -> None:
         print("  score by start cell (episodes, score):",
               {c: (n, round(v, 3)) for c, (n, v) in m["cell_scores"].items()},
               f"; start cells weighted equally: {m['score_cells_equal']:.3f}", flush=True)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -44,9 +44,12 @@ from typing import Any
 import optuna
 from optuna.trial import TrialState
 
-from vdiff.config import ConfigError, load_config
+from vdiff.cli import writable_dir
+from vdiff.config import load_config
+from vdiff.errors import one_line_errors
 
 HERE = Path(__file__).resolve().parent
+PROG = "sweeps/horizon.py"
 PARAMETERIZATIONS = ("eps", "x0", "v")
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
 COSTS = {
@@ -65,8 +68,8 @@ def _floats(text: str) -> list[float]:
     return sorted({float(v) for v in text.split(",") if v.strip()})
 
 
-def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("overrides", nargs="*", metavar="key=value",
                    help="vdiff config overrides, e.g. train.max_steps=2000 eval.episodes=10")
@@ -121,21 +124,39 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                         "<results-dir>/<study>.md) into --storage; writes no report")
     p.add_argument("--rebuild-note", default=None, metavar="TEXT",
                    help="what else is known of the lost study, kept with the rebuilt one")
-    args = p.parse_args(argv)
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="a mistake's traceback, not its one line")
+    return p
+
+
+def checked(args: argparse.Namespace) -> argparse.Namespace:
+    """``args`` completed (study name, parameterizations, eta range) and checked: a value
+    that cannot be meant raises a one-line ValueError before any work."""
     args.study = args.study or f"horizon-{args.maze}-{args.budget}"
     args.params = [v for v in args.params.split(",") if v]
     bad = sorted(set(args.params) - set(PARAMETERIZATIONS))
     if bad:
-        p.error(f"--params: unknown {bad}, choose from {PARAMETERIZATIONS}")
+        raise ValueError(f"--params: unknown {bad}, choose from {PARAMETERIZATIONS}")
     lo, _, hi = args.eta.partition(":")
-    args.eta_range = (float(lo), float(hi or lo))
+    try:
+        args.eta_range = (float(lo), float(hi or lo))
+    except ValueError:
+        raise ValueError(f"--eta: expected LO:HI (or one value), numbers in [0, 1], got "
+                         f"{args.eta!r}") from None
     if not 0.0 <= args.eta_range[0] <= args.eta_range[1] <= 1.0:
-        p.error(f"--eta: need 0 <= LO <= HI <= 1, got {args.eta}")
+        raise ValueError(f"--eta: need 0 <= LO <= HI <= 1, got {args.eta!r}")
     if not all(0 < f <= 1 for f in args.sampling_fractions):
-        p.error("--sampling-fractions: each must be in (0, 1]")
-    if args.trials is not None and args.trials < 1:
-        p.error("--trials must be >= 1")
+        raise ValueError(f"--sampling-fractions: each must be in (0, 1], got "
+                         f"{args.sampling_fractions}")
+    for flag, value in (("--trials", args.trials), ("--episodes", args.episodes),
+                        ("--latency-reps", args.latency_reps), ("--heartbeat", args.heartbeat)):
+        if value is not None and value < 1:  # --episodes 0 is not the budget's default
+            raise ValueError(f"{flag}: must be >= 1, got {value}")
     return args
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    return checked(parser().parse_args(argv))
 
 
 def base_overrides(args: argparse.Namespace) -> list[str]:
@@ -174,12 +195,31 @@ def storage_url(args: argparse.Namespace) -> str:
     return args.storage or f"sqlite:///{args.results_dir / args.study}.db"
 
 
+def sqlite_file(url: str) -> Path | None:
+    """The database file of a SQLite URL; None for another database, one in memory, or a
+    URL that does not parse."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
+    try:
+        parsed = make_url(url)
+    except ArgumentError:
+        return None
+    if not parsed.drivername.startswith("sqlite") or parsed.database in (None, "", ":memory:"):
+        return None
+    return Path(parsed.database)
+
+
 def shown_url(url: str) -> str:
     """The URL for the report: without its password; a SQLite file relative to the working
-    directory when it lies below it."""
+    directory when it lies below it; a URL that does not parse as given."""
     from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
 
-    parsed = make_url(url)
+    try:
+        parsed = make_url(url)
+    except ArgumentError:
+        return url
     if parsed.drivername.startswith("sqlite") and parsed.database:
         path = Path(parsed.database).resolve()
         if path.is_relative_to(Path.cwd()):
@@ -279,20 +319,41 @@ def make_sampler(kind: str, space: dict[str, Any], seed: int | None) -> optuna.s
     return optuna.samplers.TPESampler(seed=seed, multivariate=True)
 
 
-def open_study(args: argparse.Namespace, setup: dict[str, Any] | None) -> optuna.Study:
-    """Create or load the study (``load_if_exists``); ``setup=None`` loads an existing one."""
-    args.results_dir.mkdir(parents=True, exist_ok=True)
-    url = storage_url(args)
+def open_storage(args: argparse.Namespace, url: str) -> optuna.storages.RDBStorage:
+    """The study's RDB storage; a URL that cannot be opened (an unknown dialect, a database
+    driver that is not installed, a SQLite file that cannot be made) is one ValueError."""
+    from sqlalchemy.exc import SQLAlchemyError
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         # A trial whose worker was killed stops beating; the next trial start fails it and
         # enqueues it again with the same parameters (its model resumes from its checkpoint).
         retry = optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=2)
-        storage = optuna.storages.RDBStorage(
-            url, heartbeat_interval=args.heartbeat, grace_period=3 * args.heartbeat,
-            heartbeat_stale_trial_callback=retry)
+        try:
+            return optuna.storages.RDBStorage(
+                url, heartbeat_interval=args.heartbeat, grace_period=3 * args.heartbeat,
+                heartbeat_stale_trial_callback=retry)
+        except (SQLAlchemyError, ImportError) as err:
+            flag = "--storage" if args.storage else "storage"
+            why = str(err).splitlines()[0] if str(err) else ""
+            raise ValueError(f"{flag} {shown_url(url)}: cannot open it "
+                             f"({err.__class__.__name__}: {why})") from None
+
+
+def open_study(args: argparse.Namespace, setup: dict[str, Any] | None) -> optuna.Study:
+    """Create or load the study (``load_if_exists``); ``setup=None`` loads an existing one
+    and refuses (ValueError) a study that does not exist, making no SQLite file for it."""
+    url = storage_url(args)
     if setup is None:
-        return optuna.load_study(study_name=args.study, storage=storage)
+        path = sqlite_file(url)
+        if path is not None and not path.is_file():
+            raise ValueError(f"no study {args.study!r} in {shown_url(url)}: the file does "
+                             "not exist")
+        try:
+            return optuna.load_study(study_name=args.study, storage=open_storage(args, url))
+        except KeyError:
+            raise ValueError(f"no study {args.study!r} in {shown_url(url)}") from None
+    storage = open_storage(args, url)
     sampler = make_sampler(args.sampler, setup["space"], args.seed)
     pruner: optuna.pruners.BasePruner = optuna.pruners.NopPruner()
     if args.pruner == "median" and not args.multi_objective:  # Optuna prunes single objectives
@@ -357,7 +418,7 @@ def make_objective(args: argparse.Namespace, space: dict[str, Any]):
         if args.sampler == "cross":
             check_cross_cell(trial.study, trial.number, values, cells)
         cfg = trial_config(args, values)
-        episodes = args.episodes or cfg.eval.final_episodes
+        episodes = cfg.eval.final_episodes if args.episodes is None else args.episodes
         trial.set_user_attr("model", cache.folder(cfg).name)
         callbacks = [OptunaPruning(trial)] if pruning else []
         try:
@@ -408,11 +469,12 @@ def run_study(args: argparse.Namespace) -> Path:
     if args.rebuild_from_report:
         return rebuild_command(args)
     if args.report_only:
-        try:
-            study = open_study(args, None)
-        except KeyError:
-            raise SystemExit(f"no study {args.study!r} in {shown_url(storage_url(args))}") from None
+        study = open_study(args, None)  # a study that does not exist: refused, nothing made
+        writable_dir(args.results_dir, "--results-dir")
         return write_report(study, args.results_dir, storage_url(args))
+    # checked before any trial: the report's and the models' folders, the config, the storage
+    writable_dir(args.results_dir, "--results-dir")
+    writable_dir(args.models_dir, "--models-dir")
     space = search_space(args)
     study = open_study(args, study_setup(args, space))
     done = len(study.get_trials(deepcopy=False, states=FINISHED))
@@ -679,16 +741,14 @@ def write_report(study: optuna.Study, out_dir: Path, url: str) -> Path:
 def compact_sqlite(url: str) -> None:
     """VACUUM a SQLite storage, so the committed file holds no free pages. Skipped while
     another worker holds the file (it compacts it when it ends)."""
-    from sqlalchemy.engine import make_url
-
-    parsed = make_url(url)
-    if not parsed.drivername.startswith("sqlite") or parsed.database in (None, "", ":memory:"):
+    path = sqlite_file(url)
+    if path is None:
         return
     try:
-        with contextlib.closing(sqlite3.connect(parsed.database, timeout=1)) as con:
+        with contextlib.closing(sqlite3.connect(path, timeout=1)) as con:
             con.execute("VACUUM")
     except sqlite3.OperationalError as err:
-        log.info("%s not compacted: %s", parsed.database, err)
+        log.info("%s not compacted: %s", path, err)
 
 
 # ------------------------------------------------------------------------ rebuilding a storage
@@ -900,31 +960,32 @@ def rebuild_command(args: argparse.Namespace) -> Path:
     if parse_report(text)["name"] != args.study:
         raise SystemExit(f"{report} is the report of another study than {args.study!r}")
     url = storage_url(args)
+    if args.storage is None:
+        writable_dir(args.results_dir, "--results-dir")  # where the SQLite file goes
+    storage = open_storage(args, url)
     try:
-        optuna.load_study(study_name=args.study, storage=url)
+        optuna.load_study(study_name=args.study, storage=storage)
     except KeyError:
         pass
     else:
         raise SystemExit(f"study {args.study!r} is in {shown_url(url)} already; not rebuilt")
-    rebuild_from_report(text, url, source, _git_commit(path), args.rebuild_note)
+    rebuild_from_report(text, storage, source, _git_commit(path), args.rebuild_note)
     compact_sqlite(url)
     log.info("rebuilt %s in %s; --report-only writes its report", args.study, shown_url(url))
-    from sqlalchemy.engine import make_url
-
-    database = make_url(url).database
-    return Path(database) if url.startswith("sqlite") and database else report
+    return sqlite_file(url) or report
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """A mistake in the arguments, the config or the storage is one line on stderr and exit
+    code 2, before any trial runs (``-v``: its traceback)."""
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-    args = parse_args(argv)
-    try:
-        path = run_study(args)
-    except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    print(path)
-    return 0
+    args = parser().parse_args(argv)
+
+    def run() -> int:
+        print(run_study(checked(args)))
+        return 0
+
+    return one_line_errors(PROG, args.verbose, run)
 
 
 if __name__ == "__main__":

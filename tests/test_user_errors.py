@@ -10,12 +10,12 @@ import pytest
 from vdiff.cli import main
 
 
-def _one_line_error(capsys, argv: list[str]) -> str:
-    rc = main(argv)
+def _one_line_error(capsys, argv: list[str], command=main, prog: str = "vdiff") -> str:
+    rc = command(argv)
     err = capsys.readouterr().err.strip()
     assert rc == 2, err
     assert len(err.splitlines()) == 1 and "Traceback" not in err, err
-    assert err.startswith("vdiff: error: ")
+    assert err.startswith(f"{prog}: error: "), err
     return err
 
 
@@ -64,15 +64,16 @@ def test_data_generate_output_is_checked_before_generating(capsys, a_file, tmp_p
     assert "--out" in err
 
 
-def _tiny_checkpoint(path: Path, *described: str) -> Path:
-    """An untrained smoke system saved as a checkpoint whose config says ``described``."""
+def _tiny_checkpoint(path: Path, *described: str, built: bool = False) -> Path:
+    """An untrained smoke system saved as a checkpoint whose config says ``described``
+    (``built``: the system is built from that config, so its weights fit it)."""
     import torch
 
     from vdiff.config import config_to_dict, load_config
     from vdiff.data.normalizers import LimitsNormalizer
     from vdiff.training.system import DiffuserSystem
 
-    cfg = load_config(["budget=smoke"])
+    cfg = load_config(["budget=smoke", *(described if built else ())])
     norm = LimitsNormalizer(6).fit(torch.stack([torch.zeros(6), torch.ones(6)]))
     system = DiffuserSystem(config_to_dict(cfg), 2, 4, norm)
     meta = {"config": config_to_dict(load_config(["budget=smoke", *described])),
@@ -123,3 +124,115 @@ def test_a_checkpoint_that_would_run_code_is_refused_naming_the_global(capsys, t
     err = _one_line_error(capsys, ["eval", str(path), "--episodes", "1"])
     assert "holds objects vdiff does not load" in err and "blocked global: print" in err
     assert "weights_only" not in err and "this must never print" not in capsys.readouterr().out
+
+
+@pytest.fixture
+def bad_checkpoint(request, tmp_path: Path) -> tuple[Path, str]:
+    """A checkpoint path that is missing, or a text file: (path, what the error says)."""
+    if request.param == "missing":
+        return tmp_path / "missing.ckpt", "no such"
+    path = tmp_path / "notes.ckpt"
+    path.write_text("not a checkpoint\n")
+    return path, "not a"  # not a loadable vdiff checkpoint / not a safetensors file
+
+
+def _script(path: str):
+    import importlib.util
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location(f"_script_{Path(path).stem}", root / path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _compare(bad: str, tmp: Path) -> int:
+    from vdiff.evaluation.compare import main as compare
+
+    return compare([bad, "--episodes", "1", "--out", str(tmp / "cmp")])
+
+
+BAD_CHECKPOINT_COMMANDS = {
+    "compare": ("python -m vdiff.evaluation.compare", _compare),
+    "bench_eval": ("", lambda bad, tmp: _script("benchmarks/bench_eval.py").main(
+        ["--checkpoint", bad, "--quick", "--threads", "1", "--json", str(tmp / "b.json")])),
+    "plan_arrival": ("", lambda bad, tmp: _script("benchmarks/plan_arrival.py").main(
+        [bad, "--episodes", "1"])),
+    "learned_scorer_agreement": ("", lambda bad, tmp: _script(
+        "benchmarks/learned_scorer_agreement.py").main([bad, "--episodes", "1"])),
+}
+
+
+@pytest.mark.parametrize("bad_checkpoint", ["missing", "text"], indirect=True)
+@pytest.mark.parametrize("command", sorted(BAD_CHECKPOINT_COMMANDS))
+def test_a_bad_checkpoint_is_one_line_in_every_script(capsys, tmp_path, bad_checkpoint, command):
+    prog, run = BAD_CHECKPOINT_COMMANDS[command]
+    path, says = bad_checkpoint
+    rc = run(str(path), tmp_path)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert err.startswith(prog) and ": error: " in err, err
+    assert f"{path}: {says}" in err, err
+    assert [p.name for p in tmp_path.iterdir()] == ([path.name] if path.exists() else [])
+
+
+def test_checkpoints_of_two_mazes_are_not_pooled_as_seeds(capsys, tmp_path, monkeypatch):
+    import vdiff.training.evaluate as evaluate
+
+    umaze = _tiny_checkpoint(tmp_path / "umaze.ckpt")
+    medium = _tiny_checkpoint(tmp_path / "medium.ckpt", "maze=medium", built=True)
+
+    def no_episodes(*args, **kwargs):
+        raise AssertionError("evaluated before the checkpoints were compared")
+
+    monkeypatch.setattr(evaluate, "evaluate_system", no_episodes)
+    err = _one_line_error(capsys, ["eval", str(umaze), str(medium), "--episodes", "1"])
+    assert f"{umaze} is a umaze model and {medium} a medium one" in err
+    assert "only training seeds of one model are pooled" in err
+
+
+def test_seeds_of_one_model_pool_and_other_configs_are_named(tmp_path):
+    from vdiff.config import ConfigError
+    from vdiff.training.evaluate import one_model
+    from vdiff.training.loading import load_system
+
+    def system(name: str, *described: str):
+        path = _tiny_checkpoint(tmp_path / f"{name}.ckpt", *described, built=True)
+        return path, load_system(path)
+
+    seed0, seed1 = system("seed0"), system("seed1", "seed=1")
+    wider = system("wider", "seed=1", "model.dim=16")
+    assert one_model([seed0, seed1]) == one_model([seed0])  # two seeds of one model
+    with pytest.raises(ConfigError, match=r"wider.ckpt are not training seeds of one model "
+                                          r"\(their training configs differ in model\.dim\)"):
+        one_model([seed0, seed1, wider])
+
+
+def test_data_generate_removes_a_killed_runs_partial_file_first(tmp_path, monkeypatch):
+    import os
+    import subprocess
+
+    from vdiff.data import generate
+    from vdiff.data.io import partial_path
+
+    out = tmp_path / "maze2d-umaze-v1.hdf5"
+    killed = subprocess.Popen(["true"])
+    killed.wait()  # its pid names a writer that no longer runs
+    stale = partial_path(out, killed.pid)
+    stale.write_bytes(b"half an HDF5 file")
+    running = partial_path(out, os.getppid())  # a writer that still runs keeps its file
+    running.write_bytes(b"being written")
+    other = partial_path(tmp_path / "maze2d-medium-v1.hdf5", killed.pid)  # another output's
+    other.write_bytes(b"")
+
+    class Rollout(Exception):
+        pass
+
+    def rollout(*args, **kwargs):  # the long part: what is in the folder when it starts
+        raise Rollout(sorted(p.name for p in tmp_path.iterdir()))
+
+    monkeypatch.setattr(generate, "rollout_stream", rollout)
+    with pytest.raises(Rollout) as seen:
+        main(["data", "generate", "umaze", "--steps", "2000", "--out", str(out), "--quiet"])
+    assert seen.value.args[0] == sorted([running.name, other.name])

@@ -168,7 +168,8 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from vdiff.training.evaluate import evaluate_checkpoint, pool_seeds
+    from vdiff.training.evaluate import evaluate_checkpoint, one_model, pool_seeds
+    from vdiff.training.loading import load_system
 
     for flag, value in (("--out", args.out), ("--video", args.video)):
         if value:
@@ -177,11 +178,15 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         raise ValueError(f"--num-envs: must be >= 1, got {args.num_envs} (omit it for all)")
 
     eval_cfg = _eval_config(args)
+    # several checkpoints are pooled as training seeds: refused before evaluating any
+    # unless they are seeds of one model (not a U-Maze and a Medium model, say)
+    systems = [(path, load_system(path)) for path in args.checkpoint]
+    one_model(systems)
     reports = [evaluate_checkpoint(path, episodes=args.episodes, seed=args.seed, task=args.task,
                                    progress=not args.json, eval_cfg=eval_cfg,
                                    keep_paths=bool(args.video) and i == 0,
-                                   num_envs=args.num_envs)
-               for i, path in enumerate(args.checkpoint)]
+                                   num_envs=args.num_envs, system=system)
+               for i, (path, system) in enumerate(systems)]
     data = pool_seeds(reports)
     report = reports[0]
     if args.video:
@@ -362,26 +367,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     vlog = logging.getLogger("vdiff")  # Lightning logs through its own handler
     vlog.addHandler(handler)
     vlog.setLevel(logging.DEBUG if args.verbose else logging.INFO)
-    from vdiff.config.schema import ConfigError
-    from vdiff.errors import NonFiniteLossError, RunExistsError
+    from vdiff.errors import one_line_errors
 
-    # a user's mistake or a refusal: one line (-v for the traceback); OSError covers an output
-    # path under a file, a directory given for a file, a folder that cannot be written
-    expected: tuple[type[BaseException], ...] = (ConfigError, OSError, ValueError,
-                                                 RunExistsError, NonFiniteLossError)
-    try:
-        from vdiff.data.io import DatasetError
-
-        expected += (DatasetError,)
-    except ImportError:  # pragma: no cover - data package always present once installed
-        pass
-    try:
-        return args.func(args)
-    except expected as err:
-        if args.verbose:
-            raise
-        print(f"vdiff: error: {err}  (-v shows the traceback)", file=sys.stderr)
-        return 2
+    try:  # a user's mistake or a refusal: one line (-v for the traceback)
+        return one_line_errors("vdiff", args.verbose, lambda: args.func(args))
     except KeyboardInterrupt:
         print("vdiff: interrupted", file=sys.stderr)
         return 130

@@ -255,6 +255,30 @@ def test_a_cross_worker_stops_when_no_cell_waits():
     assert [t.params for t in study.trials] == [{"T": 4}]
 
 
+# ------------------------------------------------------------------------ a user's mistakes
+@pytest.mark.parametrize(("extra", "named"), [
+    (["--eta", "a:b"], "--eta: expected LO:HI (or one value), numbers in [0, 1], got 'a:b'"),
+    (["--storage", "garbage://x"], "--storage garbage://x: cannot open it (NoSuchModuleError"),
+    (["--results-dir", "{file}/sub"], "--results-dir {file}/sub: a file stands where a folder"),
+    (["--episodes", "0"], "--episodes: must be >= 1, got 0"),  # not `0 or the default`
+    (["--study", "nope", "--report-only"], "no study 'nope' in sqlite:///{tmp}/results/nope.db"),
+], ids=["eta", "storage", "results-dir", "episodes", "report-only"])
+def test_a_mistake_is_one_line_before_any_work(capsys, tmp_path, monkeypatch, extra, named):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a folder")
+    monkeypatch.setattr(sweep.ModelCache, "get", None)  # nothing may train or evaluate
+    argv = ["--budget", "smoke", "--results-dir", str(tmp_path / "results"),
+            "--models-dir", str(tmp_path / "models"), "--trials", "1", "--T", "4", "--H", "16"]
+    fill = {"file": a_file, "tmp": tmp_path}
+    rc = horizon.main([*argv, *(a.format(**fill) for a in extra)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert err.startswith(f"sweeps/horizon.py: error: {named.format(**fill)}"), err
+    if "--report-only" in extra:  # refused without making the study's SQLite file
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
 # ------------------------------------------------------------------------ storage files
 SPACE = {"parameterization": ["eps", "v"], "T": [4, 8], "H": [16, 32], "eta": [0.0, 1.0],
          "eta_grid": [0.0, 0.5], "sampling_fraction": [1.0]}

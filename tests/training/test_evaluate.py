@@ -136,15 +136,13 @@ def test_compare_grid_caches_each_result_and_renders_a_table(checkpoint, tmp_pat
     assert "| open loop (Diffuser; knows none) | " in table and table.count("not run") == len(rows) - 2
     data = json.loads(files[0].read_text())
     assert data["episodes"] == 2 and len(data["returns"]) == 2 and "label" in data
-    with pytest.raises(SystemExit):
-        compare([str(checkpoint), "--rows", "99", "--out", str(tmp_path)])
+    assert compare([str(checkpoint), "--rows", "99", "--out", str(tmp_path)]) == 2
     # results are keyed by training seed: another model's seed 0 must not be served as this
     # one's (nor pooled with it), alone or beside this model's checkpoint
     other = save_checkpoint(tiny_system("param=eps"), tmp_path / "eps.ckpt")
     for ckpts in ([other], [checkpoint, other]):
-        with pytest.raises(SystemExit) as exit_:
-            compare([*map(str, ckpts), "--episodes", "2", "--rows", "0", "--out", str(tmp_path)])
-        assert exit_.value.code == 2
+        assert compare([*map(str, ckpts), "--episodes", "2", "--rows", "0",
+                        "--out", str(tmp_path)]) == 2
     assert [f.stat().st_mtime_ns for f in files] == stamp and len(list(files[0].parent.glob("*.json"))) == 2
 
 

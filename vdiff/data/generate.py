@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from vdiff.data.io import default_dataset_path, write_dataset
+from vdiff.data.io import default_dataset_path, remove_stale_partials, write_dataset
 
 log = logging.getLogger("vdiff.data")
 
@@ -150,6 +150,7 @@ def generate_dataset(maze: str, steps: int | None = None, seed: int = 0, out: st
     spec = get_maze(maze)
     steps = default_steps(spec.name) if steps is None else int(steps)
     path = Path(out) if out is not None else default_dataset_path(spec.name, steps, seed)
+    remove_stale_partials(path)  # a killed run's temporary file, before the long rollout
     goal_xy = cell_center(*spec.goal_cell)
     start = time.perf_counter()
     stream = rollout_stream(spec.name, steps, seed=seed, progress=progress)

@@ -15,13 +15,15 @@ Every reader returns one flat stream in D4RL's qpos frame (see ``vdiff.envs.maps
 Our files use D4RL's HDF5 layout (``LAYOUT``) plus root attributes: ``env_id``, ``maze``,
 ``seed``, ``steps``, ``vdiff_version``, ``content_sha256`` (over the arrays, checked on
 load) and the generation settings. A file is written to a temporary name next to the target
-and ``os.replace``d, so an interrupted run never leaves a complete-looking file. Files carry
+and ``os.replace``d, so an interrupted run never leaves a complete-looking file (the next
+generation of the same file removes a killed run's: ``remove_stale_partials``). Files carry
 no timestamps, so the same seed gives the same bytes.
 """
 
 from __future__ import annotations
 
 import contextlib
+import glob
 import hashlib
 import logging
 import os
@@ -98,6 +100,43 @@ def _check_layout(arrays: Mapping[str, np.ndarray]) -> int:
     return int(n or 0)
 
 
+def partial_path(path: Path, pid: int | None = None) -> Path:
+    """Where ``write_dataset`` writes ``path`` before renaming it into place:
+    ``.<name>.<writer's pid>.partial``, beside it."""
+    return path.with_name(f".{path.name}.{os.getpid() if pid is None else pid}.partial")
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def remove_stale_partials(path: str | Path) -> list[Path]:
+    """Remove the temporary files (``partial_path``) of ``path`` that a killed writer left:
+    those of a process that no longer runs on this machine, and one named by this process
+    (its pid reused since). A writer still running keeps its file. Returns the removed
+    paths."""
+    path = Path(path)
+    pattern = re.compile(rf"\.{re.escape(path.name)}\.(\d+)\.partial")
+    removed = []
+    for tmp in path.parent.glob(f".{glob.escape(path.name)}.*.partial"):
+        match = pattern.fullmatch(tmp.name)
+        if match is None:
+            continue
+        pid = int(match.group(1))
+        if pid == os.getpid() or not _running(pid):
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+                removed.append(tmp)
+                log.info("removed %s, left by a writer that was killed (pid %d)", tmp, pid)
+    return removed
+
+
 def write_dataset(path: str | Path, arrays: Mapping[str, np.ndarray],
                   attrs: Mapping[str, Any] | None = None, compress: bool = True) -> Path:
     """Write ``arrays`` (``LAYOUT`` keys, exact dtypes) and ``attrs`` atomically to ``path``.
@@ -110,8 +149,8 @@ def write_dataset(path: str | Path, arrays: Mapping[str, np.ndarray],
     n = _check_layout(arrays)
     path.parent.mkdir(parents=True, exist_ok=True)
     # Same directory, so os.replace is an atomic rename; the suffix is not .hdf5, so a
-    # leftover from a killed run never looks like a dataset.
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    # leftover from a killed run never looks like a dataset (remove_stale_partials removes it).
+    tmp = partial_path(path)
     meta = {"format_version": FORMAT_VERSION, "vdiff_version": __version__, "steps": n,
             **(attrs or {}), HASH_ATTR: content_hash(arrays)}
     try:

@@ -89,18 +89,14 @@ def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
              episodes: int, seed: int = 0, force: bool = False, progress: bool = True) -> None:
     """Evaluate every (row, checkpoint) not yet on disk; each result is written at once.
     ``out`` is one model's folder: a checkpoint of another model is refused."""
-    from vdiff.training.evaluate import evaluate_system
+    from vdiff.cli import writable_dir
+    from vdiff.training.evaluate import evaluate_system, one_model
     from vdiff.training.loading import load_system
-    from vdiff.training.sweep import training_hash
 
-    out.mkdir(parents=True, exist_ok=True)
     systems = [(ckpt, load_system(ckpt)) for ckpt in checkpoints]
-    models = {training_hash(system.cfg, seed=False): ckpt for ckpt, system in systems}
-    if len(models) > 1:
-        raise ConfigError(f"the checkpoints are of {len(models)} models "
-                          f"({', '.join(map(str, models.values()))}): compare one at a time")
-    model, first = next(iter(models.items()))
-    _check_one_model(out, model, first)
+    model = one_model(systems)
+    _check_one_model(out, model, checkpoints[0])
+    writable_dir(out, "--out")
     for ckpt, system in systems:
         for i, row in enumerate(rows):
             path = _result_path(out, row, system.cfg.seed)
@@ -175,29 +171,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--force", action="store_true", help="re-measure results already on disk")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="a mistake's traceback, not its one line")
     args = p.parse_args(argv)
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads, as `vdiff` does
+    from vdiff.errors import one_line_errors
+
+    return one_line_errors(p.prog, args.verbose, lambda: _run(args))
+
+
+def _run(args: argparse.Namespace) -> int:
     if args.threads:
         import torch
 
         torch.set_num_threads(args.threads)
-    try:
-        rows = load_grid(args.grid)
-    except ConfigError as err:
-        p.exit(2, f"error: {err}\n")
+    rows = load_grid(args.grid)
     chosen = rows
     if args.rows:
         try:
             chosen = [rows[int(i)] for i in args.rows.split(",")]
         except (ValueError, IndexError):
-            p.exit(2, f"error: --rows: indices in 0..{len(rows) - 1}, got {args.rows!r}\n")
+            raise ValueError(f"--rows: indices in 0..{len(rows) - 1}, got {args.rows!r}") from None
     out = Path(args.out) / args.grid
-    if args.checkpoint:
-        try:
-            run_grid(args.checkpoint, chosen, out, episodes=args.episodes, seed=args.seed,
-                     force=args.force, progress=not args.no_progress)
-        except ConfigError as err:
-            p.exit(2, f"error: {err}\n")
+    if args.checkpoint:  # a missing or broken checkpoint, or another model's: one line
+        run_grid(args.checkpoint, chosen, out, episodes=args.episodes, seed=args.seed,
+                 force=args.force, progress=not args.no_progress)
     table = render(rows, out, args.grid)
     Path(args.out, f"{args.grid}.md").write_text(table)
     print(table)

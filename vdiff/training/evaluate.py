@@ -5,6 +5,7 @@ open loop by default; MPPI, replanning and warm starts by config)."""
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -13,7 +14,15 @@ import numpy as np
 import torch
 
 from vdiff import __version__
-from vdiff.config.schema import ROLLOUT_SCORERS, EvalConfig, PlannerConfig, omit_neutral
+from vdiff.config.identity import training_config, training_hash
+from vdiff.config.loading import differences
+from vdiff.config.schema import (
+    ROLLOUT_SCORERS,
+    ConfigError,
+    EvalConfig,
+    PlannerConfig,
+    omit_neutral,
+)
 from vdiff.envs.maps import get_maze
 from vdiff.evaluation.runner import evaluate
 from vdiff.evaluation.scores import summarize_seeds
@@ -154,8 +163,10 @@ def evaluate_system(system: DiffuserSystem, episodes: int, seed: int = 0, task: 
 def evaluate_checkpoint(path: str | Path, episodes: int = 100, seed: int = 0,
                         task: str = "single", progress: bool = True,
                         eval_cfg: EvalConfig | None = None,
-                        keep_paths: bool = False, num_envs: int | None = None) -> EvalReport:
-    system = load_system(path)
+                        keep_paths: bool = False, num_envs: int | None = None,
+                        system: DiffuserSystem | None = None) -> EvalReport:
+    """Evaluate the checkpoint at ``path`` (``system``: it, loaded already)."""
+    system = load_system(path) if system is None else system
     report = evaluate_system(system, episodes=episodes, seed=seed, task=task, progress=progress,
                              eval_cfg=eval_cfg, keep_paths=keep_paths, num_envs=num_envs)
     report.meta["checkpoint"] = str(path)
@@ -177,6 +188,31 @@ def plan_decision(system: DiffuserSystem, start, goal, eval_cfg: EvalConfig | No
     policy.bind_envs([env])
     policy.reset(obs[None], np.asarray(goal, dtype=np.float64)[None])
     return policy.history[0][2], policy.knowledge
+
+
+def one_model(systems: Sequence[tuple[str | Path, DiffuserSystem]]) -> str:
+    """The model, ``training_hash`` less the seed, of checkpoints to be pooled as training
+    seeds of one model; a ConfigError names the first that is not a seed of the first's
+    model: a model of another maze, or the training settings in which it differs."""
+    if not systems:
+        raise ValueError("one_model needs at least one checkpoint")
+    first_path, first = systems[0]
+    reference = training_config(first.cfg)
+    reference.pop("seed", None)
+    for path, system in systems[1:]:
+        mazes = first.cfg.maze.name, system.cfg.maze.name
+        if mazes[0] != mazes[1]:
+            raise ConfigError(f"{first_path} is a {mazes[0]} model and {path} a {mazes[1]} "
+                              "one: only training seeds of one model are pooled")
+        other = training_config(system.cfg)
+        other.pop("seed", None)
+        keys = [key for key, _, _ in differences(reference, other)]
+        if keys:
+            shown = ", ".join(keys[:6]) + (", ..." if len(keys) > 6 else "")
+            raise ConfigError(f"{first_path} and {path} are not training seeds of one model "
+                              f"(their training configs differ in {shown}): only training "
+                              "seeds of one model are pooled")
+    return training_hash(first.cfg, seed=False)
 
 
 def pool_seeds(reports: list[EvalReport]) -> dict[str, Any]:
