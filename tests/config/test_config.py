@@ -58,9 +58,11 @@ def test_every_group_option_composes():
     }
     for option in group_options("param"):  # param=... sets the network output
         assert load_config([f"param={option}"]).diffusion.parameterization == option
-    horizons = {"umaze": 128, "medium": 256, "large": 384}
-    for option in group_options("maze"):
-        assert load_config([f"maze={option}"]).maze.horizon == horizons[option]
+    horizons = {"umaze": 128, "medium": 256, "large": 384}  # Diffuser's; `cpu` halves Medium's
+    for option in group_options("maze"):  # and Large's (its per_maze table)
+        assert load_config([f"maze={option}", "budget=paper"]).maze.horizon == horizons[option]
+        assert load_config([f"maze={option}", "budget=cpu"]).maze.horizon == \
+            {"umaze": 128, "medium": 128, "large": 192}[option]
 
 
 @pytest.mark.parametrize("maze,steps,horizon", [("umaze", 64, 128), ("medium", 256, 256),
@@ -161,12 +163,14 @@ def test_run_folder_follows_what_is_trained():
     base = ["maze=medium", "budget=cpu"]
     folder = {tuple(o): load_config(base + o).run_name.rsplit("/", 1)[0]
               for o in ([], ["maze.horizon=64"], ["train.lr=1e-4"], ["seed=3"],
-                        ["diffusion.eta=0.5"], ["train.num_threads=1"])}
+                        ["diffusion.eta=0.5"], ["train.num_threads=1"], ["train.max_steps=7"])}
     # a setting that changes the weights gets its own folder, with its horizon in the name
     assert len({folder[()], folder[("maze.horizon=64",)], folder[("train.lr=1e-4",)]}) == 3
     assert "-H64-" in folder[("maze.horizon=64",)]
     # seeds are subfolders of one model's folder; threads do not change what is trained
     assert folder[("seed=3",)] == folder[("train.num_threads=1",)] == folder[()]
+    # a longer run is the same run trained further: resume=true continues it
+    assert folder[("train.max_steps=7",)] == folder[()]
     assert load_config(base + ["seed=3"]).run_name.endswith("/seed3")
     # eta only changes sampling (no VLB term): one model, one folder; with the VLB term eta
     # weighs the loss and names its own folder
@@ -183,15 +187,17 @@ def test_a_groups_per_maze_settings_apply_to_that_maze_only(tmp_path):
 
     root = tmp_path / "conf"
     shutil.copytree(conf_dir(), root)
-    budget = root / "budget" / "cpu.yaml"
-    budget.write_text(budget.read_text() + "per_maze:\n  medium: {train: {max_steps: 7}, "
-                      "maze: {horizon: 64}}\n")
+    (root / "budget" / "mine.yaml").write_text(
+        "budget: {name: mine}\nper_maze:\n  medium: {train: {max_steps: 7}, maze: {horizon: 64}}\n")
 
     def steps(*overrides):
-        cfg = to_run_config(compose(["budget=cpu", *overrides], root))
+        cfg = to_run_config(compose(["budget=mine", *overrides], root))
         return cfg.train.max_steps, cfg.maze.horizon
 
     assert steps("maze=medium") == (7, 64)
-    assert steps("maze=umaze") == (load_config(["maze=umaze"]).train.max_steps, 128)
-    assert steps("maze=large") == (load_config(["maze=large"]).train.max_steps, 384)
+    from vdiff.config.schema import MazeConfig, TrainConfig
+
+    default = TrainConfig().max_steps  # "mine" sets no step count
+    assert default != 7 and MazeConfig().horizon != 64
+    assert steps("maze=umaze") == (default, 128) and steps("maze=large") == (default, 384)
     assert steps("maze=medium", "train.max_steps=9", "maze.horizon=32") == (9, 32)  # CLI wins

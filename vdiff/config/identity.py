@@ -1,6 +1,7 @@
 """What identifies a trained model: the resolved config less what only sampling, evaluation or
 bookkeeping reads. The run folder, the sweeps' model cache and the planner comparison all key
-trained models by ``training_hash``."""
+trained models by ``training_hash``; a run folder is named by ``folder_hash``, the same less
+what a resumed run may change (``RESUMABLE``), so that training longer continues its run."""
 
 from __future__ import annotations
 
@@ -50,5 +51,25 @@ def training_hash(cfg: RunConfig, seed: bool = True) -> str:
     d = training_config(cfg)
     if not seed:
         d.pop("seed", None)
+    blob = json.dumps(d, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+#: What ``resume=true`` may change: how long, where, how fast and how a run is watched. Any
+#: other difference from the run's stored config is refused (it would not be the same model).
+RESUMABLE = ("run_dir", "resume", "train.max_steps", "train.max_minutes", "train.num_threads",
+             "train.progress", "train.log_every", "train.ckpt_every", "train.val_every",
+             "train.devices", "train.accelerator", "data.num_workers", "eval")
+
+
+def folder_hash(cfg: RunConfig) -> str:
+    """The identity a run folder is named by: ``training_hash`` without the seed and the
+    ``RESUMABLE`` settings (``train.max_steps=20000 resume=true`` continues the 13k run)."""
+    d = training_config(cfg)
+    d.pop("seed", None)
+    for dotted in RESUMABLE:
+        section, _, key = dotted.partition(".")
+        if key and isinstance(d.get(section), dict):
+            d[section].pop(key, None)
     blob = json.dumps(d, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]

@@ -346,13 +346,13 @@ class RunConfig:
         """The run's folder under ``run_dir``:
         ``<maze>/<variant>-<param>-T<T>-H<H>-<budget>-<identity>/seed<k>`` (``-eta<eta>`` after
         ``H<H>`` when the VLB term makes eta part of training), where
-        ``identity`` is the first 8 hex digits of the training hash without the seed: two runs
-        share a folder only when they train the same model (``maze.horizon=128`` on Medium is
-        not the default H = 256 run, and ``resume=true`` cannot continue the other one)."""
-        from vdiff.config.identity import training_hash  # identity reads this module's types
+        ``identity`` is the first 8 hex digits of ``folder_hash``: two runs share a folder only
+        when they train the same model, up to how long (``maze.horizon=128`` on Medium is not
+        the H = 256 run, and ``resume=true`` cannot continue the other one)."""
+        from vdiff.config.identity import folder_hash  # identity reads this module's types
 
         d = self.diffusion
         eta = f"-eta{d.eta:g}" if d.vlb_term else ""  # otherwise eta only changes sampling
         tag = (f"{self.variant.name}-{d.parameterization}-T{d.n_timesteps}-H{self.maze.horizon}"
-               f"{eta}-{self.budget.name}-{training_hash(self, seed=False)[:8]}")
+               f"{eta}-{self.budget.name}-{folder_hash(self)[:8]}")
         return f"{self.maze.name}/{tag}/seed{self.seed}"

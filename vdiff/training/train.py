@@ -22,6 +22,7 @@ from lightning.pytorch.loggers import TensorBoardLogger
 
 from vdiff.atomic import remove_leftovers
 from vdiff.config import RunConfig, config_to_yaml
+from vdiff.config.identity import RESUMABLE
 from vdiff.data.datamodule import Maze2DDataModule
 from vdiff.data.io import ensure_dataset
 from vdiff.errors import RunExistsError
@@ -97,11 +98,6 @@ def _ema_callback(cfg: RunConfig) -> EMAWeightAveraging:
 #: What a resumed run may set differently from the run it continues: how long it trains,
 #: where and how fast it runs, and how it is evaluated. Anything else (the model, the data,
 #: the optimizer, the diffusion) would make the files say something the weights did not do.
-RESUMABLE = ("run_dir", "resume", "train.max_steps", "train.max_minutes", "train.num_threads",
-             "train.progress", "train.log_every", "train.ckpt_every", "train.val_every",
-             "train.devices", "train.accelerator", "data.num_workers", "eval")
-
-
 def check_resumable(stored: Path, cfg: RunConfig) -> None:
     """Refuse, in one line naming the keys, to resume the run whose config is ``stored``
     with settings outside ``RESUMABLE`` changed."""
