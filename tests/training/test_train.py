@@ -226,7 +226,8 @@ def test_resume_after_kill_9_loses_at_most_one_checkpoint_interval(tmp_path, dat
 
 def test_resume_refuses_changed_settings_and_continues_from_the_newest_step(tmp_path, data_dir):
     """A resumed run may train longer, elsewhere, faster or be evaluated otherwise; a changed
-    model or optimizer is refused before anything is written. Resume takes the checkpoint
+    model or optimizer is another run with its own folder, and a folder whose stored config
+    is not the model asked for is refused before anything is written. Resume takes the checkpoint
     of the furthest step, whatever last.ckpt holds, and the eval history has one row a step."""
     from vdiff.config import ConfigError
     from vdiff.training.train import newest_checkpoint, run_dir
@@ -237,10 +238,18 @@ def test_resume_refuses_changed_settings_and_continues_from_the_newest_step(tmp_
     train(cfg)
     out = run_dir(cfg)
     stored = (out / "config.yaml").read_text()
-    for changed, key in (("train.lr=0.123", "train.lr"), ("model.dim=16", "model.dim")):
-        with pytest.raises(ConfigError, match=key):
-            train(_smoke(tmp_path, *base, "resume=true", changed))
-        assert (out / "config.yaml").read_text() == stored  # refused before any write
+    for changed in ("train.lr=0.123", "model.dim=16"):  # another model: another folder
+        assert run_dir(_smoke(tmp_path, *base, "resume=true", changed)) != out
+    # a folder whose stored config is not the model asked for (copied, edited) is refused
+    import re
+
+    edited = re.sub(r"(?m)^(\s+lr: ).*$", r"\g<1>0.123", stored, count=1)
+    assert edited != stored
+    (out / "config.yaml").write_text(edited)
+    with pytest.raises(ConfigError, match="train.lr"):
+        train(_smoke(tmp_path, *base, "resume=true"))
+    assert (out / "config.yaml").read_text() == edited  # refused before any write
+    (out / "config.yaml").write_text(stored)
 
     ckpts = out / "checkpoints"
     stale = load_checkpoint_dict(ckpts / "last.ckpt")  # last.ckpt says step 10, as in a
