@@ -51,6 +51,10 @@ def training_hash(cfg: RunConfig, seed: bool = True) -> str:
     d = training_config(cfg)
     if not seed:
         d.pop("seed", None)
+    return _digest(d)
+
+
+def _digest(d: dict[str, Any]) -> str:
     blob = json.dumps(d, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -71,5 +75,4 @@ def folder_hash(cfg: RunConfig) -> str:
         section, _, key = dotted.partition(".")
         if key and isinstance(d.get(section), dict):
             d[section].pop(key, None)
-    blob = json.dumps(d, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+    return _digest(d)
