@@ -68,7 +68,7 @@ sweep: install ## The halved-horizon Optuna study on MAZE/BUDGET (SAMPLER=grid|c
 	$(PY) sweeps/horizon.py --maze $(MAZE) --budget $(BUDGET) --sampler $(SAMPLER) --study $(STUDY) $(ARGS)
 
 compare-planners: install ## The planner grid (conf/compare/planners.yaml) on the released VD models of MAZE/BUDGET
-	$(PY) -m vdiff.evaluation.compare releases/$(BUDGET)/$(MAZE)/vd/seed*.safetensors --episodes 50
+	$(PY) -m vdiff.compare releases/$(BUDGET)/$(MAZE)/vd/seed*.safetensors --episodes 50
 
 notebook-strip: install ## Strip outputs from notebooks/*.ipynb before committing
 	$(PY) notebooks/strip_outputs.py
@@ -76,8 +76,9 @@ notebook-strip: install ## Strip outputs from notebooks/*.ipynb before committin
 test: install ## Run the test suite (fast; CI runs exactly this)
 	$(PY) -m pytest -q
 
-lint: install ## Ruff over the package, tests and scripts
+lint: install ## Ruff over the package, tests and scripts; the module contracts (pyproject.toml)
 	$(VENV)/bin/ruff check vdiff tests benchmarks notebooks $(wildcard sweeps/*.py)
+	$(VENV)/bin/lint-imports
 
 bench: install ## Speed benchmarks (data generation, model step, planning); not tests
 	$(PY) benchmarks/run_all.py

@@ -4,7 +4,7 @@ replanning, and evaluation throughput with episodes batched against one at a tim
     OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bench_eval.py [--checkpoint CKPT]
         [--decision-episodes 1] [--episodes 8] [--threads 2] [--json F] [--quick]
 
-Everything runs through `vdiff.training.evaluate.evaluate_system` with an `EvalConfig`
+Everything runs through `vdiff.evaluation.report.evaluate_planner` with an `EvalConfig`
 whose planner is the `mppi` preset (conf/planner/mppi.yaml: `model` scorer, `select`,
 keep_previous) on U-Maze, receding replanning every 32 steps, K and warm start per row.
 A decision is one environment action of one episode: decisions/s = episodes x 300 steps /
@@ -54,15 +54,14 @@ sys.path.insert(0, str(HERE))
 from bench_model import matmul_gflops, reference_from  # noqa: E402
 from bench_planning import diffuser_style_sample  # noqa: E402
 
-from vdiff.cli import writable_file  # noqa: E402
-from vdiff.config import load_config  # noqa: E402
+from vdiff.atomic import writable_file  # noqa: E402
+from vdiff.config import config_to_dict, load_config  # noqa: E402
 from vdiff.config.schema import EvalConfig, PlannerConfig  # noqa: E402
 from vdiff.data.normalizers import LimitsNormalizer  # noqa: E402
 from vdiff.envs.maps import free_cells, get_maze  # noqa: E402
 from vdiff.errors import one_line_errors  # noqa: E402
-from vdiff.training.evaluate import evaluate_system  # noqa: E402
-from vdiff.training.loading import load_system  # noqa: E402
-from vdiff.training.system import DiffuserSystem  # noqa: E402
+from vdiff.evaluation.report import evaluate_planner  # noqa: E402
+from vdiff.planning.bundle import PlannerBundle, load_planner  # noqa: E402
 
 MAZE = "umaze"
 REPLAN_EVERY = 32
@@ -101,14 +100,14 @@ def maze_normalizer(maze: str) -> LimitsNormalizer:
     return LimitsNormalizer(6).fit(np.stack([lo, hi]))
 
 
-def untrained_system(overrides: list[str]) -> DiffuserSystem:
+def untrained_system(overrides: list[str]) -> PlannerBundle:
     torch.manual_seed(0)
     cfg = load_config([f"maze={MAZE}", *overrides])
-    system = DiffuserSystem.from_run_config(cfg, 2, 4, maze_normalizer(MAZE))
+    system = PlannerBundle(config_to_dict(cfg), 2, 4, maze_normalizer(MAZE))
     return system.eval().requires_grad_(False)
 
 
-def diffuser_reference(overrides: list[str]) -> DiffuserSystem:
+def diffuser_reference(overrides: list[str]) -> PlannerBundle:
     """Diffuser's recipe with Diffuser's module layout and sampling loop."""
     system = untrained_system(overrides)
     system.model = reference_from(system.model).eval().requires_grad_(False)
@@ -116,7 +115,7 @@ def diffuser_reference(overrides: list[str]) -> DiffuserSystem:
     return system
 
 
-def describe(system: DiffuserSystem) -> str:
+def describe(system: PlannerBundle) -> str:
     c = system.cfg
     params = sum(p.numel() for p in system.model.parameters())
     return (f"dim {c.model.dim}, mults {','.join(map(str, c.model.dim_mults))}, "
@@ -124,21 +123,21 @@ def describe(system: DiffuserSystem) -> str:
             f"{params / 1e6:.2f} M params")
 
 
-def planner_cfg(system: DiffuserSystem, preset: PlannerConfig, k: int,
+def planner_cfg(system: PlannerBundle, preset: PlannerConfig, k: int,
                 warm: float) -> EvalConfig:
     return replace(system.cfg.eval, planner=replace(preset, k=k, warm_start=warm))
 
 
-def warm_up(system: DiffuserSystem, batch: int) -> None:
+def warm_up(system: PlannerBundle, batch: int) -> None:
     """One untimed forward at the sampling batch (oneDNN builds its primitives per shape)."""
-    x = torch.zeros(batch, system.horizon, system.transition_dim)
+    x = torch.zeros(batch, system.horizon, system.action_dim + system.obs_dim)
     with torch.inference_mode():
         system.model(x, torch.zeros(batch, dtype=torch.long))
 
 
-def run(system: DiffuserSystem, cfg: EvalConfig, episodes: int, num_envs: int) -> dict:
+def run(system: PlannerBundle, cfg: EvalConfig, episodes: int, num_envs: int) -> dict:
     warm_up(system, min(num_envs, episodes) * cfg.planner.k)
-    report = evaluate_system(system, episodes=episodes, seed=0, progress=False, eval_cfg=cfg,
+    report = evaluate_planner(system, episodes=episodes, seed=0, progress=False, eval_cfg=cfg,
                              num_envs=num_envs)
     stats = report.meta["plan_stats"]
     calls = max(stats["sample_calls"], 1)
@@ -180,7 +179,7 @@ def decisions(systems: dict, preset: PlannerConfig, episodes: int, trained: bool
     return rows
 
 
-def throughput(system: DiffuserSystem, preset: PlannerConfig, episodes: int) -> dict:
+def throughput(system: PlannerBundle, preset: PlannerConfig, episodes: int) -> dict:
     cfg = planner_cfg(system, preset, preset.k, preset.warm_start)
     one = run(system, cfg, episodes, num_envs=1)
     batched = run(system, cfg, episodes, num_envs=episodes)
@@ -225,7 +224,7 @@ def bench(args: argparse.Namespace) -> int:
                      replan_every=args.replan_every)
 
     if args.checkpoint:  # a missing or broken checkpoint, another maze's: one line
-        vdiff = load_system(args.checkpoint)
+        vdiff = load_planner(args.checkpoint)
         if vdiff.cfg.maze.name != MAZE:
             raise ValueError(f"--checkpoint {args.checkpoint}: a {MAZE} model is needed, got "
                              f"a {vdiff.cfg.maze.name} one")

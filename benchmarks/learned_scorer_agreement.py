@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from vdiff.cli import writable_file  # noqa: E402
+from vdiff.atomic import writable_file  # noqa: E402
 from vdiff.dynamics import load_dynamics  # noqa: E402
 from vdiff.envs.maps import cell_center, free_cells, get_maze  # noqa: E402
 from vdiff.errors import one_line_errors  # noqa: E402

@@ -26,10 +26,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from vdiff.envs.maps import free_cells, get_maze, is_free, xy_to_cell  # noqa: E402
 from vdiff.errors import one_line_errors  # noqa: E402
+from vdiff.evaluation.report import evaluate_planner  # noqa: E402
 from vdiff.evaluation.scores import normalized_score, summarize  # noqa: E402
-from vdiff.training.evaluate import evaluate_system  # noqa: E402
-from vdiff.training.loading import load_system  # noqa: E402
-from vdiff.training.system import DiffuserSystem  # noqa: E402
+from vdiff.planning.bundle import PlannerBundle, load_planner  # noqa: E402
 
 GOAL_RADIUS = 0.5  # Maze2D's reward radius
 LOST_GAP = 1.0  # a cell: the agent that falls this far behind its plan has lost it
@@ -46,8 +45,8 @@ def start_cells(paths: np.ndarray) -> list[tuple[int, int]]:
     return [tuple(int(c) for c in xy_to_cell(xy)) for xy in paths[:, 0]]
 
 
-def arrival(system: DiffuserSystem, episodes: int = 100, seed: int = 0) -> dict[str, float]:
-    r = evaluate_system(system, episodes=episodes, seed=seed, progress=False, keep_paths=True)
+def arrival(system: PlannerBundle, episodes: int = 100, seed: int = 0) -> dict[str, float]:
+    r = evaluate_planner(system, episodes=episodes, seed=seed, progress=False, keep_paths=True)
     a = system.action_dim
     plans, goals, paths = np.asarray(r.plans), np.asarray(r.goals), np.asarray(r.paths)
     plan_xy = plans[:, 0, :, a : a + 2]  # [N, H, 2] the first (open-loop: only) plan
@@ -113,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def run(args: argparse.Namespace) -> int:
     # every checkpoint first: a missing or broken one is one line before any episode runs
-    systems = [(ckpt, load_system(ckpt)) for ckpt in args.checkpoint]
+    systems = [(ckpt, load_planner(ckpt)) for ckpt in args.checkpoint]
     if args.expert:
         maze = args.maze or (systems[0][1].cfg.maze.name if systems else "umaze")
         print(f"expert on {maze} (start cell: episodes, mean step at the goal):",

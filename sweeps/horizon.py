@@ -44,7 +44,7 @@ from typing import Any
 import optuna
 from optuna.trial import TrialState
 
-from vdiff.cli import writable_dir
+from vdiff.atomic import writable_dir
 from vdiff.config import load_config
 from vdiff.errors import one_line_errors
 
@@ -405,9 +405,10 @@ def suggest(trial: optuna.Trial, space: dict[str, Any]) -> dict[str, Any]:
 def make_objective(args: argparse.Namespace, space: dict[str, Any]):
     import torch
 
-    from vdiff.training.evaluate import evaluate_system
-    from vdiff.training.loading import load_system, with_eta
-    from vdiff.training.sweep import ModelCache, OptunaPruning, decision_seconds
+    from vdiff.evaluation.report import evaluate_planner
+    from vdiff.planning.build import decision_seconds
+    from vdiff.planning.bundle import load_planner
+    from vdiff.training.sweep import ModelCache, OptunaPruning
 
     cache = ModelCache(args.models_dir)
     pruning = args.pruner != "none" and not args.multi_objective
@@ -432,11 +433,11 @@ def make_objective(args: argparse.Namespace, space: dict[str, Any]):
             # a reused model skipped train(), which sets them: evaluate and time the decision
             # with the threads the worker was given, not torch's default of one per core
             torch.set_num_threads(cfg.train.num_threads)
-        system = with_eta(load_system(model.checkpoint).to(args.device), values["eta"])
-        report = evaluate_system(system, episodes=episodes, seed=args.eval_seed,
+        bundle = load_planner(model.checkpoint).to(args.device).with_eta(values["eta"])
+        report = evaluate_planner(bundle, episodes=episodes, seed=args.eval_seed,
                                  task=cfg.maze.task, progress=False, eval_cfg=cfg.eval)
         with torch.inference_mode():
-            latency = decision_seconds(system, cfg.eval, reps=args.latency_reps)
+            latency = decision_seconds(bundle, cfg.eval, reps=args.latency_reps)
         s = report.summary
         steps = cfg.eval.sampling_steps or cfg.diffusion.n_timesteps
         attrs = {

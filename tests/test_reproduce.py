@@ -65,7 +65,7 @@ def test_smoke_table_end_to_end_then_from_the_cache(tmp_path, monkeypatch, capsy
 
     monkeypatch.setattr("vdiff.training.train.train", refuse)
     monkeypatch.setattr("vdiff.baselines.run.run_baseline", refuse)
-    monkeypatch.setattr("vdiff.training.evaluate.evaluate_system", refuse)
+    monkeypatch.setattr("vdiff.evaluation.report.evaluate_planner", refuse)
     from vdiff.cli import main
 
     dirs = ["--run-dir", str(tmp_path / "runs"), "--records-dir", str(tmp_path / "records"),
@@ -99,6 +99,18 @@ def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch, c
     assert meta["global_step"] == 20 and meta["config"]["seed"] == 0
     ckpt = tmp_path / "runs" / load_config(["budget=smoke"]).run_name / "checkpoints" / "last.ckpt"
     assert (releases / "vd" / "seed0.safetensors").stat().st_size < ckpt.stat().st_size / 2
+
+    # record and eval.json lost, the finished training kept: evaluated, never trained again
+    kept = [tmp_path / "records" / "smoke" / "umaze" / "vd" / "seed0.json",
+            ckpt.parents[1] / "eval.json"]
+    for path in kept:
+        path.rename(path.with_suffix(".kept"))
+    capsys.readouterr()
+    reproduce._dry_run(["umaze"], ["vd"], _opts(tmp_path), force=False)
+    plan = capsys.readouterr().out
+    assert "vd umaze seed0: trained in " in plan and "(step 20): evaluate  [train ~0 min" in plan
+    for path in kept:
+        path.with_suffix(".kept").rename(path)
 
     import shutil
 

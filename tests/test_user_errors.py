@@ -148,13 +148,13 @@ def _script(path: str):
 
 
 def _compare(bad: str, tmp: Path) -> int:
-    from vdiff.evaluation.compare import main as compare
+    from vdiff.compare import main as compare
 
     return compare([bad, "--episodes", "1", "--out", str(tmp / "cmp")])
 
 
 BAD_CHECKPOINT_COMMANDS = {
-    "compare": ("python -m vdiff.evaluation.compare", _compare),
+    "compare": ("python -m vdiff.compare", _compare),
     "bench_eval": ("", lambda bad, tmp: _script("benchmarks/bench_eval.py").main(
         ["--checkpoint", bad, "--quick", "--threads", "1", "--json", str(tmp / "b.json")])),
     "plan_arrival": ("", lambda bad, tmp: _script("benchmarks/plan_arrival.py").main(
@@ -179,7 +179,7 @@ def test_a_bad_checkpoint_is_one_line_in_every_script(capsys, tmp_path, bad_chec
 
 
 def test_checkpoints_of_two_mazes_are_not_pooled_as_seeds(capsys, tmp_path, monkeypatch):
-    import vdiff.training.evaluate as evaluate
+    import vdiff.evaluation.report as report
 
     umaze = _tiny_checkpoint(tmp_path / "umaze.ckpt")
     medium = _tiny_checkpoint(tmp_path / "medium.ckpt", "maze=medium", built=True)
@@ -187,7 +187,7 @@ def test_checkpoints_of_two_mazes_are_not_pooled_as_seeds(capsys, tmp_path, monk
     def no_episodes(*args, **kwargs):
         raise AssertionError("evaluated before the checkpoints were compared")
 
-    monkeypatch.setattr(evaluate, "evaluate_system", no_episodes)
+    monkeypatch.setattr(report, "evaluate_planner", no_episodes)
     err = _one_line_error(capsys, ["eval", str(umaze), str(medium), "--episodes", "1"])
     assert f"{umaze} is a umaze model and {medium} a medium one" in err
     assert "only training seeds of one model are pooled" in err
@@ -195,12 +195,12 @@ def test_checkpoints_of_two_mazes_are_not_pooled_as_seeds(capsys, tmp_path, monk
 
 def test_seeds_of_one_model_pool_and_other_configs_are_named(tmp_path):
     from vdiff.config import ConfigError
-    from vdiff.training.evaluate import one_model
-    from vdiff.training.loading import load_system
+    from vdiff.evaluation.report import one_model
+    from vdiff.planning.bundle import load_planner
 
     def system(name: str, *described: str):
         path = _tiny_checkpoint(tmp_path / f"{name}.ckpt", *described, built=True)
-        return path, load_system(path)
+        return path, load_planner(path)
 
     seed0, seed1 = system("seed0"), system("seed1", "seed=1")
     wider = system("wider", "seed=1", "model.dim=16")

@@ -45,3 +45,28 @@ def remove_leftovers(folder: Path) -> list[Path]:
     for leftover in found:
         leftover.unlink(missing_ok=True)
     return found
+
+
+def writable_file(path: str | os.PathLike, what: str) -> Path:
+    """``path`` as a file this process can write, checked before any work: its folder is
+    made, and a path under a file, naming a folder, or in a folder that cannot be written
+    raises one line naming ``what``."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{what} {path}: is a directory, expected a file path")
+    writable_dir(path.parent, what)
+    return path
+
+
+def writable_dir(path: str | os.PathLike, what: str) -> Path:
+    """``path`` as a folder this process can write in (made if missing), checked before work."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise ValueError(f"{what} {path}: a file stands where a folder is needed") from None
+    except OSError as err:
+        raise ValueError(f"{what} {path}: cannot create it ({err.strerror})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ValueError(f"{what} {path}: not writable")
+    return path

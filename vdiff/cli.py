@@ -19,32 +19,8 @@ import logging
 import os
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
-
-def writable_file(path: str | os.PathLike, what: str) -> Path:
-    """``path`` as a file this process can write, checked before any work: its folder is
-    made, and a path under a file, naming a folder, or in a folder that cannot be written
-    raises one line naming ``what``."""
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{what} {path}: is a directory, expected a file path")
-    writable_dir(path.parent, what)
-    return path
-
-
-def writable_dir(path: str | os.PathLike, what: str) -> Path:
-    """``path`` as a folder this process can write in (made if missing), checked before work."""
-    path = Path(path)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except (FileExistsError, NotADirectoryError):
-        raise ValueError(f"{what} {path}: a file stands where a folder is needed") from None
-    except OSError as err:
-        raise ValueError(f"{what} {path}: cannot create it ({err.strerror})") from None
-    if not os.access(path, os.W_OK | os.X_OK):
-        raise ValueError(f"{what} {path}: not writable")
-    return path
+from vdiff.atomic import writable_dir, writable_file
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -168,8 +144,8 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from vdiff.training.evaluate import evaluate_checkpoint, one_model, pool_seeds
-    from vdiff.training.loading import load_system
+    from vdiff.evaluation.report import evaluate_checkpoint, one_model, pool_seeds
+    from vdiff.planning.bundle import load_planner
 
     for flag, value in (("--out", args.out), ("--video", args.video)):
         if value:
@@ -180,13 +156,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     eval_cfg = _eval_config(args)
     # several checkpoints are pooled as training seeds: refused before evaluating any
     # unless they are seeds of one model (not a U-Maze and a Medium model, say)
-    systems = [(path, load_system(path)) for path in args.checkpoint]
-    one_model(systems)
+    bundles = [(path, load_planner(path)) for path in args.checkpoint]
+    one_model(bundles)
     reports = [evaluate_checkpoint(path, episodes=args.episodes, seed=args.seed, task=args.task,
                                    progress=not args.json, eval_cfg=eval_cfg,
                                    keep_paths=bool(args.video) and i == 0,
-                                   num_envs=args.num_envs, system=system)
-               for i, (path, system) in enumerate(systems)]
+                                   num_envs=args.num_envs, bundle=bundle)
+               for i, (path, bundle) in enumerate(bundles)]
     data = pool_seeds(reports)
     report = reports[0]
     if args.video:
@@ -221,31 +197,31 @@ def _parse_point(text: str, sizes: tuple[int, ...], name: str) -> tuple[float, .
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
+    from vdiff.planning.build import plan_decision
+    from vdiff.planning.bundle import load_planner
     from vdiff.planning.mppi_plot import plot_decision
-    from vdiff.training.evaluate import plan_decision
-    from vdiff.training.loading import load_system
 
     start = _parse_point(args.start, (2, 4), "start")
     goal = _parse_point(args.goal, (2,), "goal")
     writable_file(args.out, "--out")
-    system = load_system(args.checkpoint)
+    bundle = load_planner(args.checkpoint)
     import numpy as np
 
     from vdiff.envs.maps import get_maze, is_free
 
-    spec = get_maze(system.cfg.maze.name)
+    spec = get_maze(bundle.cfg.maze.name)
     for name, point in (("--start", start), ("--goal", goal)):
         if not bool(is_free(spec, np.asarray(point[:2], dtype=float))):
             raise ValueError(f"{name} {','.join(f'{v:g}' for v in point[:2])}: not a free "
                              f"position of {spec.env_id} (outside the maze or inside a wall)")
     eval_cfg = _eval_config(args)
-    decision, knowledge = plan_decision(system, start, goal, eval_cfg, seed=args.seed)
+    decision, knowledge = plan_decision(bundle, start, goal, eval_cfg, seed=args.seed)
     privileged = knowledge == "simulator"
-    a = system.action_dim
+    a = bundle.action_dim
     p = eval_cfg.planner
     title = (f"{p.name}: k={p.k}, scorer {p.scorer}{' (privileged)' if privileged else ''}, "
              f"{p.combine}, temperature {p.temperature:g}")
-    fig = plot_decision(system.cfg.maze.name, decision.candidates[0, ..., a:], decision.plans[0, :, a:],
+    fig = plot_decision(bundle.cfg.maze.name, decision.candidates[0, ..., a:], decision.plans[0, :, a:],
                         decision.weights[0], goal, scores=decision.scores[0], title=title)
     fig.savefig(args.out, dpi=150)
     print(json.dumps({"out": args.out, "k": p.k, "scores": decision.scores[0].tolist(),
@@ -274,7 +250,7 @@ def _cmd_release(args: argparse.Namespace) -> int:
 
 
 def _cmd_refscores(args: argparse.Namespace) -> int:
-    from vdiff.envs.refscores import run
+    from vdiff.evaluation.refscores import run
 
     run(args, "vdiff refscores " + " ".join(sys.argv[2:]))
     return 0
@@ -341,7 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_release)
 
     p = sub.add_parser("refscores", help="random / expert / oracle reference returns")
-    from vdiff.envs.refscores import add_arguments as refscores_arguments
+    from vdiff.evaluation.refscores import add_arguments as refscores_arguments
 
     refscores_arguments(p)
     p.set_defaults(func=_cmd_refscores)

@@ -8,7 +8,7 @@ resolved config, the commit, the step). safetensors holds tensors and strings on
 release can never run code when loaded.
 
 - ``release_checkpoint(src, dst)`` exports a checkpoint (diffusion or baseline).
-- ``load_checkpoint_dict`` (``vdiff.training.checkpoint``) reads a release back in the shape
+- ``load_checkpoint_dict`` (``vdiff.checkpoints``) reads a release back in the shape
   of the checkpoint it came from, so every consumer (``vdiff eval``, ``vdiff plan``, the
   table) takes a release where it takes a checkpoint.
 - ``write_index(folder)`` writes the folder's README: each file, its cell, its sha256.
@@ -25,16 +25,10 @@ from typing import Any
 import torch
 
 from vdiff.atomic import atomic_path
+from vdiff.checkpoints import BASELINE_CHECKPOINT, BASELINE_FORMAT, DIFFUSION_FORMAT, SUFFIX
 
-SUFFIX = ".safetensors"
-DIFFUSION_FORMAT = "vdiff-release-diffusion/1"
-BASELINE_FORMAT = "vdiff-release-baseline/1"
 #: Where the table's releases live: ``<RELEASES>/<budget>/<maze>/<column>/seed<k>.safetensors``.
 RELEASES = Path("releases")
-
-
-def is_release(path: str | Path) -> bool:
-    return str(path).endswith(SUFFIX)
 
 
 def sha256(path: str | Path) -> str:
@@ -53,7 +47,7 @@ def _plain_tensors(state: Mapping[str, torch.Tensor], prefix: str = "") -> dict[
 def _diffusion_release(ckpt: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """The weights planning uses (the EMA weights; ``planning_weights``) and the metadata
     planning needs; the raw weights and optimizer state stay behind."""
-    from vdiff.training.loading import planning_weights
+    from vdiff.checkpoints import planning_weights
 
     meta = dict(ckpt["vdiff"])
     meta.update(format=DIFFUSION_FORMAT, global_step=ckpt.get("global_step"))
@@ -85,13 +79,12 @@ def release_checkpoint(src: str | Path, dst: str | Path) -> dict[str, Any]:
     with ``sha256`` and ``bytes``."""
     from safetensors.torch import save_file
 
-    from vdiff.baselines.offline import CHECKPOINT_FORMAT
-    from vdiff.training.checkpoint import load_checkpoint_dict
+    from vdiff.checkpoints import load_checkpoint_dict
 
     ckpt = load_checkpoint_dict(src)
     if "vdiff" in ckpt and "state_dict" in ckpt:
         tensors, meta = _diffusion_release(ckpt)
-    elif ckpt.get("format") == CHECKPOINT_FORMAT:
+    elif ckpt.get("format") == BASELINE_CHECKPOINT:
         tensors, meta = _baseline_release(ckpt)
     else:
         raise ValueError(f"{src}: neither a vdiff training nor a baseline checkpoint")
@@ -99,34 +92,6 @@ def release_checkpoint(src: str | Path, dst: str | Path) -> dict[str, Any]:
     with atomic_path(dst) as tmp:
         save_file(tensors, str(tmp), metadata={"vdiff": json.dumps(meta, sort_keys=True)})
     return {**meta, "sha256": sha256(dst), "bytes": dst.stat().st_size}
-
-
-def read_release(path: str | Path, map_location: str = "cpu") -> dict[str, Any]:
-    """A release in the shape of the checkpoint it was made from: ``{"state_dict", "vdiff",
-    "global_step"}`` for a diffusion model, ``{"format", "states", "config", ...}`` (the
-    policy's modules only, ``released=True``) for a baseline."""
-    from safetensors import safe_open
-
-    from vdiff.baselines.offline import CHECKPOINT_FORMAT
-
-    path = Path(path)
-    try:
-        with safe_open(str(path), framework="pt", device=str(map_location)) as fh:
-            meta = json.loads((fh.metadata() or {}).get("vdiff", "null"))
-            tensors = {k: fh.get_tensor(k) for k in fh.keys()}  # noqa: SIM118 (not a dict)
-    except (OSError, ValueError, json.JSONDecodeError) as err:
-        raise ValueError(f"{path}: not a readable vdiff release ({err})") from None
-    fmt = meta.get("format") if isinstance(meta, dict) else None
-    if fmt == DIFFUSION_FORMAT:
-        return {"state_dict": tensors, "vdiff": meta, "global_step": meta.get("global_step"),
-                "released": True}
-    if fmt == BASELINE_FORMAT:
-        states: dict[str, dict[str, torch.Tensor]] = {}
-        for key, value in tensors.items():
-            module, _, name = key.partition(".")
-            states.setdefault(module, {})[name] = value
-        return {**meta, "format": CHECKPOINT_FORMAT, "states": states, "released": True}
-    raise ValueError(f"{path}: not a vdiff release (format {fmt!r})")
 
 
 def release_path(budget: str, maze: str, column: str, seed: int,

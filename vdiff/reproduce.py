@@ -319,7 +319,7 @@ def _train_seconds(folder: Path) -> float | None:
     (summed across resumes), else the last line of eval_history.jsonl."""
     ckpt = folder / "checkpoints" / "last.ckpt"
     if ckpt.is_file():
-        from vdiff.training.checkpoint import load_checkpoint_dict
+        from vdiff.checkpoints import load_checkpoint_dict
 
         for key, state in load_checkpoint_dict(ckpt).get("callbacks", {}).items():
             if key.startswith("Timer") and "time_elapsed" in state:
@@ -488,19 +488,19 @@ def evaluate_model(cell: Cell, model: Path) -> dict[str, Any]:
         return evaluate_baseline(cell.cfg, prepared)
     import torch
 
-    from vdiff.training.evaluate import evaluate_system
-    from vdiff.training.loading import load_system, with_eta
+    from vdiff.evaluation.report import evaluate_planner
+    from vdiff.planning.bundle import load_planner
 
     c = cell.evaluated or cell.cfg
     device = "cuda" if torch.cuda.is_available() else "cpu"
     log.info("%s: evaluating %s%s on %s", cell.name, model,
              f" with {' '.join(cell.column.evaluate)}" if cell.column.evaluate else "", device)
-    system = load_system(model).to(device)
-    if system.cfg.diffusion.eta != c.diffusion.eta:
-        with_eta(system, c.diffusion.eta)
-    report = evaluate_system(system, episodes=c.eval.final_episodes, seed=c.eval.seed,
+    bundle = load_planner(model).to(device)
+    if bundle.cfg.diffusion.eta != c.diffusion.eta:
+        bundle = bundle.with_eta(c.diffusion.eta)
+    report = evaluate_planner(bundle, episodes=c.eval.final_episodes, seed=c.eval.seed,
                              task=c.maze.task, progress=c.train.progress, eval_cfg=c.eval)
-    meta = system.checkpoint_meta
+    meta = bundle.meta
     data = {**report.to_json(), "checkpoint": str(model), "device": device,
             "checkpoint_step": meta.get("global_step"), "checkpoint_commit": meta.get("commit"),
             "train_steps": meta.get("global_step")}
@@ -541,8 +541,8 @@ def _release(cell: Cell) -> None:
     ckpt = cell.checkpoint
     if cell.column.depends or ckpt is None or cell.release is None or not ckpt.is_file():
         return
+    from vdiff.checkpoints import load_checkpoint_dict
     from vdiff.release import read_meta, release_checkpoint
-    from vdiff.training.checkpoint import load_checkpoint_dict
 
     if cell.release.is_file():
         meta = read_meta(cell.release)
@@ -849,7 +849,7 @@ def build_table(cells: Sequence[Cell], mazes: Sequence[str], opts: Options, comm
     """The table as data: a row per (maze, column), the average over mazes, and each cell's
     record file. Only ``made_by`` depends on the invocation: the rest is a function of the
     records."""
-    from vdiff.training.checkpoint import git_commit
+    from vdiff.provenance import git_commit
 
     rows = []
     for maze in mazes:
@@ -1100,6 +1100,17 @@ def _plan(cell: Cell, opts: Options, force: bool, cost: Costs) -> tuple[str, Est
         return f"released: evaluate {cell.release}", (0.0, evaluation)
     if cell.column.baseline == "mppi":
         return f"to run in {cell.folder} (no training)", (0.0, evaluation)
+    if trained_here:
+        from vdiff.checkpoints import load_checkpoint_dict
+
+        done = load_checkpoint_dict(cell.checkpoint).get(
+            "step" if cell.column.is_baseline else "global_step") or 0
+        total = cell.cfg.train.steps if cell.column.is_baseline else cell.cfg.train.max_steps
+        if done >= total:
+            return f"trained in {cell.folder} (step {done}): evaluate", (0.0, evaluation)
+        minutes = cost.train_minutes(cell)
+        return (f"to resume in {cell.folder} from step {done} of {total}",
+                (None if minutes is None else minutes * (total - done) / total, evaluation))
     return f"to train in {cell.folder}", (cost.train_minutes(cell), evaluation)
 
 

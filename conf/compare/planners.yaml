@@ -1,5 +1,5 @@
 # Issue 4's comparison: the same checkpoints and episodes through every planner below.
-#   python -m vdiff.evaluation.compare CHECKPOINT... --grid planners --episodes 50
+#   python -m vdiff.compare CHECKPOINT... --grid planners --episodes 50
 # Each row is a preset of conf/planner/ and field overrides of eval.planner. Labels say
 # what each scorer knows beyond the dataset and the goal: `sim` rolls candidates out in a
 # copy of the true simulator (simulator: privileged, marked in the table); `model` tracks

@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from vdiff.baselines.config import MPPIParams
-from vdiff.baselines.mppi import MPPIPolicy, dense_return, softmax_weights, sparse_return
+from vdiff.baselines.mppi import MPPIPolicy, dense_return, sparse_return
 from vdiff.envs.maze2d import Maze2DEnv
 from vdiff.envs.policies import RandomPolicy
 from vdiff.evaluation.runner import evaluate
+from vdiff.planning.mppi import softmax_weights
 
 
 def test_weights_and_returns():

@@ -143,6 +143,24 @@ def test_d4rl_file_with_nan_or_missing_key(tmp_path: Path, layout: dict) -> None
         load_dataset(path)
 
 
+@pytest.mark.parametrize("key, cast, message", [
+    ("observations", lambda a: np.rint(a).astype(np.int64), "'observations' holds int64 values, expected floating"),
+    ("actions", lambda a: a > 0, "'actions' holds bool values, expected floating"),
+    ("timeouts", lambda a: a.astype(np.float32), "'timeouts' holds float32 values, expected flags"),
+    ("terminals", lambda a: np.full(a.shape, 2, np.int8), "'terminals' holds int8 values, expected flags"),
+])
+def test_d4rl_file_of_wrong_types_is_rejected(tmp_path: Path, layout: dict, key, cast, message) -> None:
+    layout[key] = cast(layout[key])
+    with pytest.raises(DatasetError, match=message):
+        load_dataset(_d4rl_file(tmp_path / "maze2d-umaze-v1.hdf5", layout))
+
+
+def test_d4rl_file_with_integer_flags_loads(tmp_path: Path, layout: dict) -> None:
+    layout["timeouts"] = layout["timeouts"].astype(np.uint8)  # 0/1 flags stored as integers
+    data = load_dataset(_d4rl_file(tmp_path / "maze2d-umaze-v1.hdf5", layout))
+    assert data["timeouts"].dtype == bool and data["timeouts"].sum() == layout["timeouts"].sum() > 0
+
+
 # ------------------------------------------------------------------------------ Minari
 
 
@@ -194,6 +212,17 @@ def test_minari_dataset_converts_to_d4rl_frame(tmp_path: Path, monkeypatch: pyte
     np.testing.assert_allclose(data["goals"], stream["goals"][:300], atol=1e-5)
     np.testing.assert_array_equal(np.flatnonzero(data["timeouts"]), [79, 199, 299])
     np.testing.assert_array_equal(np.flatnonzero(data["resets"]), [199])  # only the real jump
+
+
+def test_minari_integer_observations_are_rejected(tmp_path: Path) -> None:
+    folder = tmp_path / "main_data.hdf5"
+    with h5py.File(folder, "w") as f:
+        g = f.create_group("episode_0")
+        g.create_dataset("observations/observation", data=np.ones((4, 4), np.int32))
+        g.create_dataset("observations/desired_goal", data=np.ones((4, 2)))
+        g.create_dataset("actions", data=np.zeros((3, 2)))
+    with pytest.raises(DatasetError, match="observation' holds int32 values, expected floating"):
+        load_dataset(folder, maze="umaze")
 
 
 def test_minari_without_maze_name_needs_maze(tmp_path: Path) -> None:

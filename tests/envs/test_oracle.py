@@ -16,7 +16,7 @@ from vdiff.envs.oracle import (
     visible,
 )
 from vdiff.envs.policies import ExpertPolicy
-from vdiff.envs.refscores import format_table, measure_reference_scores
+from vdiff.evaluation.refscores import format_table, measure_reference_scores
 from vdiff.evaluation.runner import evaluate
 
 

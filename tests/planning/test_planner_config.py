@@ -40,7 +40,7 @@ def test_bad_values_name_the_key(override):
 
 
 def test_arrival_fractions_are_checked_and_a_grid_error_names_its_row(tmp_path):
-    from vdiff.evaluation.compare import load_grid
+    from vdiff.compare import load_grid
 
     mppi = load_config(["planner=mppi"]).eval.planner
     for bad in ([], [0.0, 1.0], [1.5], 0.5, ["a"]):

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from vdiff.envs.maze2d import GOAL_RADIUS, MAX_VELOCITY, Maze2DEnv
+from vdiff.envs.pointmass import PointMassLimits
 from vdiff.envs.policies import ExpertPolicy
 from vdiff.planning import (
     KNOWLEDGE,
@@ -17,7 +18,7 @@ from vdiff.planning import (
     track,
 )
 from vdiff.planning.scorers import GOAL_RADIUS as SCORER_RADIUS
-from vdiff.planning.scorers import ModelScorer, PointMassLimits, Rollout
+from vdiff.planning.scorers import ModelScorer, Rollout
 
 START = np.array([3.0, 1.0, 0.0, 0.0])  # U-Maze, bottom-left; the goal (1, 1) is behind a wall
 GOAL = np.array([1.0, 1.0])

@@ -14,9 +14,9 @@ import torch
 from optuna.trial import TrialState
 
 from vdiff.config import load_config
+from vdiff.planning.bundle import load_planner
 from vdiff.training import sweep
 from vdiff.training import train as train_mod
-from vdiff.training.loading import load_system, with_eta
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -147,13 +147,17 @@ def test_pruning_stops_training_and_the_next_trial_resumes_it(workdir):
     assert [r.parent.name for r in runs] == [Path(cfg.run_name).parent.name], runs
 
     # Sampling with another eta: new posterior variances, the same network.
-    system = load_system(model.checkpoint)
-    weights = {k: v.clone() for k, v in system.model.state_dict().items()}
-    variance = system.diffusion.posterior_variance.clone()
-    assert with_eta(system, 1.0) is system
-    assert system.diffusion.eta == 1.0 and system.cfg.diffusion.eta == 1.0
-    assert not torch.equal(system.diffusion.posterior_variance, variance)
-    assert all(torch.equal(v, weights[k]) for k, v in system.model.state_dict().items())
+    planner = load_planner(model.checkpoint)
+    weights = {k: v.clone() for k, v in planner.model.state_dict().items()}
+    variance = planner.diffusion.posterior_variance.clone()
+    other = planner.with_eta(1.0)
+    assert other.diffusion.eta == 1.0 and other.cfg.diffusion.eta == 1.0
+    assert other.config["diffusion"]["eta"] == 1.0
+    assert planner.cfg.diffusion.eta != 1.0 and torch.equal(planner.diffusion.posterior_variance,
+                                                            variance)  # the original unchanged
+    assert not torch.equal(other.diffusion.posterior_variance, variance)
+    assert other.model is planner.model  # the same network
+    assert all(torch.equal(v, weights[k]) for k, v in other.model.state_dict().items())
 
 
 def _changed(cfg, **values):

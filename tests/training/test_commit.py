@@ -1,6 +1,6 @@
 import subprocess
 
-from vdiff.training.checkpoint import git_commit
+from vdiff.provenance import git_commit
 
 
 def _git(cwd, *args):

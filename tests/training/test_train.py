@@ -14,9 +14,9 @@ import lightning as L
 import pytest
 import torch
 
+from vdiff.checkpoints import load_checkpoint_dict
 from vdiff.config import load_config
-from vdiff.training.checkpoint import load_checkpoint_dict
-from vdiff.training.loading import load_system
+from vdiff.planning.bundle import load_planner
 from vdiff.training.system import NonFiniteLossError
 from vdiff.training.train import RunExistsError, train
 
@@ -53,7 +53,7 @@ def test_smoke_training_writes_checkpoint_logs_and_eval(tmp_path, data_dir):
     assert all(ema[k].shape == raw[k].shape for k in ema)
     assert min((ema[k] - raw[k]).abs().max().item() for k in weights) > 1e-6
     # Planning loads the EMA weights
-    system = load_system(run / "checkpoints" / "last.ckpt")
+    system = load_planner(run / "checkpoints" / "last.ckpt")
     assert system.cfg == cfg
     loaded = system.state_dict()
     assert all(torch.equal(loaded[k], ema[k]) for k in ema)
@@ -105,14 +105,14 @@ def test_ema_follows_the_live_weights_until_ema_start(tmp_path, data_dir):
     first, second = seen.pairs
     assert all(torch.equal(avg[k], cur[k]) for avg, cur in seen.pairs for k in weights)
     assert max((first[1][k] - second[1][k]).abs().max().item() for k in weights) > 1e-4  # trained
-    loaded = load_system(run_dir(cfg) / "checkpoints" / "step00000008.ckpt").state_dict()
+    loaded = load_planner(run_dir(cfg) / "checkpoints" / "step00000008.ckpt").state_dict()
     assert all(torch.equal(loaded[k], live[k]) for k in weights)
 
 
 def test_checkpoints_never_averaged_plan_with_their_live_weights():
     """A checkpoint written before the EMA followed the live weights holds the untrained
     initial weights as state_dict when it was never averaged: planning takes the live ones."""
-    from vdiff.training.loading import planning_weights
+    from vdiff.checkpoints import planning_weights
 
     ema, live = {"w": torch.zeros(2)}, {"w": torch.ones(2)}
     old = {"state_dict": ema, "current_model_state": live,

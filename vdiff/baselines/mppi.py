@@ -23,6 +23,7 @@ from vdiff.baselines.config import MPPIParams
 from vdiff.baselines.rollout import BatchRollout
 from vdiff.envs.maze2d import GOAL_RADIUS, Maze2DEnv
 from vdiff.envs.policies import reset_mask
+from vdiff.planning.mppi import softmax_weights  # the planners' weights: one definition
 
 ReturnFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -40,16 +41,6 @@ def dense_return(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
 
 
 RETURNS: dict[str, ReturnFn] = {"sparse": sparse_return, "dense": dense_return}
-
-
-def softmax_weights(returns: np.ndarray, temperature: float) -> np.ndarray:
-    """[M, N] -> [M, N] rows summing to 1: exp((R - max R) / lambda), normalised.
-
-    With all returns equal (no sample reached the goal) the weights are uniform, and the
-    update is the plain mean of the perturbed sequences."""
-    z = (returns - returns.max(axis=1, keepdims=True)) / temperature
-    w = np.exp(z)
-    return w / w.sum(axis=1, keepdims=True)
 
 
 class MPPIPolicy:

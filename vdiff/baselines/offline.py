@@ -33,6 +33,7 @@ from vdiff.baselines.config import (
     baseline_config_to_dict,
     training_identity,
 )
+from vdiff.checkpoints import BASELINE_CHECKPOINT
 from vdiff.config.schema import ConfigError
 from vdiff.envs.maps import cell_center, get_maze
 from vdiff.envs.maze2d import GOAL_RADIUS
@@ -40,7 +41,6 @@ from vdiff.envs.policies import reset_mask
 
 log = logging.getLogger("vdiff.baselines")
 
-CHECKPOINT_FORMAT = "vdiff-baseline/1"
 OBS_DIM, ACTION_DIM = 4, 2
 
 
@@ -191,10 +191,10 @@ def load_module_states(algo, states: Mapping[str, Any], partial: bool = False) -
 
 def save_checkpoint(path: Path, algo, cfg: BaselineConfig, step: int, elapsed: float) -> None:
     """Write the checkpoint atomically (``vdiff.atomic``)."""
-    from vdiff.training.checkpoint import git_commit
+    from vdiff.provenance import git_commit
 
     payload = {
-        "format": CHECKPOINT_FORMAT, "algo": cfg.name, "step": int(step),
+        "format": BASELINE_CHECKPOINT, "algo": cfg.name, "step": int(step),
         "target_steps": int(cfg.train.steps), "elapsed_s": float(elapsed),
         "states": module_states(algo), "config": baseline_config_to_dict(cfg),
         "identity": training_identity(cfg), "commit": git_commit(),
@@ -205,10 +205,10 @@ def save_checkpoint(path: Path, algo, cfg: BaselineConfig, step: int, elapsed: f
 
 def load_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, Any]:
     """``torch.load(weights_only=True)`` of a baseline checkpoint: data, never code."""
-    from vdiff.training.checkpoint import load_checkpoint_dict
+    from vdiff.checkpoints import load_checkpoint_dict
 
     ckpt = load_checkpoint_dict(path, map_location=map_location)
-    if ckpt.get("format") != CHECKPOINT_FORMAT:
+    if ckpt.get("format") != BASELINE_CHECKPOINT:
         raise ValueError(f"{path}: not a vdiff baseline checkpoint (format {ckpt.get('format')!r})")
     return ckpt
 

@@ -105,7 +105,7 @@ def _reusable(path: Path, config: dict[str, Any], meta: dict[str, Any]) -> dict[
 
 def run_baseline(cfg: BaselineConfig) -> dict[str, Any]:
     """Train (CQL / IQL, resuming), evaluate and write ``eval.json``; returns its content."""
-    from vdiff.training.checkpoint import git_commit
+    from vdiff.provenance import git_commit
 
     git_commit()  # pins the commit this process records to the code it started with
     out = run_dir(cfg)
@@ -139,9 +139,9 @@ def evaluate_baseline(cfg: BaselineConfig, prepared: Prepared) -> dict[str, Any]
     """Evaluate a prepared baseline with the planners' episodes -> the ``eval.json`` content."""
     from vdiff import __version__
     from vdiff.envs.maps import get_maze
+    from vdiff.evaluation.report import EvalReport
     from vdiff.evaluation.runner import evaluate
-    from vdiff.training.checkpoint import git_commit
-    from vdiff.training.evaluate import EvalReport
+    from vdiff.provenance import git_commit
 
     e = cfg.eval
     result = evaluate(prepared.policy, cfg.maze, episodes=e.episodes, seed=e.seed, task=e.task,

@@ -196,6 +196,25 @@ def _check_shape(path: Path, key: str, arr: np.ndarray, n: int, row_shape: tuple
         raise DatasetError(path, f"{key!r} has shape {list(arr.shape)}, expected {want}")
 
 
+#: Keys whose values are flags: bool, or integers holding only 0 and 1 (D4RL's own files).
+FLAG_KEYS = frozenset({"terminals", "timeouts", "terminations", "truncations"})
+
+
+def check_kind(path: Path, key: str, arr: np.ndarray) -> None:
+    """Refuse an array whose type says it is not what ``key`` holds: measured quantities
+    must be floating point (integer observations or boolean actions would train after a
+    silent cast), flags bool or 0/1 integers."""
+    name = key.rsplit("/", 1)[-1]
+    if name in FLAG_KEYS:
+        if arr.dtype.kind == "b":
+            return
+        if arr.dtype.kind in "iu" and np.isin(arr, (0, 1)).all():
+            return
+        raise DatasetError(path, f"{key!r} holds {arr.dtype} values, expected flags (bool, or 0/1 integers)")
+    if arr.dtype.kind != "f":
+        raise DatasetError(path, f"{key!r} holds {arr.dtype} values, expected floating point")
+
+
 def _check_finite(path: Path, data: Mapping[str, np.ndarray]) -> None:
     for key in ("observations", "actions", "rewards", "goals"):
         bad = ~np.isfinite(data[key])
@@ -232,6 +251,7 @@ def _load_d4rl_layout(path: Path, f: h5py.File) -> dict[str, np.ndarray]:
         raise DatasetError(path, "the stream is empty")
     for key, arr in raw.items():
         _check_shape(path, key, arr, n, LAYOUT[key][1])
+        check_kind(path, key, arr)
     if ours:
         stored = _attr(f.attrs[HASH_ATTR])
         actual = content_hash({k: np.asarray(raw[k], dtype=LAYOUT[k][0]) for k in LAYOUT})

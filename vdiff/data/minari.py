@@ -22,7 +22,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from vdiff.data.io import MINARI_DIR_ENV, DatasetError, infer_maze
+from vdiff.data.io import MINARI_DIR_ENV, DatasetError, check_kind, infer_maze
 
 _EPISODE = re.compile(r"episode_(\d+)$")
 _MAIN_FILE = "main_data.hdf5"
@@ -77,11 +77,13 @@ def _read_episode(group: h5py.Group, path: Path) -> dict[str, np.ndarray]:
     for key, (arr, shape) in expected.items():
         if arr.shape != shape:
             raise DatasetError(path, f"'{group.name}/{key}' has shape {list(arr.shape)}, expected {list(shape)}")
+        check_kind(path, f"{group.name}/{key}", arr)
     out = {"obs": obs, "goal": goal, "actions": actions}
     for key in ("rewards", "terminations", "truncations"):
         arr = _read(group, path, key)
         if arr.shape != (t,):
             raise DatasetError(path, f"'{group.name}/{key}' has shape {list(arr.shape)}, expected [{t}]")
+        check_kind(path, f"{group.name}/{key}", arr)
         out[key] = arr
     return out
 

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from vdiff.envs.maps import get_maze, is_free
-from vdiff.planning.scorers import PointMassLimits
+from vdiff.envs.pointmass import PointMassLimits
 
 Step = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 CONTACT_VELOCITY_ERROR = 0.05

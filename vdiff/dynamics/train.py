@@ -81,7 +81,7 @@ def _dataset_path(cfg: DynamicsConfig) -> Path:
 def train_dynamics(cfg: DynamicsConfig) -> dict[str, Any]:
     """Train, save and measure the model ``cfg`` describes; returns the metrics."""
     from vdiff import __version__
-    from vdiff.training.checkpoint import git_commit
+    from vdiff.provenance import git_commit
 
     out = run_dir(cfg)
     if (out / MODEL_FILE).exists():

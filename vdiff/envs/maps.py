@@ -16,6 +16,7 @@ controller does; collision geometry uses the wall squares.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -236,3 +237,10 @@ def _check_cell(spec: MazeSpec, cell: tuple[int, int]) -> None:
     i, j = cell
     if not (0 <= i < rows and 0 <= j < cols) or spec.walls[i, j]:
         raise ValueError(f"cell {cell} is not a free cell of the {spec.name} maze")
+
+
+def normalized_score(returns: np.ndarray | Sequence[float], spec: MazeSpec | str) -> np.ndarray:
+    """Per-episode scores (R - ref_min) / (ref_max - ref_min), D4RL's maze2d references."""
+    spec = get_maze(spec) if isinstance(spec, str) else spec
+    returns = np.asarray(returns, dtype=np.float64)
+    return (returns - spec.ref_min) / (spec.ref_max - spec.ref_min)

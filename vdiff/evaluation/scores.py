@@ -13,18 +13,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from vdiff.envs.maps import MazeSpec, get_maze
+from vdiff.envs.maps import MazeSpec, get_maze, normalized_score
 
 
 def _spec(spec: MazeSpec | str) -> MazeSpec:
     return get_maze(spec) if isinstance(spec, str) else spec
-
-
-def normalized_score(returns: np.ndarray | Sequence[float], spec: MazeSpec | str) -> np.ndarray:
-    """Per-episode scores (R - ref_min) / (ref_max - ref_min), D4RL's maze2d references."""
-    spec = _spec(spec)
-    returns = np.asarray(returns, dtype=np.float64)
-    return (returns - spec.ref_min) / (spec.ref_max - spec.ref_min)
 
 
 def standard_error(values: np.ndarray | Sequence[float]) -> float:

@@ -4,6 +4,8 @@
 imported here, so planning stays light.
 """
 
+from vdiff.planning.build import build_policy, plan_decision
+from vdiff.planning.bundle import PlannerBundle, load_planner
 from vdiff.planning.controller import track
 from vdiff.planning.mppi import COMBINERS, MPPI, Decision, softmax_weights
 from vdiff.planning.planner import Planner
@@ -23,6 +25,10 @@ from vdiff.planning.scorers import (
 )
 
 __all__ = [
+    "PlannerBundle",
+    "build_policy",
+    "load_planner",
+    "plan_decision",
     "COMBINERS",
     "KNOWLEDGE",
     "MPPI",

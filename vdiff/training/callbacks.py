@@ -50,9 +50,9 @@ class PlanningEvalCallback(L.Callback):
 
     def _evaluate(self, trainer: L.Trainer, pl_module: L.LightningModule, cfg: EvalConfig,
                   prefix: str) -> dict:
-        from vdiff.training.evaluate import evaluate_system  # env imports stay out of startup
+        from vdiff.evaluation.report import evaluate_planner  # env imports stay out of startup
 
-        result = evaluate_system(pl_module, episodes=cfg.episodes, seed=cfg.seed,
+        result = evaluate_planner(pl_module.as_planner(), episodes=cfg.episodes, seed=cfg.seed,
                                  task=self.task, progress=False, eval_cfg=cfg,
                                  keep_paths=cfg.figure)
         summary = result.summary

@@ -7,7 +7,6 @@
   makes several workers on one machine wait for each other instead of training twice).
 - ``OptunaPruning``: reports the in-training evaluation score to an Optuna trial at each
   validation and stops the run when the trial's pruner says so.
-- ``decision_seconds(...)``: the wall time of one planning decision for one episode.
 """
 
 from __future__ import annotations
@@ -16,22 +15,17 @@ import contextlib
 import copy
 import fcntl
 import json
-import statistics
-import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import lightning as L
-import numpy as np
 import optuna
 
 from vdiff.atomic import write_text_atomic
 from vdiff.config import RunConfig
 from vdiff.config.identity import UNHASHED, training_config, training_hash  # noqa: F401 (re-exported)
-from vdiff.config.schema import EvalConfig
-from vdiff.training.system import DiffuserSystem
 
 MODEL_RECORD = "model.json"
 
@@ -129,24 +123,3 @@ class OptunaPruning(L.Callback):
         if self.trial.should_prune():
             raise optuna.TrialPruned(f"pruned at step {step}: {self.monitor} = {score:.3f}")
 
-
-def decision_seconds(system: DiffuserSystem, eval_cfg: EvalConfig, reps: int = 5,
-                     seed: int = 0) -> float:
-    """Median wall seconds of one planning decision (sample the K candidates, score and
-    combine them) for one episode, from a reset of the maze, after one warm-up decision."""
-    from vdiff.envs.maze2d import Maze2DEnv
-    from vdiff.training.evaluate import build_policy
-
-    if reps < 1:
-        raise ValueError(f"reps must be >= 1, got {reps}")
-    policy = build_policy(system, eval_cfg, seed=seed)
-    env = Maze2DEnv(system.cfg.maze.name)
-    obs, _ = env.reset(seed=seed)
-    goal = np.asarray(env.unwrapped.goal, dtype=np.float64)[None]
-    policy.bind_envs([env])
-    times = []
-    for _ in range(reps + 1):
-        start = time.perf_counter()
-        policy.reset(obs[None], goal)
-        times.append(time.perf_counter() - start)
-    return statistics.median(times[1:])

@@ -21,10 +21,10 @@ from torchmetrics import MeanMetric
 
 from vdiff import __version__
 from vdiff.config import RunConfig, config_to_dict, to_run_config
-from vdiff.diffusion import Conditioning, GaussianDiffusion, loss_weights
+from vdiff.diffusion import Conditioning, loss_weights
 from vdiff.errors import NonFiniteLossError
-from vdiff.models import TemporalUnet
-from vdiff.training.checkpoint import git_commit
+from vdiff.planning.bundle import PlannerBundle, build_diffusion, build_model
+from vdiff.provenance import git_commit
 
 
 def lr_factor(step: int, warmup_steps: int, max_steps: int, schedule: str = "constant",
@@ -39,26 +39,6 @@ def lr_factor(step: int, warmup_steps: int, max_steps: int, schedule: str = "con
     span = max(max_steps - warmup_steps, 1)
     progress = min((step - warmup_steps) / span, 1.0)
     return min_ratio + (1.0 - min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
-
-
-def build_diffusion(cfg: RunConfig, action_dim: int) -> GaussianDiffusion:
-    d = cfg.diffusion
-    return GaussianDiffusion(
-        action_dim=action_dim,
-        n_timesteps=d.n_timesteps,
-        parameterization=d.parameterization,
-        eta=d.eta,
-        clip_denoised=d.clip_denoised,
-        loss_type=d.loss_type,
-        vlb_term=d.vlb_term,
-        timestep_weighting=d.timestep_weighting,
-    )
-
-
-def build_model(cfg: RunConfig, transition_dim: int) -> TemporalUnet:
-    model = TemporalUnet(transition_dim, dim=cfg.model.dim, dim_mults=tuple(cfg.model.dim_mults))
-    model.check_horizon(cfg.maze.horizon)
-    return model
 
 
 class DiffuserSystem(L.LightningModule):
@@ -84,6 +64,12 @@ class DiffuserSystem(L.LightningModule):
                          action_weight=d.action_weight),
             persistent=False,
         )
+
+    def as_planner(self) -> PlannerBundle:
+        """Its model, diffusion and normalizer as a planner (shared, not copied): what the
+        in-training evaluations plan with (the EMA weights while Lightning has them swapped in)."""
+        return PlannerBundle(self.hparams["config"], self.action_dim, self.obs_dim,
+                             self.normalizer, model=self.model, diffusion=self.diffusion)
 
     @classmethod
     def from_run_config(cls, cfg: RunConfig, action_dim: int, obs_dim: int,

@@ -26,8 +26,9 @@ from vdiff.config.identity import RESUMABLE
 from vdiff.data.datamodule import Maze2DDataModule
 from vdiff.data.io import ensure_dataset
 from vdiff.errors import RunExistsError
+from vdiff.provenance import git_commit
 from vdiff.training.callbacks import PlanningEvalCallback
-from vdiff.training.checkpoint import AtomicCheckpointIO, git_commit
+from vdiff.training.checkpoint import AtomicCheckpointIO
 from vdiff.training.system import DiffuserSystem
 
 log = logging.getLogger("vdiff.train")
@@ -120,7 +121,7 @@ def check_resumable(stored: Path, cfg: RunConfig) -> None:
 def newest_checkpoint(ckpt_dir: Path) -> Path | None:
     """The checkpoint of the furthest step in ``ckpt_dir`` (``last.ckpt`` on a tie), so a
     folder holding an older ``last.ckpt`` beside newer files resumes from the newest."""
-    from vdiff.training.checkpoint import load_checkpoint_dict
+    from vdiff.checkpoints import load_checkpoint_dict
 
     best: tuple[int, int, Path] | None = None
     for path in ckpt_dir.glob("*.ckpt"):
@@ -212,7 +213,7 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
         "train_seconds": round(train_seconds, 1), "commit": git_commit(), "seed": cfg.seed,
     }
     if cfg.eval.final_episodes > 0 and trainer.is_global_zero:
-        from vdiff.training.evaluate import evaluate_checkpoint
+        from vdiff.evaluation.report import evaluate_checkpoint
 
         result = evaluate_checkpoint(last, episodes=cfg.eval.final_episodes, seed=cfg.eval.seed,
                                      task=cfg.maze.task, progress=t.progress)

@@ -1,6 +1,6 @@
 """Planners side by side: the same checkpoints and episodes through every row of a grid.
 
-    python -m vdiff.evaluation.compare CKPT [CKPT ...] [--grid planners] [--episodes 50]
+    python -m vdiff.compare CKPT [CKPT ...] [--grid planners] [--episodes 50]
         [--out results/planners] [--rows 0,3] [--force]
 
 A grid (``conf/compare/<name>.yaml``) lists rows, each a preset of ``conf/planner/`` with
@@ -89,31 +89,29 @@ def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
              episodes: int, seed: int = 0, force: bool = False, progress: bool = True) -> None:
     """Evaluate every (row, checkpoint) not yet on disk; each result is written at once.
     ``out`` is one model's folder: a checkpoint of another model is refused."""
-    from vdiff.cli import writable_dir
-    from vdiff.training.evaluate import evaluate_system, one_model
-    from vdiff.training.loading import load_system
+    from vdiff.atomic import writable_dir, write_text_atomic
+    from vdiff.evaluation.report import evaluate_planner, one_model
+    from vdiff.planning.bundle import load_planner
 
-    systems = [(ckpt, load_system(ckpt)) for ckpt in checkpoints]
-    model = one_model(systems)
+    bundles = [(ckpt, load_planner(ckpt)) for ckpt in checkpoints]
+    model = one_model(bundles)
     _check_one_model(out, model, checkpoints[0])
     writable_dir(out, "--out")
-    for ckpt, system in systems:
+    for ckpt, bundle in bundles:
         for i, row in enumerate(rows):
-            path = _result_path(out, row, system.cfg.seed)
+            path = _result_path(out, row, bundle.cfg.seed)
             if path.is_file() and not force:
                 done = json.loads(path.read_text())
                 if done.get("episodes") == episodes and done.get("eval_seed") == seed:
                     continue
             print(f"[{i + 1}/{len(rows)}] {row.label} <- {ckpt}", file=sys.stderr, flush=True)
             eval_cfg = EvalConfig(planner=row.planner)
-            report = evaluate_system(system, episodes=episodes, seed=seed, progress=progress,
+            report = evaluate_planner(bundle, episodes=episodes, seed=seed, progress=progress,
                                      eval_cfg=eval_cfg)
             data = {k: v for k, v in report.to_json().items() if k != "config"}
             data.update(label=row.label, checkpoint=str(ckpt), model=model,
-                        checkpoint_step=system.checkpoint_meta.get("global_step"))
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(data, indent=1))
-            tmp.replace(path)
+                        checkpoint_step=bundle.meta.get("global_step"))
+            write_text_atomic(path, json.dumps(data, indent=1))
 
 
 def summarize_row(results: list[dict[str, Any]]) -> dict[str, Any]:
@@ -160,7 +158,7 @@ def render(rows: Sequence[Row], out: Path, grid: str) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m vdiff.evaluation.compare", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m vdiff.compare", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("checkpoint", nargs="*", help="checkpoints (one per training seed)")
     p.add_argument("--grid", default="planners", help="conf/compare/<grid>.yaml")

@@ -11,7 +11,7 @@ All policies play the same episodes (`evaluate` with one seed):
 - `oracle`: the best of a family of full-speed controllers per episode (`envs.oracle`), a
   return a controller can reach, and `upper_bound`, a return none can beat.
 
-Run: `python -m vdiff.envs.refscores umaze medium large` (or `vdiff refscores MAZE`).
+Run: `python -m vdiff.evaluation.refscores umaze medium large` (or `vdiff refscores MAZE`).
 """
 
 from __future__ import annotations
@@ -221,7 +221,7 @@ repeats D4RL's two procedures over many more episodes for the tighter comparison
 
 def format_report(results: list[dict[str, Any]]) -> str:
     """The markdown page: title, the command that produced it, the tables, the notes."""
-    command = results[0].get("command", "python -m vdiff.envs.refscores")
+    command = results[0].get("command", "python -m vdiff.evaluation.refscores")
     return (
         "# Maze2D reference returns\n\n"
         f"Produced by `{command}` (episodes per policy and maze: "
@@ -231,7 +231,7 @@ def format_report(results: list[dict[str, Any]]) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """The options of `vdiff refscores` (also `python -m vdiff.envs.refscores`)."""
+    """The options of `vdiff refscores` (also `python -m vdiff.evaluation.refscores`)."""
     parser.add_argument("mazes", nargs="*", default=list(MAZES), help="umaze, medium, large")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)

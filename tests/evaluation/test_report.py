@@ -14,22 +14,23 @@ from vdiff.cli import main
 from vdiff.config import ConfigError, config_to_dict, load_config
 from vdiff.config.schema import EvalConfig, PlannerConfig
 from vdiff.data.normalizers import LimitsNormalizer
+from vdiff.evaluation.report import evaluate_checkpoint, evaluate_planner
 from vdiff.planning import ScoreContext
-from vdiff.training.evaluate import build_policy, evaluate_checkpoint, evaluate_system
-from vdiff.training.system import DiffuserSystem
+from vdiff.planning.build import build_policy
+from vdiff.planning.bundle import PlannerBundle
 
 SMOKE = ["budget=smoke", "diffusion.n_timesteps=4", "maze.horizon=16"]
 
 
-def tiny_system(*overrides: str) -> DiffuserSystem:
+def tiny_system(*overrides: str) -> PlannerBundle:
     torch.manual_seed(0)
     cfg = load_config([*SMOKE, *overrides])
     lo = np.array([-1.0, -1.0, 0.4, 0.5, -5.0, -5.0])
     normalizer = LimitsNormalizer(6).fit(np.stack([lo, -lo + np.array([0, 0, 3.6, 3.7, 0, 0])]))
-    return DiffuserSystem.from_run_config(cfg, 2, 4, normalizer).eval()
+    return PlannerBundle(config_to_dict(cfg), 2, 4, normalizer).eval()
 
 
-def save_checkpoint(system: DiffuserSystem, path):
+def save_checkpoint(system: PlannerBundle, path):
     torch.save({"state_dict": system.state_dict(), "global_step": 0,
                 "vdiff": {"config": config_to_dict(system.cfg), "action_dim": 2, "obs_dim": 4,
                           "normalizer": "limits", "commit": "test"}}, path)
@@ -51,14 +52,14 @@ def test_config_builds_the_policy_and_json_says_privileged():
     system = tiny_system()
     policy = build_policy(system, mppi_cfg())
     assert policy.mppi.k == 3 and policy.replanning.every == 100 and policy.warm_start.fraction == 0.5
-    report = evaluate_system(system, episodes=2, eval_cfg=mppi_cfg(), progress=False,
+    report = evaluate_planner(system, episodes=2, eval_cfg=mppi_cfg(), progress=False,
                              keep_paths=True)
     data = report.to_json()
     assert data["privileged"] is True and data["planner_settings"]["scorer"] == "sim"
     assert data["decisions_per_second"] > 0 and data["plan_stats"]["sample_calls"] == 3  # t=0,100,200
     assert report.plans.shape == (2, 3, 16, 6) and report.plan_steps == [0, 100, 200]
     assert report.figure("t") is not None
-    no_sim = evaluate_system(system, episodes=2, eval_cfg=mppi_cfg(scorer="plan"), progress=False)
+    no_sim = evaluate_planner(system, episodes=2, eval_cfg=mppi_cfg(scorer="plan"), progress=False)
     assert no_sim.to_json()["privileged"] is False
     with pytest.raises(ConfigError, match="eval.planner.combine"):
         build_policy(system, mppi_cfg(combine="median"))
@@ -118,8 +119,8 @@ def test_cli_plan_draws_candidates(checkpoint, tmp_path, capsys):
 
 
 def test_compare_grid_caches_each_result_and_renders_a_table(checkpoint, tmp_path):
-    from vdiff.evaluation.compare import load_grid
-    from vdiff.evaluation.compare import main as compare
+    from vdiff.compare import load_grid
+    from vdiff.compare import main as compare
 
     rows = load_grid("planners")
     assert rows[0].planner.k == 1 and rows[1].planner.scorer == "sim"  # open loop, the paper
@@ -188,11 +189,11 @@ def test_results_say_what_the_planner_knows():
     system = tiny_system()
     expect = {"sim": "simulator", "model": "dynamics+map", "plan": "dynamics+map"}
     for scorer, knowledge in expect.items():
-        report = evaluate_system(system, episodes=1, progress=False,
+        report = evaluate_planner(system, episodes=1, progress=False,
                                  eval_cfg=mppi_cfg(scorer=scorer, replan_every=150))
         assert report.knowledge == report.to_json()["knowledge"] == knowledge
         assert report.to_json()["privileged"] is (knowledge == "simulator")
-    open_loop = evaluate_system(system, episodes=1, progress=False, eval_cfg=EvalConfig())
+    open_loop = evaluate_planner(system, episodes=1, progress=False, eval_cfg=EvalConfig())
     assert open_loop.to_json()["knowledge"] == "none" and not open_loop.privileged
     # the normalized scale keeps what the scorer knows
     model = build_policy(system, mppi_cfg(scorer="model", score="normalized"))

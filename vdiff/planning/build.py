@@ -1,0 +1,109 @@
+"""The policy an ``EvalConfig`` describes, built on a trained planner (``PlannerBundle``):
+Diffuser's open loop by default; MPPI over K candidates, replanning and warm starts by
+config. One construction for ``vdiff eval``, ``vdiff plan``, the training callback, the
+sweeps and the table."""
+
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+import torch
+
+from vdiff.config.schema import ROLLOUT_SCORERS, EvalConfig, PlannerConfig, omit_neutral
+from vdiff.envs.maps import get_maze
+from vdiff.planning.bundle import PlannerBundle
+from vdiff.planning.mppi import MPPI, Decision
+from vdiff.planning.planner import Planner
+from vdiff.planning.policy import PlannerPolicy
+from vdiff.planning.replanning import WarmStart, build_replanning
+from vdiff.planning.scorers import D4RLNormalized, Knowledge, Scorer, build_scorer
+
+
+def build_planner(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None) -> Planner:
+    eval_cfg = eval_cfg or bundle.cfg.eval
+    return Planner(bundle.diffusion, bundle.model, bundle.normalizer, horizon=bundle.horizon,
+                   action_dim=bundle.action_dim, obs_dim=bundle.obs_dim,
+                   sampling_steps=eval_cfg.sampling_steps, sampler=eval_cfg.sampler,
+                   device=str(bundle.device))
+
+
+def build_policy(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None, seed: int = 0,
+                 keep_history: bool = False) -> PlannerPolicy:
+    """The policy ``eval_cfg.planner`` describes (validated first), sampling with a
+    generator seeded by ``seed`` so that an evaluation repeats."""
+    eval_cfg = (eval_cfg or bundle.cfg.eval).validate(bundle.cfg.diffusion.n_timesteps)
+    p = eval_cfg.planner
+    planner = build_planner(bundle, eval_cfg)
+    scored = p.k > 1 or (p.keep_previous and p.replan != "none")
+    scorer = _scorer(p, bundle.cfg.maze.name, bundle.horizon) if scored else None
+    mppi = MPPI(scorer, k=p.k, temperature=p.temperature, combine=p.combine, seed=seed)
+    replanning = build_replanning(p.replan, bundle.horizon, p.replan_every, p.num_segments)
+    warm = WarmStart(p.warm_start) if p.warm_start > 0 and p.replan != "none" else None
+    generator = torch.Generator(device=planner.device).manual_seed(seed)
+    return PlannerPolicy(planner, mppi, replanning, warm, generator=generator,
+                         keep_history=keep_history,
+                         episode_steps=get_maze(bundle.cfg.maze.name).max_episode_steps,
+                         keep_previous=scored and p.keep_previous,
+                         arrival_fractions=p.arrival_fractions)
+
+
+def _scorer(p: PlannerConfig, maze: str, horizon: int) -> Scorer:
+    """The scorer ``p`` names, with its rollout settings (model / sim) and score scale."""
+    kwargs: dict[str, Any] = {}
+    if p.scorer == "learned":
+        kwargs = {"dynamics": p.dynamics, "uncertainty_weight": p.uncertainty_weight}
+    if p.scorer in ROLLOUT_SCORERS:
+        kwargs = {"rollout_steps": horizon - 1 if p.rollout == "horizon" else None,
+                  "from_start": p.rollout_from == "start"}
+    scorer = build_scorer(p.scorer, maze, **kwargs)
+    return D4RLNormalized(scorer, maze) if p.score == "normalized" else scorer
+
+
+def planner_meta(policy: PlannerPolicy, eval_cfg: EvalConfig) -> dict[str, Any]:
+    """The planner settings a result must carry: ``knowledge``, what choosing plans used
+    beyond the dataset and the goal, and ``privileged`` when that was the simulator."""
+    return {"planner": eval_cfg.planner.name,
+            "planner_settings": omit_neutral(asdict(eval_cfg.planner), "eval.planner"),
+            "sampling_steps": eval_cfg.sampling_steps, "sampler": eval_cfg.sampler,
+            "replan_every": getattr(policy.replanning, "every", None),
+            "knowledge": policy.knowledge, "privileged": policy.privileged}
+
+
+def plan_decision(bundle: PlannerBundle, start, goal, eval_cfg: EvalConfig | None = None,
+                  seed: int = 0) -> tuple[Decision, Knowledge]:
+    """One MPPI decision from `start` ((x, y) at rest or (x, y, vx, vy)) to `goal` (x, y)
+    -> (the Decision over ``eval_cfg.planner.k`` candidates, the planner's knowledge). The `sim` scorer
+    rolls the candidates out from an env reset to `start`."""
+    from vdiff.envs.maze2d import Maze2DEnv
+
+    policy = build_policy(bundle, eval_cfg, seed=seed, keep_history=True)
+    env = Maze2DEnv(bundle.cfg.maze.name)
+    obs, _ = env.reset(options={"start": tuple(start), "goal": tuple(goal)})
+    policy.bind_envs([env])
+    policy.reset(obs[None], np.asarray(goal, dtype=np.float64)[None])
+    return policy.history[0][2], policy.knowledge
+
+
+def decision_seconds(bundle: PlannerBundle, eval_cfg: EvalConfig, reps: int = 5,
+                     seed: int = 0) -> float:
+    """Median wall seconds of one planning decision (sample the K candidates, score and
+    combine them) for one episode, from a reset of the maze, after one warm-up decision."""
+    from vdiff.envs.maze2d import Maze2DEnv
+
+    if reps < 1:
+        raise ValueError(f"reps must be >= 1, got {reps}")
+    policy = build_policy(bundle, eval_cfg, seed=seed)
+    env = Maze2DEnv(bundle.cfg.maze.name)
+    obs, _ = env.reset(seed=seed)
+    goal = np.asarray(env.unwrapped.goal, dtype=np.float64)[None]
+    policy.bind_envs([env])
+    times = []
+    for _ in range(reps + 1):
+        start = time.perf_counter()
+        policy.reset(obs[None], goal)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times[1:])
