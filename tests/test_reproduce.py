@@ -7,16 +7,17 @@ from __future__ import annotations
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from vdiff import reproduce
 from vdiff.config import load_config
-from vdiff.reproduce import COLUMN_KEYS, COLUMNS, Options, reproduce_table, resolve_cell
+from vdiff.config.schema import ConfigError
+from vdiff.reproduce import COLUMN_KEYS, COLUMNS, Options, adoptable, reproduce_table, resolve_cell
+from vdiff.reproduce.dryrun import _dry_run
+from vdiff.reproduce.run import _check_folder
 
 ROOT = Path(__file__).resolve().parents[1]
 # The smoke budget, shorter still: 20 training steps, 2 episodes per evaluation.
@@ -106,7 +107,7 @@ def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch, c
     for path in kept:
         path.rename(path.with_suffix(".kept"))
     capsys.readouterr()
-    reproduce._dry_run(["umaze"], ["vd"], _opts(tmp_path), force=False)
+    _dry_run(["umaze"], ["vd"], _opts(tmp_path), force=False)
     plan = capsys.readouterr().out
     assert "vd umaze seed0: trained in " in plan and "(step 20): evaluate  [train ~0 min" in plan
     for path in kept:
@@ -127,11 +128,11 @@ def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch, c
     assert (table_only / "table.csv").read_text() == first_csv
 
     capsys.readouterr()
-    reproduce._dry_run(["umaze"], ["vd", "mppi"], _opts(tmp_path), force=False)
+    _dry_run(["umaze"], ["vd", "mppi"], _opts(tmp_path), force=False)
     assert "vd umaze seed0: cached (model released)" in capsys.readouterr().out
     record_file = tmp_path / "records" / "smoke" / "umaze" / "vd" / "seed0.json"
     record_file.rename(record_file.with_suffix(".kept"))  # a record lost, its model kept
-    reproduce._dry_run(["umaze"], ["vd"], _opts(tmp_path), force=False)
+    _dry_run(["umaze"], ["vd"], _opts(tmp_path), force=False)
     text = capsys.readouterr().out
     assert f"vd umaze seed0: released: evaluate {releases / 'vd' / 'seed0.safetensors'}" in text
     record_file.with_suffix(".kept").rename(record_file)
@@ -199,11 +200,11 @@ def test_a_finished_baseline_run_is_adopted_when_its_config_matches(tmp_path):
             "commit": "abc1234", "config": baseline_config_to_dict(old)}
     cell.folder.mkdir(parents=True)
     (cell.folder / "eval.json").write_text(json.dumps(data))
-    record = reproduce.adoptable(cell)
+    record = adoptable(cell)
     assert record is not None and record["commit"] == "abc1234"
     data["config"]["mppi"]["samples"] += 1
     (cell.folder / "eval.json").write_text(json.dumps(data))
-    assert reproduce.adoptable(cell) is None
+    assert adoptable(cell) is None
 
 
 def test_a_folder_with_another_training_is_refused_but_not_another_evaluation(tmp_path):
@@ -214,26 +215,27 @@ def test_a_folder_with_another_training_is_refused_but_not_another_evaluation(tm
     base = ["budget=smoke", f"run_dir={tmp_path / 'runs'}", *PLANNER]
     (cell.folder / "config.yaml").write_text(config_to_yaml(load_config(
         [*base, "eval.final_episodes=7", "train.num_threads=1"])))
-    reproduce._check_folder(cell)  # evaluation and machine settings may differ
+    _check_folder(cell)  # evaluation and machine settings may differ
     (cell.folder / "config.yaml").write_text(config_to_yaml(load_config([*base, "train.lr=1e-4"])))
-    with pytest.raises(reproduce.ConfigError, match="train.lr"):
-        reproduce._check_folder(cell)
+    with pytest.raises(ConfigError, match="train.lr"):
+        _check_folder(cell)
 
 
 def test_a_run_another_process_writes_is_left_alone(tmp_path):
+    from vdiff.reproduce.run import _writer_elsewhere
+
     folder = tmp_path / "run"
-    (folder / "tensorboard").mkdir(parents=True)
-    proc = subprocess.Popen([sys.executable, "-c", "print('up', flush=True); import time; "
-                             "time.sleep(60)"], stdout=subprocess.PIPE, text=True)
+    code = ("import time\nfrom vdiff.locks import writer_lock\n"
+            f"with writer_lock({str(folder)!r}):\n    print('up', flush=True)\n    time.sleep(60)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE,
+                            text=True)
     try:
-        assert proc.stdout.readline() == "up\n"  # exec'd: its cmdline names python
-        name = f"events.out.tfevents.1.{socket.gethostname()}.{proc.pid}.0"
-        (folder / "tensorboard" / name).write_bytes(b"")
-        assert str(proc.pid) in reproduce._writer_elsewhere(folder)
+        assert proc.stdout.readline() == "up\n"  # it holds the folder's writer lock
+        assert "another process holds" in _writer_elsewhere(folder)
     finally:
         proc.kill()
         proc.wait()
-    assert reproduce._writer_elsewhere(folder) is None  # its writer is gone: a killed run
+    assert _writer_elsewhere(folder) is None  # its writer is gone: a killed run
 
 
 def test_gpu_script_stops_at_once_without_a_gpu(tmp_path):

@@ -19,8 +19,9 @@ import logging
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
-from vdiff.atomic import writable_dir, writable_file
+from vdiff.atomic import atomic_path, writable_dir, writable_file, write_text_atomic
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -176,8 +177,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             plan_steps=report.plan_steps)
         data["video"] = {"path": str(path), "backend": backend, "episodes": args.video_episodes}
     if args.out:
-        with open(args.out, "w") as fh:
-            json.dump(data, fh, indent=2)
+        write_text_atomic(args.out, json.dumps(data, indent=2))
     if args.json:
         print(json.dumps({k: v for k, v in data.items() if k != "config"}))
     else:
@@ -223,7 +223,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
              f"{p.combine}, temperature {p.temperature:g}")
     fig = plot_decision(bundle.cfg.maze.name, decision.candidates[0, ..., a:], decision.plans[0, :, a:],
                         decision.weights[0], goal, scores=decision.scores[0], title=title)
-    fig.savefig(args.out, dpi=150)
+    with atomic_path(args.out) as tmp:  # the format from the name asked for, not the temporary one
+        fig.savefig(tmp, dpi=150, format=Path(args.out).suffix.lstrip(".") or "png")
     print(json.dumps({"out": args.out, "k": p.k, "scores": decision.scores[0].tolist(),
                       "weights": [round(w, 4) for w in decision.weights[0].tolist()],
                       "chosen": int(decision.chosen[0]), "knowledge": knowledge,
@@ -324,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     from vdiff.baselines.cli import add_parser as add_baseline_parser
 
     add_baseline_parser(sub)  # vdiff baseline mppi|cql|iql MAZE
-    from vdiff.reproduce import add_parser as add_reproduce_parser
+    from vdiff.reproduce.cli import add_parser as add_reproduce_parser
 
     add_reproduce_parser(sub)  # vdiff reproduce-table [--mazes ...] [--budget ...]
     from vdiff.dynamics.cli import add_parser as add_dynamics_parser

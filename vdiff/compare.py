@@ -28,6 +28,7 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
+from vdiff.atomic import write_text_atomic
 from vdiff.config import ConfigError, load_config
 from vdiff.config.loading import conf_dir
 from vdiff.config.schema import EvalConfig, PlannerConfig, omit_neutral
@@ -195,7 +196,7 @@ def _run(args: argparse.Namespace) -> int:
         run_grid(args.checkpoint, chosen, out, episodes=args.episodes, seed=args.seed,
                  force=args.force, progress=not args.no_progress)
     table = render(rows, out, args.grid)
-    Path(args.out, f"{args.grid}.md").write_text(table)
+    write_text_atomic(Path(args.out, f"{args.grid}.md"), table)
     print(table)
     return 0
 

@@ -13,6 +13,10 @@ class RunExistsError(RuntimeError):
     """A run folder with a checkpoint exists and ``resume`` was not asked for."""
 
 
+class RunBusyError(RuntimeError):
+    """Another process is writing the run folder (it holds the folder's writer lock)."""
+
+
 class NonFiniteLossError(RuntimeError):
     """The loss became NaN or infinite; the run stops and keeps its last good checkpoint."""
 
@@ -24,7 +28,7 @@ def user_errors() -> tuple[type[BaseException], ...]:
     from vdiff.config.schema import ConfigError
 
     expected: tuple[type[BaseException], ...] = (ConfigError, OSError, ValueError,
-                                                 RunExistsError, NonFiniteLossError)
+                                                 RunExistsError, RunBusyError, NonFiniteLossError)
     try:
         from vdiff.data.io import DatasetError
 

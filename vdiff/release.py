@@ -24,7 +24,7 @@ from typing import Any
 
 import torch
 
-from vdiff.atomic import atomic_path
+from vdiff.atomic import atomic_path, write_text_atomic
 from vdiff.checkpoints import BASELINE_CHECKPOINT, BASELINE_FORMAT, DIFFUSION_FORMAT, SUFFIX
 
 #: Where the table's releases live: ``<RELEASES>/<budget>/<maze>/<column>/seed<k>.safetensors``.
@@ -137,8 +137,7 @@ def write_index(root: str | Path = RELEASES) -> Path:
         "",
     ])
     out = root / "README.md"
-    root.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
+    write_text_atomic(out, text)
     return out
 
 

@@ -18,12 +18,11 @@ from omegaconf.errors import OmegaConfBaseException
 
 # _one_line: the planners' one-line rendering of an OmegaConf error, shared on purpose.
 from vdiff.config.loading import _one_line, conf_dir, to_validated
+from vdiff.config.registry import BASELINE_NAMES, BASELINES, OFFLINE_NAMES
 from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, ConfigError
 
-BASELINE_NAMES = ("mppi", "cql", "iql")
 BUDGET_NAMES = ("smoke", "cpu", "paper")
 MPPI_COSTS = ("sparse", "dense")
-OFFLINE_NAMES = ("cql", "iql")
 
 
 def _check(ok: bool, key: str, message: str, value: Any) -> None:
@@ -134,7 +133,7 @@ class BaselineConfig:
     @property
     def privileged(self) -> bool:
         """MPPI plans on the true simulator; CQL and IQL only see the dataset."""
-        return self.name == "mppi"
+        return BASELINES[self.name].privileged
 
     @property
     def tag(self) -> str:
@@ -154,7 +153,7 @@ class BaselineConfig:
         _validate_data(self.data)
         _validate_train(self.train)
         _validate_mppi(self.mppi)
-        for key in ("cql", "iql"):
+        for key in OFFLINE_NAMES:
             params = getattr(self, key)
             _check(len(params.hidden) >= 1 and all(h >= 1 for h in params.hidden),
                    f"{key}.hidden", "must be a non-empty list of positive sizes", params.hidden)

@@ -22,24 +22,20 @@ from typing import Any
 from vdiff.atomic import write_text_atomic
 from vdiff.baselines.config import BaselineConfig, baseline_config_to_dict, baseline_config_to_yaml
 from vdiff.envs.policies import Policy
+from vdiff.locks import writer_lock
 
 log = logging.getLogger("vdiff.baselines")
 
 EVAL_FILE = "eval.json"
 
-#: The paper's Table I scores of the baselines (the paper's Table I), written beside ours.
-PAPER_SCORES: dict[str, dict[str, float]] = {
-    "mppi": {"umaze": 0.332, "medium": 0.102, "large": 0.051},
-    "cql": {"umaze": 0.057, "medium": 0.050, "large": 0.125},
-    "iql": {"umaze": 0.474, "medium": 0.349, "large": 0.586},
-}
-
-
 def paper_score(cfg: BaselineConfig) -> float | None:
-    """The paper's score for this row; None for rows it does not have (dense MPPI, multi task)."""
+    """The paper's score for this row (its Table I, conf/table/paper.yaml), written beside
+    ours; None for rows it does not have (dense MPPI, multi task)."""
     if cfg.eval.task != "single" or (cfg.name == "mppi" and cfg.mppi.cost != "sparse"):
         return None
-    return PAPER_SCORES[cfg.name][cfg.maze]
+    from vdiff.config.table import load_table
+
+    return load_table("paper").column(cfg.name).paper[cfg.maze]
 
 
 @dataclass
@@ -109,18 +105,18 @@ def run_baseline(cfg: BaselineConfig) -> dict[str, Any]:
 
     git_commit()  # pins the commit this process records to the code it started with
     out = run_dir(cfg)
-    out.mkdir(parents=True, exist_ok=True)
-    prepared = BASELINES[cfg.name](cfg, out)
-    write_text_atomic(out / "config.yaml", baseline_config_to_yaml(cfg))
-    config = baseline_config_to_dict(cfg)
-    result_path = out / EVAL_FILE
-    old = _reusable(result_path, config, prepared.meta)
-    if old is not None:
-        log.info("%s: reusing %s (same settings, same checkpoint)", out, EVAL_FILE)
-        return old
-    data = evaluate_baseline(cfg, prepared)
-    write_text_atomic(result_path, json.dumps(data, indent=2) + "\n")
-    return data
+    with writer_lock(out):  # one writer per run folder: a second run of it is refused
+        prepared = BASELINES[cfg.name](cfg, out)
+        write_text_atomic(out / "config.yaml", baseline_config_to_yaml(cfg))
+        config = baseline_config_to_dict(cfg)
+        result_path = out / EVAL_FILE
+        old = _reusable(result_path, config, prepared.meta)
+        if old is not None:
+            log.info("%s: reusing %s (same settings, same checkpoint)", out, EVAL_FILE)
+            return old
+        data = evaluate_baseline(cfg, prepared)
+        write_text_atomic(result_path, json.dumps(data, indent=2) + "\n")
+        return data
 
 
 def prepare_released(cfg: BaselineConfig, path: str | Path) -> Prepared:

@@ -20,6 +20,7 @@ from lightning.pytorch.callbacks import Timer
 from lightning.pytorch.loggers import TensorBoardLogger
 from omegaconf import OmegaConf
 
+from vdiff.atomic import write_text_atomic
 from vdiff.dynamics.config import DynamicsConfig, dynamics_config_to_dict
 from vdiff.dynamics.data import TransitionDataModule, TransitionDataset, load_transitions
 from vdiff.dynamics.io import save_dynamics
@@ -113,7 +114,7 @@ def train_dynamics(cfg: DynamicsConfig) -> dict[str, Any]:
                                 t.batch_size, seed=cfg.seed)
     system = DynamicsSystem(model, t.lr, t.weight_decay, t.bootstrap)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.yaml").write_text(OmegaConf.to_yaml(dynamics_config_to_dict(cfg)))
+    write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(dynamics_config_to_dict(cfg)))
     timer = Timer(duration=None if t.max_minutes is None else {"minutes": t.max_minutes},
                   interval="step", verbose=False)
     trainer = L.Trainer(
@@ -141,7 +142,7 @@ def train_dynamics(cfg: DynamicsConfig) -> dict[str, Any]:
     metrics = {"model": str(out / MODEL_FILE), "train_steps": trainer.global_step,
                "train_seconds": round(seconds, 1), "val_loss": _val_loss(trainer),
                "train_transitions": len(s), "val_transitions": len(vs), **measured}
-    (out / METRICS_FILE).write_text(json.dumps(metrics, indent=2))
+    write_text_atomic(out / METRICS_FILE, json.dumps(metrics, indent=2))
     return metrics
 
 

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from vdiff.atomic import write_text_atomic
 from vdiff.envs.maps import MAZES, get_maze
 from vdiff.envs.oracle import oracle_returns, return_upper_bound
 from vdiff.envs.policies import ExpertPolicy, RandomPolicy
@@ -281,11 +282,9 @@ def _write(results: list[dict[str, Any]], args: argparse.Namespace) -> None:
     """Print the tables; write the JSON (unless re-rendering) and the markdown page."""
     print(format_table(results))
     if args.json and not args.from_json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=1) + "\n")
+        write_text_atomic(args.json, json.dumps(results, indent=1) + "\n")
     if args.md:
-        args.md.parent.mkdir(parents=True, exist_ok=True)
-        args.md.write_text(format_report(results))
+        write_text_atomic(args.md, format_report(results))
 
 
 if __name__ == "__main__":

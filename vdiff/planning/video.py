@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vdiff.atomic import atomic_path
+
 Frames = list[np.ndarray]  # [height, width, 3] uint8 each
 
 
@@ -27,8 +29,9 @@ def write_gif(frames: Frames, out: str | Path, fps: int = 20) -> Path:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
-    images[0].save(out, save_all=True, append_images=images[1:], loop=0,
-                   duration=max(1, round(1000 / fps)))
+    with atomic_path(out) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], loop=0,
+                       duration=max(1, round(1000 / fps)))
     return out
 
 

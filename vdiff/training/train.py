@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import logging
+import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -20,12 +22,13 @@ from lightning.pytorch.callbacks import (
 )
 from lightning.pytorch.loggers import TensorBoardLogger
 
-from vdiff.atomic import remove_leftovers
+from vdiff.atomic import remove_leftovers, write_text_atomic
 from vdiff.config import RunConfig, config_to_yaml
 from vdiff.config.identity import RESUMABLE
 from vdiff.data.datamodule import Maze2DDataModule
 from vdiff.data.io import ensure_dataset
 from vdiff.errors import RunExistsError
+from vdiff.locks import writer_lock
 from vdiff.provenance import git_commit
 from vdiff.training.callbacks import PlanningEvalCallback
 from vdiff.training.checkpoint import AtomicCheckpointIO
@@ -148,6 +151,14 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
     the eval/score that ``PlanningEvalCallback`` logs at each validation)."""
     git_commit()  # pins the commit this process records to the code it started with
     out = run_dir(cfg)
+    # one writer per run folder, held for the whole run (the OS releases it however the
+    # process ends); DDP's other ranks write nothing of their own here
+    rank = os.environ.get("LOCAL_RANK", "0")
+    with writer_lock(out) if rank == "0" else contextlib.nullcontext():
+        return _train(cfg, out, extra_callbacks)
+
+
+def _train(cfg: RunConfig, out: Path, extra_callbacks: Sequence[L.Callback]) -> dict[str, Any]:
     ckpt_dir = out / "checkpoints"
     remove_leftovers(ckpt_dir)  # writes a kill interrupted: never complete
     resume_from = newest_checkpoint(ckpt_dir)
@@ -171,7 +182,7 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
     system = DiffuserSystem.from_run_config(cfg, data.action_dim, data.obs_dim, data.normalizer)
 
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.yaml").write_text(config_to_yaml(cfg))
+    write_text_atomic(out / "config.yaml", config_to_yaml(cfg))
     t = cfg.train
     checkpointing = ModelCheckpoint(dirpath=ckpt_dir, filename="step{step:08d}",
                                     auto_insert_metric_name=False, every_n_train_steps=t.ckpt_every,
@@ -222,5 +233,5 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
         metrics["eval"] = {**result.to_json(), "train_steps": trainer.global_step,
                            "train_seconds": round(timer.time_elapsed("train"), 1) if timer
                            else metrics["train_seconds"]}
-        (out / "eval.json").write_text(json.dumps(metrics["eval"], indent=2))
+        write_text_atomic(out / "eval.json", json.dumps(metrics["eval"], indent=2))
     return metrics

@@ -1,0 +1,63 @@
+"""One writer per run folder: the lock a live process holds says "busy", a killed one's never."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from vdiff.errors import RunBusyError
+from vdiff.locks import LOCK_NAME, writer_elsewhere, writer_lock
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _holder(folder: Path) -> subprocess.Popen:
+    code = ("import sys, time\nfrom vdiff.locks import writer_lock\n"
+            f"with writer_lock({str(folder)!r}):\n    print('up', flush=True)\n    time.sleep(120)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout.readline() == "up\n"
+    return proc
+
+
+def test_a_live_writer_is_busy_and_a_killed_one_is_not(tmp_path):
+    folder = tmp_path / "runs" / "umaze" / "run" / "seed0"
+    assert not writer_elsewhere(folder)  # no folder, no writer
+    proc = _holder(folder)
+    try:
+        assert writer_elsewhere(folder)
+        with pytest.raises(RunBusyError, match="another process is writing this run"), \
+                writer_lock(folder):
+            pass
+    finally:
+        proc.kill()  # kill -9: no cleanup ran, the lock file stays behind
+        proc.wait()
+    assert (folder / LOCK_NAME).is_file() and not writer_elsewhere(folder)
+    with writer_lock(folder):
+        (folder / "config.yaml").write_text("x")
+    assert (folder / "config.yaml").is_file()  # a folder with content stays
+
+
+def test_a_refused_run_leaves_no_folder(tmp_path):
+    folder = tmp_path / "runs" / "umaze" / "run" / "seed0"
+    with pytest.raises(ValueError), writer_lock(folder):
+        raise ValueError("refused before writing anything")
+    assert list(tmp_path.iterdir()) == []  # the folder and the parents made for it are gone
+
+
+def test_train_refuses_a_run_another_process_is_writing(tmp_path):
+    from vdiff.config import load_config
+    from vdiff.training.train import run_dir, train
+
+    cfg = load_config(["budget=smoke", f"run_dir={tmp_path / 'runs'}"])
+    proc = _holder(run_dir(cfg))
+    try:
+        with pytest.raises(RunBusyError, match=str(run_dir(cfg))):
+            train(cfg)  # refused before any file is read or written
+    finally:
+        proc.kill()
+        proc.wait()
+    assert sorted(p.name for p in run_dir(cfg).iterdir()) == [LOCK_NAME]

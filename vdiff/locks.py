@@ -1,0 +1,64 @@
+"""Who is writing a run folder: the process that holds its writer lock.
+
+A training (``vdiff train``, a baseline's run) holds ``<folder>/.writer.lock`` for as long as
+it writes the folder. The lock is the operating system's (``filelock``: ``flock`` on Linux),
+so it is released the moment its process ends, however it ends (kill -9 included): a
+stale lock file never says "busy". Another writer of the same folder is refused in one line,
+and the table's runner leaves a folder whose lock is held for a later invocation.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+from filelock import FileLock, Timeout
+
+from vdiff.errors import RunBusyError
+
+LOCK_NAME = ".writer.lock"
+
+def _lock(folder: Path) -> FileLock:
+    return FileLock(str(Path(folder) / LOCK_NAME), timeout=0, is_singleton=False)
+
+
+@contextlib.contextmanager
+def writer_lock(folder: str | os.PathLike) -> Iterator[Path]:
+    """Hold ``folder``'s writer lock for the block; RunBusyError at once when another
+    process holds it. The folder is made if missing, and removed again (with the parents
+    made for it) when the block leaves nothing but the lock in it: a refused run leaves
+    no trace."""
+    folder = Path(folder)
+    made = [p for p in (folder, *folder.parents) if not p.exists()]
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = _lock(folder)
+    try:
+        lock.acquire()
+    except Timeout:
+        raise RunBusyError(f"{folder}: another process is writing this run (it holds "
+                           f"{LOCK_NAME}); wait for it or use another run_dir / seed") from None
+    try:
+        yield folder
+    finally:
+        lock.release()
+        if made and [p.name for p in folder.iterdir()] == [LOCK_NAME]:
+            (folder / LOCK_NAME).unlink(missing_ok=True)
+            for path in made:  # innermost first
+                with contextlib.suppress(OSError):  # not empty: something else lives there
+                    path.rmdir()
+
+
+def writer_elsewhere(folder: str | os.PathLike) -> bool:
+    """Whether another process holds ``folder``'s writer lock now (never waits)."""
+    path = Path(folder) / LOCK_NAME
+    if not path.is_file():
+        return False
+    lock = _lock(Path(folder))
+    try:
+        lock.acquire()
+    except Timeout:
+        return True
+    lock.release()
+    return False

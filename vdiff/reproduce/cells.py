@@ -1,0 +1,193 @@
+"""The table's cells: one (column, maze, seed) resolved into its config, the hash of that
+config (what the record is keyed by), its run folder, its record file and its release. The
+columns are data: ``conf/table/paper.yaml`` (``vdiff.config.table``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from vdiff.config.table import Column, load_table
+from vdiff.release import RELEASES, release_path
+
+log = logging.getLogger("vdiff.reproduce")
+
+#: The paper's Table I (conf/table/paper.yaml): columns in the paper's order.
+TABLE = load_table("paper")
+COLUMNS: tuple[Column, ...] = TABLE.columns
+COLUMN_KEYS = tuple(c.key for c in COLUMNS)
+BY_KEY = {c.key: c for c in COLUMNS}
+MAZE_LABELS = dict(TABLE.mazes)
+
+#: Keys that say where or how fast a run goes, not what it computes: left out of the hash.
+MACHINE_KEYS = {
+    "planner": ("run_dir", "resume", "train.progress", "train.num_threads", "train.log_every",
+                "train.ckpt_every", "data.num_workers", "eval.figure",
+                # what training watches: neither the weights nor the final evaluation
+                "eval.also", "eval.also_episodes"),
+    "baseline": ("run_dir", "train.progress", "eval.progress", "train.num_threads",
+                 "train.device", "train.log_every", "mppi.num_threads"),
+}
+
+#: The baselines' configs know the budgets smoke / cpu / paper (conf/baseline/*.yaml). On
+#: the planners' `gpu` budget they run their `cpu` settings on the GPU and the machine's
+#: cores, each training capped at 8 minutes (scripts/gpu_table.sh fits in 15).
+BASELINE_BUDGETS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "gpu": ("cpu", ("train.device=cuda:0", "train.num_threads=2", "mppi.num_threads=8",
+                    "train.max_minutes=8")),
+}
+
+#: The committed result records: ``<RECORDS>/<budget>/<maze>/<column>/seed<k>.json``.
+RECORDS = Path("results") / "records"
+RECORD_VERSION = 1
+
+
+@dataclasses.dataclass
+class Options:
+    budget: str = "cpu"
+    seeds: int = 3
+    run_dir: str = "runs"
+    records_dir: str = str(RECORDS)  # committed: the table is rebuilt from these alone
+    releases_dir: str = str(RELEASES)  # committed: the models the records were made with
+    overrides: tuple[str, ...] = ()  # for the diffusion columns' runs
+    baseline_overrides: tuple[str, ...] = ()  # for MPPI / CQL / IQL
+    progress: bool = True
+
+
+@dataclasses.dataclass
+class Cell:
+    """One (column, maze, seed), resolved: its config, hash, run folder and cache file."""
+
+    column: Column
+    maze: str
+    seed: int
+    cfg: Any  # RunConfig (diffusion columns) or BaselineConfig
+    config: dict[str, Any]  # the resolved config without MACHINE_KEYS
+    config_hash: str
+    folder: Path  # the run folder (training or baseline)
+    cache: Path  # the cell's result record
+    release: Path | None = None  # the released model the cell plans with (None: MPPI)
+    evaluated: Any = None  # RunConfig the dependency's checkpoint is evaluated with
+    status: str = "pending"
+    record: dict[str, Any] | None = None
+
+    @property
+    def name(self) -> str:
+        return f"{self.column.key} {self.maze} seed{self.seed}"
+
+    @property
+    def checkpoint(self) -> Path | None:
+        """The training checkpoint this cell's model comes from, on the machine that trained."""
+        if not self.column.has_model:
+            return None
+        return self.folder / "checkpoints" / ("last.pt" if self.column.is_baseline else "last.ckpt")
+
+
+
+
+def comparable(config: Mapping[str, Any], kind: str) -> dict[str, Any]:
+    """A plain copy of ``config`` without the ``MACHINE_KEYS`` of ``kind``."""
+    out = json.loads(json.dumps(config))
+    for dotted in MACHINE_KEYS[kind]:
+        *path, last = dotted.split(".")
+        node = out
+        for key in path:
+            node = node.get(key, {}) if isinstance(node, dict) else {}
+        if isinstance(node, dict):
+            node.pop(last, None)
+    return out
+
+
+def config_hash(config: Mapping[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()
+
+
+def _differences(a: Any, b: Any) -> list[str]:
+    """Dotted keys whose values differ between two nested dicts."""
+    from vdiff.config import differences
+
+    return [key for key, _, _ in differences(a, b)]
+
+
+def baseline_budget(budget: str) -> tuple[str, tuple[str, ...]]:
+    """(the baselines' budget, extra overrides) for a planners' budget name."""
+    return BASELINE_BUDGETS.get(budget, (budget, ()))
+
+
+def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
+    """The cell's resolved config (ConfigError, one line, on a bad override)."""
+    cache = Path(opts.records_dir) / opts.budget / maze / column.key / f"seed{seed}.json"
+    release = None if not column.has_model else release_path(
+        opts.budget, maze, column.depends or column.key, seed, opts.releases_dir)
+    if column.is_baseline:
+        from vdiff.baselines.config import baseline_config_to_dict, load_baseline_config
+        from vdiff.baselines.run import run_dir
+
+        budget, extra = baseline_budget(opts.budget)
+        quiet = () if opts.progress else ("train.progress=false", "eval.progress=false")
+        cfg = load_baseline_config(column.baseline, maze, [
+            f"budget={budget}", f"seed={seed}", f"run_dir={opts.run_dir}", *extra, *quiet,
+            *opts.baseline_overrides])
+        config = comparable(baseline_config_to_dict(cfg), "baseline")
+        return Cell(column, maze, seed, cfg, config, config_hash(config), run_dir(cfg), cache,
+                    release)
+    from vdiff.config import config_to_dict, load_config
+
+    overrides = [f"maze={maze}", f"budget={opts.budget}", *column.train, f"seed={seed}",
+                 f"run_dir={opts.run_dir}", "resume=true",
+                 *(() if opts.progress else ("train.progress=false",)), *opts.overrides]
+    cfg = load_config(overrides)
+    dynamics = dynamics_path(opts, maze)
+    evaluate = [o.format(dynamics=dynamics) for o in column.evaluate]
+    evaluated = load_config([*overrides, *evaluate]) if evaluate else None
+    if evaluated is not None:
+        from vdiff.training.sweep import training_hash
+
+        if training_hash(evaluated) != training_hash(cfg):  # e.g. eta with vlb_term on
+            column = dataclasses.replace(column, train=(*column.train, *column.evaluate),
+                                         evaluate=(), depends=None)
+            return resolve_cell(column, maze, seed, opts)
+    config = comparable(config_to_dict(evaluated or cfg), "planner")
+    return Cell(column, maze, seed, cfg, config, config_hash(config),
+                Path(cfg.run_dir) / cfg.run_name, cache, release, evaluated=evaluated)
+
+
+def dynamics_path(opts: Options, maze: str) -> Path:
+    """The released dynamics model the learned scorer of ``maze`` uses (one per maze: it
+    depends on the dataset only, not on a training seed)."""
+    return release_path(opts.budget, maze, "dynamics", 0, opts.releases_dir)
+
+
+def ensure_dynamics(opts: Options, maze: str) -> Path:
+    """The maze's dynamics model: its release, else trained now (``vdiff dynamics train``
+    at the table's budget, a few minutes) and released."""
+    path = dynamics_path(opts, maze)
+    if path.is_file():
+        return path
+    import shutil
+
+    from vdiff.dynamics.config import load_dynamics_config
+    from vdiff.dynamics.train import METRICS_FILE, train_dynamics
+
+    budget = opts.budget if opts.budget in ("smoke", "cpu") else "cpu"
+    cfg = load_dynamics_config([f"maze={maze}", f"budget={budget}",
+                                f"run_dir={opts.run_dir}", "train.progress=false"])
+    log.info("%s: training the learned scorer's dynamics model (%s budget)", maze, budget)
+    metrics = train_dynamics(cfg)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(metrics["model"], path)
+    shutil.copyfile(Path(metrics["model"]).with_name(METRICS_FILE),
+                    path.with_suffix(".metrics.json"))
+    return path
+
+
+def resolve_cells(mazes: Sequence[str], columns: Sequence[str], opts: Options) -> list[Cell]:
+    return [resolve_cell(BY_KEY[c], maze, seed, opts)
+            for maze in mazes for c in columns for seed in range(opts.seeds)]
+
+

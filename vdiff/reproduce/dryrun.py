@@ -1,0 +1,115 @@
+"""``vdiff reproduce-table --dry-run``: what each cell would do and what it would cost here."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from vdiff.reproduce.cells import Cell, Options, config_hash, resolve_cells
+from vdiff.reproduce.records import _read_json, adoptable, cached_record
+from vdiff.reproduce.run import _dependency, _writer_elsewhere, require_gpu, usable_release
+
+Estimate = tuple[float | None, float | None]  # (training, evaluation) minutes; None: unknown
+
+
+def _plan(cell: Cell, opts: Options, force: bool, cost: Costs) -> tuple[str, Estimate]:
+    """What ``obtain`` would do for the cell, in words, and its estimated minutes; nothing
+    is written."""
+    if not force and cached_record(cell) is not None:
+        return "cached" + (" (model released)" if cell.release and cell.release.is_file()
+                           else ""), (0.0, 0.0)
+    if not force and adoptable(cell) is not None:
+        return f"adopt {cell.folder / 'eval.json'}", (0.0, 0.0)
+    evaluation = cost.eval_minutes(cell)
+    if cell.column.depends:
+        dependency = _dependency(cell, opts)
+        text, (training, _) = _plan(dependency, opts, False, cost)
+        if text.startswith(("cached", "adopt")):
+            training = 0.0
+        # the dependency's own evaluation is its own cell's estimate
+        return (f"evaluate with {' '.join(cell.column.evaluate)} after "
+                f"{dependency.column.key}: {text}"), (training, evaluation)
+    busy = _writer_elsewhere(cell.folder)
+    if busy:
+        return f"running elsewhere ({busy})", (None, evaluation)
+    trained_here = cell.checkpoint is not None and cell.checkpoint.is_file()
+    if not trained_here and usable_release(cell) is not None:
+        return f"released: evaluate {cell.release}", (0.0, evaluation)
+    if not cell.column.has_model:
+        return f"to run in {cell.folder} (no training)", (0.0, evaluation)
+    if trained_here:
+        from vdiff.checkpoints import load_checkpoint_dict
+
+        done = load_checkpoint_dict(cell.checkpoint).get(
+            "step" if cell.column.is_baseline else "global_step") or 0
+        total = cell.cfg.train.steps if cell.column.is_baseline else cell.cfg.train.max_steps
+        if done >= total:
+            return f"trained in {cell.folder} (step {done}): evaluate", (0.0, evaluation)
+        minutes = cost.train_minutes(cell)
+        return (f"to resume in {cell.folder} from step {done} of {total}",
+                (None if minutes is None else minutes * (total - done) / total, evaluation))
+    return f"to train in {cell.folder}", (cost.train_minutes(cell), evaluation)
+
+
+class Costs:
+    """Estimated minutes per cell: training from the measured step cost of the cell's model
+    on this machine (diffusion columns; a few timed steps, once per model) or from the
+    records of the same column and budget (CQL / IQL: seconds per step), evaluation from
+    those records' wall times."""
+
+    def __init__(self, opts: Options) -> None:
+        self.opts = opts
+        self._steps: dict[str, float] = {}
+        self._records: list[dict[str, Any]] = [
+            r for path in sorted(Path(opts.records_dir, opts.budget).rglob("seed*.json"))
+            if (r := _read_json(path)) is not None]
+
+    def _similar(self, cell: Cell) -> list[dict[str, Any]]:
+        same = [r for r in self._records if r.get("column") == cell.column.key]
+        return [r for r in same if r.get("maze") == cell.maze] or same
+
+    def eval_minutes(self, cell: Cell) -> float | None:
+        seconds = [r["eval_seconds"] for r in self._similar(cell) if r.get("eval_seconds")]
+        return sum(seconds) / len(seconds) / 60 if seconds else None
+
+    def train_minutes(self, cell: Cell) -> float | None:
+        if not cell.column.has_model:
+            return 0.0
+        if cell.column.is_baseline:
+            rates = [r["train_seconds"] / r["train_steps"] for r in self._similar(cell)
+                     if r.get("train_seconds") and r.get("train_steps")]
+            return cell.cfg.train.steps * sum(rates) / len(rates) / 60 if rates else None
+        from vdiff.training.steptime import measure_step_seconds
+
+        key = config_hash({k: v for k, v in cell.config.items() if k in ("model", "maze", "train")})
+        if key not in self._steps:
+            self._steps[key] = measure_step_seconds(cell.cfg)
+        return cell.cfg.train.max_steps * self._steps[key] / 60
+
+
+def _dry_run(mazes: Sequence[str], columns: Sequence[str], opts: Options, force: bool) -> int:
+    require_gpu(opts.budget)
+    cost = Costs(opts)
+    total, unknown = 0.0, 0
+
+    def minutes(value: float | None) -> str:
+        return "?" if value is None else f"~{value:.0f}"
+
+    counted: set[Path] = set()  # a training several columns evaluate is counted once
+    for cell in resolve_cells(mazes, columns, opts):
+        text, (training, evaluation) = _plan(cell, opts, force, cost)
+        if training and cell.folder in counted:
+            training = 0.0
+        elif training:
+            counted.add(cell.folder)
+        unknown += (training is None) + (evaluation is None)
+        total += (training or 0.0) + (evaluation or 0.0)
+        print(f"{cell.name}: {text}  [train {minutes(training)} min, eval "
+              f"{minutes(evaluation)} min; config {cell.config_hash[:12]}]")
+    print(f"total: ~{total:.0f} min on this machine (training from the step cost measured now"
+          f"{', on a busy machine' if os.getloadavg()[0] > 1.0 else ''}; evaluation from the "
+          f"records)" + (f", plus {unknown} estimates unknown (no record of their column yet)"
+                         if unknown else ""))
+    return 0

@@ -1,0 +1,98 @@
+"""A cell's committed record (``results/records/<budget>/<maze>/<column>/seed<k>.json``): made
+from one evaluation, served again while the cell's config hash is unchanged, or adopted from
+the ``eval.json`` a finished run left in its folder."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from vdiff.reproduce.cells import RECORD_VERSION, Cell, comparable
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+
+def cached_record(cell: Cell) -> dict[str, Any] | None:
+    """The cell's cached result when it was made with the same resolved config."""
+    record = _read_json(cell.cache) if cell.cache.is_file() else None
+    if record is not None and record.get("config_hash") == cell.config_hash:
+        return record
+    return None
+
+
+def _train_seconds(folder: Path) -> float | None:
+    """Training wall time of a diffusion run: Lightning's Timer in its last checkpoint
+    (summed across resumes), else the last line of eval_history.jsonl."""
+    ckpt = folder / "checkpoints" / "last.ckpt"
+    if ckpt.is_file():
+        from vdiff.checkpoints import load_checkpoint_dict
+
+        for key, state in load_checkpoint_dict(ckpt).get("callbacks", {}).items():
+            if key.startswith("Timer") and "time_elapsed" in state:
+                return round(float(state["time_elapsed"].get("train", 0.0)), 1)
+    lines = (folder / "eval_history.jsonl").read_text().splitlines() \
+        if (folder / "eval_history.jsonl").is_file() else []
+    return json.loads(lines[-1]).get("train_seconds") if lines else None
+
+
+def make_record(cell: Cell, data: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """The committed form of one evaluation (an EvalReport JSON) of a cell: what it scored
+    (every episode's return), what produced it (the resolved config and its hash, the
+    commit, the seeds, the model) and what it cost (wall times, threads)."""
+    import torch
+
+    cfg = cell.cfg
+    budget = cfg.budget if cell.column.is_baseline else cfg.budget.name
+    if cell.column.is_baseline:
+        train_seconds = data.get("train_wall_seconds")
+    elif cell.column.depends:  # an evaluation of another column's training has none of its own
+        train_seconds = None
+    else:
+        train_seconds = data.get("train_seconds") or _train_seconds(cell.folder)
+    keys = ("score_mean", "score_se", "return_mean", "return_se", "success_rate", "episodes",
+            "returns", "privileged", "knowledge", "planner", "checkpoint_step", "train_steps",
+            "train_finished", "decisions_per_second", "commit", "checkpoint_commit", "eval_seed")
+    run_config = data.get("config") or {}
+    return {
+        "record_version": RECORD_VERSION,
+        "column": cell.column.key, "label": cell.column.label, "maze": cell.maze,
+        "seed": cell.seed, "budget": budget, "config_hash": cell.config_hash,
+        **{k: data.get(k) for k in keys},
+        "train_seconds": train_seconds, "eval_seconds": data.get("wall_seconds"),
+        # the training's threads are its own config's (not part of the hash); the evaluation's
+        # are this process's
+        "threads": {"train": (run_config.get("train") or {}).get("num_threads"),
+                    "eval": torch.get_num_threads(), "cpu_count": os.cpu_count()},
+        "host": socket.gethostname(),
+        "run_folder": str(cell.folder), "source": source,
+        "model": str(cell.release) if cell.release is not None and cell.release.is_file()
+        else None,
+        "config": cell.config,
+    }
+
+
+def adoptable(cell: Cell) -> dict[str, Any] | None:
+    """The ``eval.json`` a finished run left in its folder, when made with the cell's config
+    (only for the columns whose result that file is)."""
+    if cell.column.depends is not None:
+        return None
+    path = cell.folder / "eval.json"
+    data = _read_json(path) if path.is_file() else None
+    if data is None or "returns" not in data:
+        return None
+    kind = "baseline" if cell.column.is_baseline else "planner"
+    if comparable(data.get("config", {}), kind) != cell.config:
+        return None
+    return make_record(cell, data, source=str(path))
+
+
