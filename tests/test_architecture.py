@@ -19,7 +19,7 @@ def test_the_import_contracts_hold():
         pytest.fail("lint-imports is missing: `pip install -e .[dev]` installs import-linter")
     run = subprocess.run([exe, "--no-cache"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-3000:]
-    assert run.stdout.count(" KEPT") == 3, run.stdout[-3000:]
+    assert run.stdout.count(" KEPT") == 4 and "BROKEN" not in run.stdout, run.stdout[-3000:]
 
 
 def test_a_planner_loads_and_plans_without_lightning(tmp_path):

@@ -33,22 +33,14 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from vdiff.data.io import default_dataset_path, remove_stale_partials, write_dataset
+from vdiff.data.hdf5 import remove_stale_partials, write_dataset
+from vdiff.data.paths import default_dataset_path, default_steps
 
 log = logging.getLogger("vdiff.data")
 
-#: D4RL's dataset sizes.
-DEFAULT_STEPS = {"umaze": 1_000_000, "medium": 2_000_000, "large": 4_000_000}
 ACTION_NOISE_STD = 0.5
 REWARD_RADIUS = 0.5
 _PROGRESS_EVERY = 10_000
-
-
-def default_steps(maze: str) -> int:
-    """D4RL's size for ``maze``: 1M (umaze), 2M (medium), 4M (large) steps."""
-    from vdiff.envs.maps import get_maze
-
-    return DEFAULT_STEPS[get_maze(maze).name]
 
 
 def _rngs(seed: int) -> tuple[int, np.random.Generator, np.random.Generator, np.random.Generator]:

@@ -22,7 +22,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from vdiff.data.io import MINARI_DIR_ENV, DatasetError, check_kind, infer_maze
+from vdiff.data.hdf5 import DatasetError, check_kind
+from vdiff.data.paths import infer_maze
+
+MINARI_DIR_ENV = "MINARI_DATASETS_PATH"
 
 _EPISODE = re.compile(r"episode_(\d+)$")
 _MAIN_FILE = "main_data.hdf5"
