@@ -288,3 +288,27 @@ def test_an_unknown_also_preset_is_refused_at_config_time():
 
     with pytest.raises(ConfigError, match="eval.also: unknown planner preset 'nope'"):
         load_config(["budget=smoke", "eval.also=[nope]"])
+
+
+def test_ddp_on_two_cpu_processes_writes_one_run(tmp_path, data_dir):
+    """Lightning DDP (gloo, two processes on the CPU) as a user starts it: one command, rank 1
+    launched by Lightning. One set of checkpoints, one eval_history line per validation, one
+    final evaluation, all from rank 0; the checkpoint plans."""
+    args = ["budget=smoke", f"run_dir={tmp_path / 'runs'}", "train.strategy=ddp",
+            "train.devices=2", "train.accelerator=cpu", "train.max_steps=20",
+            "train.val_every=10", "train.ckpt_every=10", "eval.episodes=2",
+            "eval.final_episodes=2", "train.progress=false", "train.num_threads=1"]
+    env = {**os.environ, "VDIFF_DATA_DIR": str(data_dir), "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, "-m", "vdiff.cli", "train", *args], env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    from vdiff.training.train import run_dir
+
+    run = run_dir(load_config(args))
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["last.ckpt",
+                                                                       "step00000020.ckpt"]
+    history = [json.loads(line) for line in (run / "eval_history.jsonl").read_text().splitlines()]
+    assert [h["step"] for h in history] == [10, 20]  # rank 1 evaluates and writes nothing
+    assert json.loads((run / "eval.json").read_text())["episodes"] == 2
+    planner = load_planner(run / "checkpoints" / "last.ckpt")
+    assert planner.meta["global_step"] == 20 and planner.cfg.train.strategy == "ddp"
