@@ -331,7 +331,17 @@ def build_parser() -> argparse.ArgumentParser:
     from vdiff.dynamics.cli import add_parser as add_dynamics_parser
 
     add_dynamics_parser(sub)  # vdiff dynamics train [key=value ...]
+    p = sub.add_parser("sweep", add_help=False, prefix_chars="\0",
+                       help="the halved-horizon Optuna study (vdiff sweep --help; sweeps/README.md)")
+    p.add_argument("args", nargs=argparse.REMAINDER)
+    p.set_defaults(func=_cmd_sweep)
     return parser
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from vdiff.sweeps.horizon import main as sweep
+
+    return sweep(args.args, prog="vdiff sweep")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -4,8 +4,6 @@ sampling-only change reuses the trained model, pruning stops a run, the report i
 from __future__ import annotations
 
 import copy
-import importlib.util
-import sys
 from pathlib import Path
 
 import optuna
@@ -21,15 +19,7 @@ from vdiff.training import train as train_mod
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _load_script():
-    spec = importlib.util.spec_from_file_location("sweeps_horizon", ROOT / "sweeps" / "horizon.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-horizon = _load_script()
+from vdiff.sweeps import horizon  # noqa: E402
 
 # A tiny dataset and training (30 steps, one validation) and 2 evaluation episodes a trial.
 SMOKE = ["data.generate_steps=5000", "train.max_steps=30", "train.val_every=30",
@@ -419,3 +409,11 @@ def test_compact_sqlite_frees_pages_and_leaves_a_busy_file_alone(tmp_path):
     with sqlite3.connect(path) as con:
         assert con.execute("PRAGMA freelist_count").fetchone()[0] == 0
     assert path.stat().st_size < size / 10
+
+
+def test_vdiff_sweep_is_the_same_command(capsys):
+    from vdiff.cli import main
+
+    assert main(["sweep", "--eta", "a:b"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vdiff sweep: error: --eta: expected LO:HI") and len(err.splitlines()) == 1
