@@ -78,17 +78,39 @@ _PLANNER_FLAGS = ("k", "scorer", "combine", "temperature", "score", "rollout", "
                   "arrival_fractions", "dynamics", "uncertainty_weight")
 
 
-def _eval_config(args: argparse.Namespace):
-    """EvalConfig from the flags: the `--planner` preset (conf/planner/), then the flags."""
+def _split_overrides(words: Sequence[str], command: str) -> tuple[list[str], list[str]]:
+    """(paths, overrides) of ``vdiff eval / plan``'s positional words: ``key=value`` words
+    that are not files are overrides, of how the model is evaluated only (``planner=NAME``,
+    ``eval.*``): what the model is comes from its checkpoint."""
+    from vdiff.config import ConfigError
+
+    paths, overrides = [], []
+    for word in words:
+        if "=" in word and not Path(word).exists():
+            key = word.split("=", 1)[0]
+            if key != "planner" and not key.startswith("eval."):
+                raise ConfigError(f"{key}: vdiff {command} takes planner=NAME and eval.* "
+                                  "overrides only (the model's own settings are its checkpoint's)")
+            overrides.append(word)
+        else:
+            paths.append(word)
+    return paths, overrides
+
+
+def _eval_config(args: argparse.Namespace, overrides: Sequence[str] = ()):
+    """EvalConfig from the `--planner` preset (conf/planner/), then the ``key=value``
+    overrides (``planner=NAME`` replaces the flag's preset), then the flags."""
     import dataclasses
 
     from vdiff.config import load_config
-    from vdiff.config.schema import EvalConfig
 
-    planner = load_config([f"planner={args.planner}"]).eval.planner
+    cfg = load_config([f"planner={args.planner}", *overrides]).eval
     given = {f: getattr(args, f) for f in _PLANNER_FLAGS if getattr(args, f) is not None}
-    planner = dataclasses.replace(planner, **given).validate()
-    return EvalConfig(sampling_steps=args.sampling_steps, sampler=args.sampler, planner=planner)
+    planner = dataclasses.replace(cfg.planner, **given).validate()
+    return dataclasses.replace(
+        cfg, planner=planner,
+        sampling_steps=cfg.sampling_steps if args.sampling_steps is None else args.sampling_steps,
+        sampler=cfg.sampler if args.sampler is None else args.sampler)
 
 
 def _fractions(text: str) -> list[float]:
@@ -141,7 +163,8 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
                         "all on row H - 1)")
     p.add_argument("--sampling-steps", type=int, default=None,
                    help="denoising steps (default: the model's T)")
-    p.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddpm")
+    p.add_argument("--sampler", choices=("ddpm", "ddim"), default=None,
+                   help="default ddpm (eval.sampler)")
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -154,10 +177,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     if args.num_envs is not None and args.num_envs < 1:
         raise ValueError(f"--num-envs: must be >= 1, got {args.num_envs} (omit it for all)")
 
-    eval_cfg = _eval_config(args)
+    paths, overrides = _split_overrides(args.checkpoint, "eval")
+    if not paths:
+        raise ValueError("vdiff eval: no checkpoint given")
+    eval_cfg = _eval_config(args, overrides)
     # several checkpoints are pooled as training seeds: refused before evaluating any
     # unless they are seeds of one model (not a U-Maze and a Medium model, say)
-    bundles = [(path, load_planner(path)) for path in args.checkpoint]
+    bundles = [(path, load_planner(path)) for path in paths]
     one_model(bundles)
     reports = [evaluate_checkpoint(path, episodes=args.episodes, seed=args.seed, task=args.task,
                                    progress=not args.json, eval_cfg=eval_cfg,
@@ -203,6 +229,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
     start = _parse_point(args.start, (2, 4), "start")
     goal = _parse_point(args.goal, (2,), "goal")
+    extra, overrides = _split_overrides(args.overrides, "plan")
+    if extra:
+        raise ValueError(f"vdiff plan: {extra[0]}: one checkpoint only, then key=value overrides")
+    eval_cfg = _eval_config(args, overrides)  # a bad override stops here, before any loading
     writable_file(args.out, "--out")
     bundle = load_planner(args.checkpoint)
     import numpy as np
@@ -214,7 +244,6 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         if not bool(is_free(spec, np.asarray(point[:2], dtype=float))):
             raise ValueError(f"{name} {','.join(f'{v:g}' for v in point[:2])}: not a free "
                              f"position of {spec.env_id} (outside the maze or inside a wall)")
-    eval_cfg = _eval_config(args)
     decision, knowledge = plan_decision(bundle, start, goal, eval_cfg, seed=args.seed)
     privileged = knowledge == "simulator"
     a = bundle.action_dim
@@ -282,9 +311,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=_cmd_data_generate)
 
     p = sub.add_parser("eval", help="evaluate a checkpoint in the environment")
-    p.add_argument("checkpoint", nargs="+",
-                   help="one or more checkpoints (training seeds): several are summarized "
-                        "together, the standard error taken between seeds")
+    p.add_argument("checkpoint", nargs="+", metavar="CHECKPOINT|key=value",
+                   help="one or more checkpoints or released models (training seeds: several "
+                        "are summarized together, the standard error taken between seeds), "
+                        "and how to evaluate them: planner=NAME, eval.KEY=VALUE "
+                        "(e.g. eval.planner.k=8 eval.sampling_steps=32)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0, help="seed of the episodes' starts and goals")
     p.add_argument("--task", choices=("single", "multi"), default="single")
@@ -302,6 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plan", help="draw one MPPI decision (candidates and the followed plan)")
     p.add_argument("checkpoint")
+    p.add_argument("overrides", nargs="*", metavar="key=value",
+                   help="planner=NAME, eval.KEY=VALUE (as for vdiff eval)")
     p.add_argument("--start", required=True, help="x,y (at rest) or x,y,vx,vy in D4RL's frame")
     p.add_argument("--goal", required=True, help="x,y")
     p.add_argument("--out", default="plan.png")
@@ -348,7 +381,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     # Before torch loads OpenMP: idle OpenMP threads sleep instead of spinning. On a shared
     # 2-core machine spinning threads made a training step 3x slower (docs/budgets.md).
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    # key=value words after the options (`vdiff eval CKPT --episodes 50 eval.planner.k=8`):
+    # argparse stops filling a positional list at the first option
+    words = "checkpoint" if args.command == "eval" else "overrides"
+    if extra and all("=" in w and not w.startswith("-") for w in extra) and hasattr(args, words) \
+            and isinstance(getattr(args, words), list):
+        getattr(args, words).extend(extra)
+    elif extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     handler = logging.StreamHandler()
     handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
     vlog = logging.getLogger("vdiff")  # Lightning logs through its own handler

@@ -102,10 +102,26 @@ def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
     assert pooled["seeds"] == 2 and len(pooled["per_seed"]) == 2 and pooled["score_se"] == 0
 
 
+def test_cli_eval_takes_key_value_overrides_after_the_options(checkpoint, capsys):
+    rc = main(["eval", str(checkpoint), "--episodes", "2", "--json", "planner=mppi",
+               "eval.planner.k=3", "eval.planner.scorer=plan", "eval.sampling_steps=2",
+               "eval.planner.temperature=2", "--temperature", "0.5"])  # a flag beats an override
+    assert rc == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["planner"] == "mppi" and data["planner_settings"]["k"] == 3
+    assert data["planner_settings"]["temperature"] == 0.5 and data["sampling_steps"] == 2
+    assert data["knowledge"] == "dynamics+map"
+    capsys.readouterr()
+    assert main(["eval", str(checkpoint), "train.lr=1", "--episodes", "1"]) == 2  # the model's
+    err = capsys.readouterr().err
+    assert "train.lr: vdiff eval takes planner=NAME and eval.* overrides only" in err
+    assert len(err.strip().splitlines()) == 1
+
+
 def test_cli_plan_draws_candidates(checkpoint, tmp_path, capsys):
     out = tmp_path / "plan.png"
     rc = main(["plan", str(checkpoint), "--start", "3,1", "--goal", "1,1", "--out", str(out),
-               "--k", "4", "--scorer", "sim"])
+               "eval.planner.k=4", "--scorer", "sim"])
     assert rc == 0 and out.stat().st_size > 1000
     data = json.loads(capsys.readouterr().out)
     assert len(data["weights"]) == 4 and data["privileged"] is True
