@@ -4,28 +4,62 @@ Every file a later run trusts (checkpoints, released models, result records, eva
 cache entries) is written through ``atomic_path``: the bytes go to a hidden temporary name in
 the same folder (unique per process, so two writers never share it) and ``os.replace`` moves
 it into place, which is atomic on one filesystem. A crash removes the temporary file; a kill -9
-can leave one behind, under a name no reader looks for (``*.tmp``), which the next run's
-clean-up removes.
+can leave one behind, under a name no reader looks for (``*.tmp``), which the next write of
+the same file removes (``remove_stale``: the temporaries of writers no longer running).
 """
 
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
+import re
 from collections.abc import Iterator
 from pathlib import Path
 
 
-def temporary_name(path: Path) -> Path:
-    """The hidden ``.<name>.<pid>.tmp`` beside ``path``."""
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+def temporary_name(path: Path, suffix: str = ".tmp") -> Path:
+    """The hidden ``.<name>.<pid><suffix>`` beside ``path``."""
+    return path.with_name(f".{path.name}.{os.getpid()}{suffix}")
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs on this machine."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def remove_stale(path: str | Path, suffix: str = ".tmp") -> list[Path]:
+    """Remove the temporaries of ``path`` (``temporary_name``) that a killed writer left: those
+    of a process that no longer runs, and one named by this process (its pid reused since).
+    A writer still running keeps its file. Returns the removed paths."""
+    path = Path(path)
+    pattern = re.compile(rf"\.{re.escape(path.name)}\.(\d+){re.escape(suffix)}")
+    removed = []
+    for tmp in path.parent.glob(f".{glob.escape(path.name)}.*{glob.escape(suffix)}"):
+        match = pattern.fullmatch(tmp.name)
+        if match is None:
+            continue
+        pid = int(match.group(1))
+        if pid == os.getpid() or not pid_alive(pid):
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+                removed.append(tmp)
+    return removed
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path to write; on a clean exit it becomes ``path`` (folders made)."""
+    """Yield a temporary path to write; on a clean exit it becomes ``path`` (folders made).
+    A killed writer's temporary of the same path is removed first, so none accumulate."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale(path)
     tmp = temporary_name(path)
     try:
         yield tmp

@@ -23,17 +23,17 @@ no timestamps, so the same seed gives the same bytes.
 from __future__ import annotations
 
 import contextlib
-import glob
 import hashlib
 import logging
 import os
-import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
+
+from vdiff.atomic import remove_stale
 
 log = logging.getLogger("vdiff.data")
 
@@ -104,34 +104,12 @@ def partial_path(path: Path, pid: int | None = None) -> Path:
     return path.with_name(f".{path.name}.{os.getpid() if pid is None else pid}.partial")
 
 
-def _running(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's process
-        return True
-    return True
-
-
 def remove_stale_partials(path: str | Path) -> list[Path]:
-    """Remove the temporary files (``partial_path``) of ``path`` that a killed writer left:
-    those of a process that no longer runs on this machine, and one named by this process
-    (its pid reused since). A writer still running keeps its file. Returns the removed
-    paths."""
-    path = Path(path)
-    pattern = re.compile(rf"\.{re.escape(path.name)}\.(\d+)\.partial")
-    removed = []
-    for tmp in path.parent.glob(f".{glob.escape(path.name)}.*.partial"):
-        match = pattern.fullmatch(tmp.name)
-        if match is None:
-            continue
-        pid = int(match.group(1))
-        if pid == os.getpid() or not _running(pid):
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
-                removed.append(tmp)
-                log.info("removed %s, left by a writer that was killed (pid %d)", tmp, pid)
+    """Remove the ``partial_path`` files of ``path`` that a killed writer left (a writer
+    still running keeps its file); returns them."""
+    removed = remove_stale(path, ".partial")
+    for tmp in removed:
+        log.info("removed %s, left by a writer that was killed", tmp)
     return removed
 
 
