@@ -84,6 +84,29 @@ def test_the_penalty_takes_off_the_weighted_disagreement_of_the_steps_scored():
     np.testing.assert_array_equal(plain, model(plans, ctx))
 
 
+def test_closest_tie_break_ranks_equal_returns_by_the_nearest_approach_only():
+    """Two candidates that never reach the goal (return 0) and one that does: the tie-break
+    orders the two by how close their rollouts come, by hand, and never above a return."""
+    goal = np.array([[2.0, 2.0]])
+    obs = np.array([[0.0, 0.0, 0.0, 0.0]])
+    plans = np.zeros((1, 3, 4, 4))
+    plans[0, :, :, :2] = [[0.0, 0.0], [1.0, 1.0], [1.9, 1.9], [2.0, 2.0]]  # unused: see step
+
+    def step(state, action):  # candidate j moves to a fixed point: 2.0, 1.0, 0.0 from the goal
+        far = torch.tensor([[0.0, 2.0, 0.0, 0.0], [1.0, 2.0, 0.0, 0.0], [2.0, 2.0, 0.0, 0.0]],
+                           dtype=state.dtype)
+        return far[torch.arange(len(state)) % 3], torch.zeros(len(state), dtype=state.dtype)
+
+    ctx = ScoreContext(obs=obs, goal=goal, rows=np.zeros(1, int), steps_left=np.array([3]))
+    plain = LearnedScorer(step, dtype=torch.float64)(plans, ctx)
+    np.testing.assert_array_equal(plain, [[0.0, 0.0, 3.0]])  # only the last reaches the goal
+    tied = LearnedScorer(step, dtype=torch.float64, tie_break="closest")(plans, ctx)
+    np.testing.assert_allclose(tied, [[0.5 * np.exp(-2.0), 0.5 * np.exp(-1.0), 3.5]])
+    assert tied[0].argmax() == 2 and tied[0, 1] > tied[0, 0]
+    with pytest.raises(ConfigError, match="^eval.planner.tie_break: applies to the learned"):
+        PlannerConfig(scorer="model", tie_break="closest").validate()
+
+
 @pytest.fixture(scope="module")
 def dynamics_file(tmp_path_factory):
     torch.manual_seed(0)

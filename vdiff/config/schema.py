@@ -25,6 +25,7 @@ REPLANNING = ("none", "anchored", "receding")
 SCORE_SCALES = ("steps", "normalized")
 ROLLOUTS = ("episode", "horizon")
 ROLLOUT_FROM = ("current", "start")
+TIE_BREAKS = ("none", "closest")  # the learned scorer's, among candidates of equal return
 ROLLOUT_SCORERS = ("model", "sim")  # the scorers that roll candidates out and return a return
 LR_SCHEDULES = ("constant", "cosine")
 
@@ -49,6 +50,7 @@ OMITTED_AT: dict[str, Any] = {
     "eval.planner.rollout_from": "current",
     "eval.planner.dynamics": None,
     "eval.planner.uncertainty_weight": 0.0,
+    "eval.planner.tie_break": "none",
     "train.accumulate_grad_batches": 1,
     "eval.also": [],
     "eval.also_episodes": 10,
@@ -189,6 +191,10 @@ class PlannerConfig:
     # steps it takes off per unit of the ensemble's disagreement, summed over the rollout
     dynamics: str | None = None
     uncertainty_weight: float = 0.0
+    # learned scorer: closest: candidates that earn the same return are ranked by how near
+    # their rollout comes to the goal (Euclidean; it knows only the goal): + 0.5 exp(-d_min),
+    # under one reward step, so a return is never outranked
+    tie_break: str = "none"
 
     def validate(self) -> PlannerConfig:
         _check(self.k >= 1, "eval.planner.k", "must be >= 1", self.k)
@@ -199,6 +205,10 @@ class PlannerConfig:
                self.dynamics)
         _check(self.uncertainty_weight >= 0, "eval.planner.uncertainty_weight", "must be >= 0",
                self.uncertainty_weight)
+        _check(self.tie_break in TIE_BREAKS, "eval.planner.tie_break",
+               f"must be one of {TIE_BREAKS}", self.tie_break)
+        _check(self.tie_break == "none" or self.scorer == "learned", "eval.planner.tie_break",
+               "applies to the learned scorer only", self.tie_break)
         _check(self.combine in COMBINERS, "eval.planner.combine", f"must be one of {COMBINERS}",
                self.combine)
         _check(self.temperature >= 0, "eval.planner.temperature", "must be >= 0 (0: argmax)",

@@ -55,7 +55,8 @@ def _scorer(p: PlannerConfig, maze: str, horizon: int) -> Scorer:
     """The scorer ``p`` names, with its rollout settings (model / sim) and score scale."""
     kwargs: dict[str, Any] = {}
     if p.scorer == "learned":
-        kwargs = {"dynamics": p.dynamics, "uncertainty_weight": p.uncertainty_weight}
+        kwargs = {"dynamics": p.dynamics, "uncertainty_weight": p.uncertainty_weight,
+                  "tie_break": p.tie_break}
     if p.scorer in ROLLOUT_SCORERS:
         kwargs = {"rollout_steps": horizon - 1 if p.rollout == "horizon" else None,
                   "from_start": p.rollout_from == "start"}

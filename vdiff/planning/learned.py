@@ -6,11 +6,15 @@ mean next state) instead of the point mass's equations and the wall map: the mod
 what the dataset shows (how the particle moves, where the data's trajectories stop at
 walls) and nothing else. Score = steps within the goal radius to the episode's end
 (`ctx.steps_left`, else the plan's remaining rows), minus ``uncertainty_weight`` times the
-ensemble's disagreement summed over those steps. All N x K rollouts step together in torch.
+ensemble's disagreement summed over those steps. ``tie_break="closest"`` adds 0.5 exp(-d),
+d the rollout's closest approach to the goal: candidates of equal return (on Medium most
+often all zero: the learned rollouts fall short far more than the true ones) are ranked by
+how near they come, and a return is never outranked. All N x K rollouts step together in torch.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from pathlib import Path
 
@@ -36,9 +40,12 @@ class LearnedScorer:
 
     def __init__(self, step, goal_radius: float = GOAL_RADIUS, clip: float = 1.0,
                  rollout_steps: int | None = None, uncertainty_weight: float = 0.0,
-                 dtype: torch.dtype | None = None) -> None:
+                 dtype: torch.dtype | None = None, tie_break: str = "none") -> None:
         if uncertainty_weight < 0:
             raise ValueError(f"uncertainty_weight must be >= 0, got {uncertainty_weight}")
+        if tie_break not in ("none", "closest"):
+            raise ValueError(f"tie_break must be 'none' or 'closest', got {tie_break!r}")
+        self.tie_break = tie_break
         self.model = step if isinstance(step, torch.nn.Module) else None
         self.step: StepFn = step.step if self.model is not None else step
         if dtype is None:
@@ -63,6 +70,7 @@ class LearnedScorer:
         steps_left = torch.as_tensor(left).repeat_interleave(k)
         returns = torch.zeros(n * k, dtype=torch.float64)
         penalty = torch.zeros(n * k, dtype=torch.float64)
+        closest = torch.full((n * k,), math.inf, dtype=torch.float64)
         with torch.no_grad():
             for step in range(int(left.max())):
                 u = track(plans, t0 + step, state, clip=self.clip)
@@ -70,8 +78,11 @@ class LearnedScorer:
                 live = step < steps_left
                 near = torch.hypot(state[:, 0] - goal[:, 0], state[:, 1] - goal[:, 1])
                 returns += ((near <= self.goal_radius) & live).double()
+                closest = torch.where(live, torch.minimum(closest, near.double()), closest)
                 penalty += torch.where(live, spread.double(), 0.0)
         scores = returns - self.uncertainty_weight * penalty
+        if self.tie_break == "closest":
+            scores = scores + 0.5 * torch.exp(-closest)
         return scores.reshape(n, k).numpy()
 
 
