@@ -68,3 +68,17 @@ def test_learned_scorer_agreement_runs_and_writes_its_rows(tmp_path, capsys):
     for row in rows.values():
         assert row["regret_steps"] >= 0 and 0 <= row["picks_a_best"] <= 1
     assert "regret" in capsys.readouterr().out
+
+
+def test_learned_scorer_decisions_on_the_released_umaze_models(tmp_path):
+    root = BENCHMARKS.parent / "releases" / "cpu" / "umaze"
+    out = tmp_path / "decisions.json"
+    assert _load("learned_scorer_decisions").main([
+        str(root / "vd" / "seed0.safetensors"), str(root / "dynamics" / "seed0.safetensors"),
+        "--episodes", "2", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["maze"] == "umaze" and data["k"] == 16 and data["episodes"] == 2
+    for name in ("learned", "learned_closest"):
+        assert 0 <= data[name]["regret"] <= data["reference_best"]
+        assert 0 <= data[name]["pick_is_best"] <= 1
+    assert 0 <= data["reaches_goal"]["learned"] <= 1

@@ -1,0 +1,107 @@
+"""How the `learned` scorer ranks a diffusion planner's own candidates, against the `model`
+scorer (the point mass's equations and the wall map: the reference).
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/learned_scorer_decisions.py \
+        releases/cpu/medium/vd/seed0.safetensors releases/cpu/medium/dynamics/seed0.safetensors \
+        [--episodes 40] [--seed 0] [--json OUT]
+
+The first decision of the table's `mppi` preset (the budget's sampling steps) for each of
+``--episodes`` episodes (the table's starts): its K candidates are scored by the reference,
+by the learned scorer, and by the learned scorer with ``tie_break=closest``. Printed per
+learned variant: the reference value of its pick (mean over episodes), its regret (best
+reference value minus that), how often its pick is a reference-best one; and how often a
+candidate's rollout reaches the goal at all under each scorer. No episode is played.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from vdiff.atomic import writable_file, write_text_atomic  # noqa: E402
+from vdiff.config import load_config  # noqa: E402
+from vdiff.envs.batch import EnvBatch  # noqa: E402
+from vdiff.errors import one_line_errors  # noqa: E402
+from vdiff.evaluation.runner import episode_seeds  # noqa: E402
+from vdiff.planning.build import build_policy  # noqa: E402
+from vdiff.planning.bundle import load_planner  # noqa: E402
+from vdiff.planning.scorers import build_scorer  # noqa: E402
+
+
+def first_decisions(model: str, episodes: int, seed: int):
+    """The candidates [N, K, H, D] of the mppi preset's first decision and their context."""
+    bundle = load_planner(model)
+    maze = bundle.cfg.maze.name
+    cfg = load_config([f"maze={maze}", "budget=cpu", "planner=mppi"]).eval
+    policy = build_policy(bundle, cfg, seed=seed, keep_history=True)
+    seen = {}
+    reference = policy.mppi.scorer
+
+    def keep(states, ctx):
+        seen["states"], seen["ctx"] = states, ctx
+        return reference(states, ctx)
+
+    policy.mppi.scorer = keep
+    batch = EnvBatch(maze, n=episodes)
+    obs, goal = batch.reset(episode_seeds(seed, episodes))
+    policy.reset(obs.copy(), goal.copy())
+    return maze, seen["states"], seen["ctx"]
+
+
+def picks(reference: np.ndarray, scores: np.ndarray) -> dict[str, float]:
+    n = len(reference)
+    value = reference[np.arange(n), scores.argmax(1)]
+    return {"reference_value_of_pick": float(value.mean()),
+            "regret": float((reference.max(1) - value).mean()),
+            "pick_is_best": float((value == reference.max(1)).mean())}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="benchmarks/learned_scorer_decisions.py",
+                                description=__doc__.split("\n\n")[0])
+    p.add_argument("model", help="a released diffusion model (or checkpoint)")
+    p.add_argument("dynamics", help="the maze's learned dynamics (vdiff dynamics train)")
+    p.add_argument("--episodes", type=int, default=40)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", type=Path, default=None)
+    p.add_argument("-v", "--verbose", action="store_true")
+    args = p.parse_args(argv)
+
+    def run() -> int:
+        if args.episodes < 1:
+            raise ValueError(f"--episodes: must be >= 1, got {args.episodes}")
+        if args.json:
+            writable_file(args.json, "--json")
+        torch.set_num_threads(1)
+        maze, states, ctx = first_decisions(args.model, args.episodes, args.seed)
+        reference = build_scorer("model", maze)(states, ctx)
+        result = {"maze": maze, "model": args.model, "dynamics": args.dynamics,
+                  "episodes": args.episodes, "seed": args.seed, "k": int(states.shape[1]),
+                  "reference_best": float(reference.max(1).mean()),
+                  "reference_mean_candidate": float(reference.mean()),
+                  "reaches_goal": {"reference": float((reference > 0).mean())},
+                  "all_zero_decisions": {"reference": float((reference.max(1) == 0).mean())}}
+        for tie_break in ("none", "closest"):
+            scores = build_scorer("learned", maze, dynamics=args.dynamics,
+                                  tie_break=tie_break)(states, ctx)
+            name = "learned" if tie_break == "none" else "learned_closest"
+            result[name] = picks(reference, scores)
+            if tie_break == "none":
+                result["reaches_goal"]["learned"] = float((scores > 0).mean())
+                result["all_zero_decisions"]["learned"] = float((scores.max(1) == 0).mean())
+        print(json.dumps(result, indent=1))
+        if args.json:
+            write_text_atomic(args.json, json.dumps(result, indent=1) + "\n")
+        return 0
+
+    return one_line_errors(p.prog, args.verbose, run)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
