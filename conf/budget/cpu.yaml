@@ -24,7 +24,9 @@ train:
 eval: {episodes: 20, final_episodes: 100, also: [mppi], also_episodes: 10}
 # Medium and Large: the horizon and step count chosen per maze by an equal-training-time
 # measurement (docs/budgets.md); training watches open loop only there (the mppi preset over
-# 600-800 steps would cost a large share of these runs).
+# 600-800 steps would cost a large share of these runs). Every planner there samples with 32
+# of the model's T = 128 denoising steps (strided DDPM), so that the K = 16 planners fit
+# the 2-core machine; its cost in score is measured in docs/budgets.md.
 per_maze:
-  medium: {maze: {horizon: 128}, train: {max_steps: 10000}, eval: {also: []}}
-  large: {maze: {horizon: 192}, train: {max_steps: 8000}, eval: {also: []}}
+  medium: {maze: {horizon: 128}, train: {max_steps: 10000}, eval: {also: [], sampling_steps: 32}}
+  large: {maze: {horizon: 192}, train: {max_steps: 8000}, eval: {also: [], sampling_steps: 32}}
