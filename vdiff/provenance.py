@@ -8,6 +8,15 @@ import subprocess
 from pathlib import Path
 
 
+def repo_relative(path: str | Path) -> str:
+    """``path`` relative to the repository (the nearest folder above it with a ``.git``)
+    that holds it, so that what a committed file names resolves in any clone; unchanged when
+    no repository holds it."""
+    p = Path(path).absolute()
+    root = next((q for q in p.parents if (q / ".git").exists()), None)
+    return str(p.relative_to(root)) if root is not None else str(path)
+
+
 @functools.cache
 def git_commit(cwd: Path | None = None) -> str:
     """The commit of the working tree (``+dirty`` when it has uncommitted changes), or

@@ -179,10 +179,13 @@ def ensure_dynamics(opts: Options, maze: str) -> Path:
                                 f"run_dir={opts.run_dir}", "train.progress=false"])
     log.info("%s: training the learned scorer's dynamics model (%s budget)", maze, budget)
     metrics = train_dynamics(cfg)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(metrics["model"], path)
-    shutil.copyfile(Path(metrics["model"]).with_name(METRICS_FILE),
-                    path.with_suffix(".metrics.json"))
+    from vdiff.atomic import atomic_path
+
+    # the metrics first: a release whose model is there always has its metrics beside it
+    for src, dst in ((Path(metrics["model"]).with_name(METRICS_FILE), path.with_suffix(".metrics.json")),
+                     (Path(metrics["model"]), path)):
+        with atomic_path(dst) as tmp:
+            shutil.copyfile(src, tmp)
     return path
 
 

@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from vdiff.provenance import repo_relative
 from vdiff.reproduce.cells import RECORD_VERSION, Cell, comparable
 
 
@@ -74,8 +75,8 @@ def make_record(cell: Cell, data: Mapping[str, Any], source: str) -> dict[str, A
         "threads": {"train": (run_config.get("train") or {}).get("num_threads"),
                     "eval": torch.get_num_threads(), "cpu_count": os.cpu_count()},
         "host": socket.gethostname(),
-        "run_folder": str(cell.folder), "source": source,
-        "model": str(cell.release) if cell.release is not None and cell.release.is_file()
+        "run_folder": repo_relative(cell.folder), "source": repo_relative(source),
+        "model": repo_relative(cell.release) if cell.release is not None and cell.release.is_file()
         else None,
         "config": cell.config,
     }

@@ -267,9 +267,11 @@ def _keep(cell: Cell, record: dict[str, Any] | None, status: str) -> Cell:
         cell.status = "not run"
         return cell
     if cell.release is not None and cell.release.is_file():
+        from vdiff.provenance import repo_relative
         from vdiff.release import sha256
 
-        record = {**record, "model": str(cell.release), "model_sha256": sha256(cell.release)}
+        record = {**record, "model": repo_relative(cell.release),
+                  "model_sha256": sha256(cell.release)}
     write_text_atomic(cell.cache, json.dumps(record, indent=2) + "\n")
     cell.record, cell.status = record, status
     return cell
