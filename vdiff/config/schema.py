@@ -17,6 +17,7 @@ MAZE_NAMES = ("umaze", "medium", "large")
 # no torch; a test checks that the two agree).
 TIMESTEP_WEIGHTINGS = ("none", "uniform", "snr", "snr_plus_one", "truncated_snr", "min_snr_5")
 SEGMENTATIONS = ("fixed_goal", "timeouts", "none")
+ARRIVALS = ("none", "hold")
 # Names of vdiff.planning's SCORERS, COMBINERS and REPLANNING registries (a test checks them).
 SCORERS = ("plan", "model", "sim", "learned")
 COMBINERS = ("mean", "select", "sample")
@@ -54,6 +55,7 @@ OMITTED_AT: dict[str, Any] = {
     "train.accumulate_grad_batches": 1,
     "eval.also": [],
     "eval.also_episodes": 10,
+    "data.arrival": "none",
 }
 
 
@@ -117,6 +119,9 @@ class DataConfig:
     # Where windows may not cross: "fixed_goal" is Diffuser's maze2d_set_terminals (cut when
     # the agent leaves the maze's evaluation goal); "timeouts": at every goal reached.
     segmentation: str = "fixed_goal"
+    # "hold": trips that reach their goal also give windows padded with the arrival at rest,
+    # so plans learn to arrive when the distance says and stay (needs segmentation=timeouts).
+    arrival: str = "none"
     val_fraction: float = 0.02
     num_workers: int = 0
     seed: int = 0  # seed of the generated dataset
@@ -323,6 +328,10 @@ class RunConfig:
                "must be 'limits' or 'gaussian'", self.data.normalizer)
         _check(self.data.segmentation in SEGMENTATIONS, "data.segmentation",
                f"must be one of {SEGMENTATIONS}", self.data.segmentation)
+        _check(self.data.arrival in ARRIVALS, "data.arrival", f"must be one of {ARRIVALS}",
+               self.data.arrival)
+        _check(self.data.arrival == "none" or self.data.segmentation == "timeouts", "data.arrival",
+               "'hold' pads trips, so it needs data.segmentation=timeouts", self.data.arrival)
         _check(0 < self.data.val_fraction < 1, "data.val_fraction", "must be in (0, 1)",
                self.data.val_fraction)
         _check(self.data.num_workers >= 0, "data.num_workers", "must be >= 0", self.data.num_workers)

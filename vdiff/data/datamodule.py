@@ -19,13 +19,17 @@ import lightning as L
 import numpy as np
 from torch.utils.data import DataLoader
 
+from vdiff.config.schema import ARRIVALS
 from vdiff.data.io import load_dataset
 from vdiff.data.normalizers import Normalizer, build_normalizer
 from vdiff.data.windows import (
     FixedBatchSampler,
     RandomBatchSampler,
     WindowDataset,
+    arrival_windows,
+    arrived,
     episode_bounds,
+    hold_rows,
     normalize_rows,
     segment_ends,
     transition_rows,
@@ -36,16 +40,17 @@ log = logging.getLogger("vdiff.data")
 
 
 def split_episodes(bounds: np.ndarray, horizon: int, val_fraction: float,
-                   seed: int) -> tuple[np.ndarray, np.ndarray]:
+                   seed: int, holds_window: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Episode ids ``(train, val)``, disjoint and sorted, deterministic under ``seed``.
 
-    Validation episodes are drawn among those long enough to hold a window (so validation is
-    never empty when it can be avoided); everything else trains.
+    Validation episodes are drawn among those that hold a window (``holds_window [E]``; by
+    default those at least ``horizon`` long), so validation is never empty when it can be
+    avoided; everything else trains.
     """
     if not 0.0 <= val_fraction < 1.0:
         raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
     lengths = bounds[:, 1] - bounds[:, 0]
-    usable = np.flatnonzero(lengths >= horizon)
+    usable = np.flatnonzero(lengths >= horizon if holds_window is None else holds_window)
     n_val = int(round(val_fraction * len(usable)))
     if val_fraction > 0 and len(usable) >= 2:
         n_val = min(max(n_val, 1), len(usable) - 1)
@@ -79,18 +84,24 @@ class Maze2DDataModule(L.LightningDataModule):
         batches_multiple_of: round the epoch up to a multiple of this (the trainer's
             gradient accumulation): Lightning steps on an epoch's last batch whatever the
             accumulation, so an epoch must be whole optimizer steps.
+        arrival: "none" (windows inside an episode) or "hold" (trips that reach their goal
+            also give windows padded with the arrival at rest; see ``vdiff.data.windows``).
     """
 
     def __init__(self, path: str | Path, horizon: int, normalizer: str = "limits", batch_size: int = 32,
                  val_fraction: float = 0.05, seed: int = 0, num_workers: int = 0,
                  segmentation: str = "fixed_goal", maze: str | None = None,
-                 batches_per_epoch: int | None = None, batches_multiple_of: int = 1) -> None:
+                 batches_per_epoch: int | None = None, batches_multiple_of: int = 1,
+                 arrival: str = "none") -> None:
         super().__init__()
         self.path, self.horizon, self.normalizer_kind = path, int(horizon), normalizer
         self.batch_size, self.val_fraction, self.seed = int(batch_size), float(val_fraction), int(seed)
         self.num_workers, self.segmentation, self.maze = int(num_workers), segmentation, maze
         self.batches_per_epoch = batches_per_epoch
         self.batches_multiple_of = int(batches_multiple_of)
+        if arrival not in ARRIVALS:
+            raise ValueError(f"unknown arrival {arrival!r}; choose from {ARRIVALS}")
+        self.arrival = arrival
         self.normalizer: Normalizer | None = None
         self.train_set: WindowDataset | None = None
         self.val_set: WindowDataset | None = None
@@ -121,23 +132,48 @@ class Maze2DDataModule(L.LightningDataModule):
         data = load_dataset(self.path, maze=self.maze)
         ends = segment_ends(data, self.segmentation, self._goal_xy())
         self.bounds = episode_bounds(ends)
-        self.train_episodes, self.val_episodes = split_episodes(self.bounds, self.horizon,
-                                                                self.val_fraction, self.seed)
         rows = transition_rows(data["observations"], data["actions"])  # [N, D] float64
         self.action_dim, self.obs_dim = data["actions"].shape[1], data["observations"].shape[1]
+        windows = self._windows(data)  # [M, 3] (start, stop, episode)
+        holds_window = np.bincount(windows[:, 2], minlength=len(self.bounds)) > 0
+        self.train_episodes, self.val_episodes = split_episodes(self.bounds, self.horizon, self.val_fraction,
+                                                                self.seed, holds_window)
         self.normalizer = build_normalizer(self.normalizer_kind, rows[_rows_of(self.bounds, self.train_episodes)])
-        flat = normalize_rows(rows, self.normalizer)  # [N, D] float32, shared by both splits
+        if self.arrival == "hold":  # one row at rest per episode, after the stream's rows
+            rows = np.concatenate([rows, hold_rows(rows, self.bounds, self.action_dim)])
+        flat = normalize_rows(rows, self.normalizer)  # [N (+ E), D] float32, shared by both splits
         del rows
-        self.train_set = WindowDataset(flat, window_index(self.bounds[self.train_episodes], self.horizon)[:, 0],
-                                       self.horizon)
-        self.val_set = WindowDataset(flat, window_index(self.bounds[self.val_episodes], self.horizon)[:, 0],
-                                     self.horizon)
+        self.train_set = self._split(flat, windows, self.train_episodes)
+        self.val_set = self._split(flat, windows, self.val_episodes)
         if len(self.train_set) == 0:
             raise ValueError(f"{self.path}: no episode is at least {self.horizon} steps long under "
                              f"segmentation={self.segmentation!r}; use a shorter horizon or another segmentation")
-        log.info("%s: %d steps, %d episodes (%s), %d train / %d val windows of H=%d",
-                 self.path, len(flat), len(self.bounds), self.segmentation, len(self.train_set),
-                 len(self.val_set), self.horizon)
+        log.info("%s: %d steps, %d episodes (%s, arrival %s), %d train / %d val windows of H=%d",
+                 self.path, len(data["observations"]), len(self.bounds), self.segmentation, self.arrival,
+                 len(self.train_set), len(self.val_set), self.horizon)
+
+    def _windows(self, data: dict[str, np.ndarray]) -> np.ndarray:
+        """``[M, 3]`` (start, stop, episode) of every window of the stream."""
+        if self.arrival == "none":
+            starts = window_index(self.bounds, self.horizon)[:, 0]
+            lengths = np.maximum(self.bounds[:, 1] - self.bounds[:, 0] - self.horizon + 1, 0)
+            episode = np.repeat(np.arange(len(self.bounds), dtype=np.int64), lengths)
+            return np.stack([starts, starts + self.horizon, episode], axis=1)
+        if "goals" not in data:
+            from vdiff.data.io import DatasetError
+
+            raise DatasetError(self.path, "has no navigation goals (infos/goal), which data.arrival=hold "
+                                          "needs to tell the trips that reached their goal")
+        return arrival_windows(self.bounds, arrived(data["observations"], data["goals"], self.bounds),
+                               self.horizon)
+
+    def _split(self, flat: np.ndarray, windows: np.ndarray, episodes: np.ndarray) -> WindowDataset:
+        chosen = windows[np.isin(windows[:, 2], episodes)]
+        if self.arrival == "none":
+            return WindowDataset(flat, chosen[:, 0], self.horizon)
+        n_stream = len(flat) - len(self.bounds)  # the hold rows follow the stream's rows
+        return WindowDataset(flat, chosen[:, 0], self.horizon, stops=chosen[:, 1],
+                             holds=n_stream + chosen[:, 2])
 
     @property
     def transition_dim(self) -> int:

@@ -15,6 +15,13 @@ Where the stream is cut into episodes is a choice (``segmentation``):
   ``max_episode_steps`` budget ran out, so segments are short (~80 steps on U-Maze).
 - ``"none"``: the whole stream is one episode.
 
+Arrivals (``arrival="hold"``, with ``"timeouts"``): every trip that ends at its navigation
+goal also yields the windows that run past its end, padded after the arrival with the arrival
+position at rest (zero velocity, zero action). The expert never stops at a goal, so without
+them every window is a trip that lasts the whole horizon, and a plan conditioned on the goal
+at row H - 1 arrives near row H - 1 whatever the distance; with them the data holds trips of
+every length that end at rest, which is what a goal-reaching plan is.
+
 Every mode also cuts at ``terminals`` (always False in Maze2D) and ``resets`` (physical
 discontinuities, e.g. between Minari episodes recorded across an env reset).
 """
@@ -27,9 +34,11 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, Sampler
 
+from vdiff.config.schema import SEGMENTATIONS
 from vdiff.data.normalizers import Normalizer, build_normalizer
 
-SEGMENTATIONS = ("fixed_goal", "timeouts", "none")
+# The generator's (and D4RL's) "goal reached" test on the recorded observation.
+ARRIVAL_RADIUS = 0.5
 
 # Diffuser's maze2d_set_terminals uses a strict "< 0.5" distance to the fixed goal.
 FIXED_GOAL_THRESHOLD = 0.5
@@ -63,6 +72,41 @@ def window_index(bounds: np.ndarray, horizon: int) -> np.ndarray:
     offset_in_episode = np.arange(total, dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
     starts = first + offset_in_episode
     return np.stack([starts, starts + horizon], axis=1)
+
+
+def arrived(observations: np.ndarray, goals: np.ndarray, bounds: np.ndarray,
+            radius: float = ARRIVAL_RADIUS) -> np.ndarray:
+    """``[E] bool``: episode e ends within ``radius`` of the goal its last row pursues (a trip
+    that reached its goal, not one cut by the goal's step budget or the stream's end)."""
+    last = np.asarray(bounds, dtype=np.int64).reshape(-1, 2)[:, 1] - 1
+    xy = np.asarray(observations)[last, :2].astype(np.float64)
+    return np.linalg.norm(xy - np.asarray(goals)[last, :2], axis=-1) <= radius
+
+
+def arrival_windows(bounds: np.ndarray, reached: np.ndarray, horizon: int) -> np.ndarray:
+    """``[M, 3]`` int64 ``(start, stop, episode)``: the rows ``start:stop`` of a window come
+    from the stream and its remaining ``start + H - stop`` rows hold episode ``episode``'s
+    arrival (``hold_rows``). A trip that reached its goal gives a window at every one of its
+    rows (the ones near its end mostly hold); any other episode only its full windows."""
+    bounds = np.asarray(bounds, dtype=np.int64).reshape(-1, 2)
+    reached = np.asarray(reached, dtype=bool).reshape(-1)
+    lengths = bounds[:, 1] - bounds[:, 0]
+    counts = np.where(reached, lengths, np.maximum(lengths - horizon + 1, 0))
+    episode = np.repeat(np.arange(len(bounds), dtype=np.int64), counts)
+    rank = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
+    starts = bounds[episode, 0] + rank
+    stops = np.minimum(starts + horizon, bounds[episode, 1])
+    return np.stack([starts, stops, episode], axis=1)
+
+
+def hold_rows(rows: np.ndarray, bounds: np.ndarray, action_dim: int) -> np.ndarray:
+    """``[E, D]``: each episode's last ``[action, state]`` row at rest: zero action, Maze2D's
+    velocity (observation entries 2 and 3 of ``[x, y, vx, vy]``) zero, the position kept."""
+    last = np.asarray(bounds, dtype=np.int64).reshape(-1, 2)[:, 1] - 1
+    held = np.array(np.asarray(rows)[last], dtype=np.float64)
+    held[:, :action_dim] = 0.0
+    held[:, action_dim + 2:action_dim + 4] = 0.0
+    return held
 
 
 def fixed_goal_ends(observations: np.ndarray, goal_xy: Sequence[float] | np.ndarray,
@@ -117,14 +161,32 @@ class WindowDataset(Dataset):
 
     ``ds[i] -> {"x": [H, D]}``; ``ds[indices] -> {"x": [B, H, D]}`` with one fancy index, so
     a batch sampler that yields index arrays skips per-item collation entirely.
+
+    Padded windows (``arrival_windows``): ``stops [M]`` ends each window's stream rows and
+    ``holds [M]`` is the row (of ``rows``) repeated from there to the window's end.
     """
 
-    def __init__(self, rows: np.ndarray, starts: np.ndarray, horizon: int) -> None:
+    def __init__(self, rows: np.ndarray, starts: np.ndarray, horizon: int,
+                 stops: np.ndarray | None = None, holds: np.ndarray | None = None) -> None:
         self.rows = np.ascontiguousarray(rows, dtype=np.float32)
         self.starts = np.ascontiguousarray(starts, dtype=np.int64).reshape(-1)
         self.horizon = int(horizon)
         self._steps = np.arange(self.horizon, dtype=np.int64)
-        if self.starts.size and (self.starts.min() < 0 or self.starts.max() + self.horizon > len(self.rows)):
+        if (stops is None) != (holds is None):
+            raise ValueError("padded windows need both stops and holds")
+        self.stops = None if stops is None else np.ascontiguousarray(stops, dtype=np.int64).reshape(-1)
+        self.holds = None if holds is None else np.ascontiguousarray(holds, dtype=np.int64).reshape(-1)
+        if self.stops is None:
+            ends = self.starts + self.horizon
+        else:
+            if not (self.stops.shape == self.holds.shape == self.starts.shape):
+                raise ValueError("starts, stops and holds differ in length")
+            if self.starts.size and (np.any(self.stops <= self.starts) or self.holds.min() < 0
+                                     or self.holds.max() >= len(self.rows)):
+                raise ValueError("a padded window has no stream row, or its hold row is outside the rows array")
+            ends = self.stops
+        if self.starts.size and (self.starts.min() < 0 or ends.max() > len(self.rows)
+                                 or np.any(ends > self.starts + self.horizon)):
             raise ValueError("window starts fall outside the rows array")
 
     def __len__(self) -> int:
@@ -132,10 +194,11 @@ class WindowDataset(Dataset):
 
     def __getitem__(self, index: int | Sequence[int] | np.ndarray | torch.Tensor) -> dict[str, torch.Tensor]:
         if isinstance(index, (int, np.integer)):
-            start = int(self.starts[index])
-            return {"x": torch.from_numpy(self.rows[start:start + self.horizon].copy())}
+            return {"x": self[np.array([index])]["x"][0]}
         idx = np.asarray(index, dtype=np.int64)
         gather = self.starts[idx][:, None] + self._steps  # [B, H]
+        if self.stops is not None:
+            gather = np.where(gather < self.stops[idx][:, None], gather, self.holds[idx][:, None])
         return {"x": torch.from_numpy(self.rows[gather])}  # [B, H, D]
 
 

@@ -177,6 +177,7 @@ def _train(cfg: RunConfig, out: Path, extra_callbacks: Sequence[L.Callback]) -> 
         batch_size=cfg.train.batch_size, val_fraction=cfg.data.val_fraction, seed=cfg.seed,
         num_workers=cfg.data.num_workers, maze=cfg.maze.name,
         segmentation=cfg.data.segmentation, batches_multiple_of=cfg.train.accumulate_grad_batches,
+        arrival=cfg.data.arrival,
     )
     data.setup("fit")
     system = DiffuserSystem.from_run_config(cfg, data.action_dim, data.obs_dim, data.normalizer)
