@@ -29,7 +29,7 @@ TABLE_ARGS := $(ARGS) --mazes $(MAZES) --budget $(BUDGET) --seeds $(SEEDS) \
 	$(if $(filter 1 true yes,$(FROM_RELEASED)),--from-released)
 
 .DEFAULT_GOAL := help
-.PHONY: help install train data refscores test test-all lint bench tensorboard clean sweep compare-planners notebook-strip \
+.PHONY: help install train data refscores test test-fast lint bench tensorboard clean sweep compare-planners notebook-strip \
 	reproduce-table gpu-table
 
 help: ## List the targets
@@ -73,8 +73,12 @@ compare-planners: install ## The planner grid (conf/compare/planners.yaml) on th
 notebook-strip: install ## Strip outputs from notebooks/*.ipynb before committing
 	$(PY) notebooks/strip_outputs.py
 
-test: install ## Run the test suite (fast; CI runs exactly this)
-	$(PY) -m pytest -q
+TEST_WORKERS ?= auto
+test: install ## Run the test suite on every core (pytest-xdist; TEST_WORKERS=1 for one process; CI runs exactly this)
+	$(PY) -m pytest -q -n $(TEST_WORKERS)
+
+test-fast: install ## The suite without the tests marked slow (end-to-end table, kill -9, DDP)
+	$(PY) -m pytest -q -n $(TEST_WORKERS) -m "not slow"
 
 lint: install ## Ruff over the package, tests and scripts; the module contracts (pyproject.toml)
 	$(VENV)/bin/ruff check vdiff tests benchmarks notebooks $(wildcard sweeps/*.py)

@@ -35,6 +35,7 @@ def _column(key: str):
     return next(c for c in COLUMNS if c.key == key)
 
 
+@pytest.mark.slow
 def test_smoke_table_end_to_end_then_from_the_cache(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("VDIFF_DATA_DIR", str(tmp_path / "data"))
     out = tmp_path / "results"
@@ -264,6 +265,7 @@ def test_the_cpu_table_links_its_notes_from_anywhere(tmp_path):
     assert (out / link).resolve() == (ROOT / "results" / "table_notes.md").resolve()
 
 
+@pytest.mark.slow
 def test_kill_9_of_the_table_mid_training_then_the_same_command_finishes_the_cell(tmp_path):
     """A killed reproduce-table leaves no record, no release and nothing half-written; the
     same command resumes the cell's training from its newest checkpoint and records it."""

@@ -52,7 +52,7 @@ def test_every_group_option_composes():
             assert _chosen(cfg, group) == option
             seen.setdefault(group, []).append(option)
     assert seen == {
-        "variant": ["diffuser", "vd"], "maze": ["large", "medium", "umaze"],
+        "variant": ["arrive", "diffuser", "vd"], "maze": ["large", "medium", "umaze"],
         "param": ["eps", "v", "x0"], "budget": ["cpu", "gpu", "paper", "smoke"],
         "planner": ["mppi", "open_loop", "paper"],
     }
@@ -100,7 +100,8 @@ def test_paper_budget_is_diffusers_training_recipe(maze, steps, horizon):
      ("maze.horizon=30", "maze.horizon"), ("eval.sampling_steps=1000", "eval.sampling_steps"),
      ("diffusion.parameterization=score", "diffusion.parameterization"), ("nokey", "nokey"),
      ("diffusion.n_timesteps=1", "diffusion.n_timesteps"),
-     ("train.accumulate_grad_batches=0", "train.accumulate_grad_batches")],
+     ("train.accumulate_grad_batches=0", "train.accumulate_grad_batches"),
+     ("data.arrival=stay", "data.arrival"), ("data.arrival=hold", "data.arrival")],
 )
 def test_bad_input_is_one_line_naming_the_key(override, fragment):
     with pytest.raises(ConfigError) as info:
@@ -201,3 +202,14 @@ def test_a_groups_per_maze_settings_apply_to_that_maze_only(tmp_path):
     assert default != 7 and MazeConfig().horizon != 64
     assert steps("maze=umaze") == (default, 128) and steps("maze=large") == (default, 384)
     assert steps("maze=medium", "train.max_steps=9", "maze.horizon=32") == (9, 32)  # CLI wins
+
+
+def test_arrive_variant_pads_trips_and_keeps_vds_recipe():
+    cfg = load_config(["variant=arrive"])
+    vd = load_config([])
+    assert (cfg.data.arrival, cfg.data.segmentation) == ("hold", "timeouts")
+    assert (cfg.diffusion.parameterization, cfg.diffusion.n_timesteps) == ("v", vd.diffusion.n_timesteps)
+    assert cfg.train == vd.train and cfg.model == vd.model
+    # arrival=none is the neutral value: left out of the plain config, so no old hash moves
+    assert "arrival" not in config_to_dict(vd)["data"]
+    assert config_to_dict(cfg)["data"]["arrival"] == "hold"

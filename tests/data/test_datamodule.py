@@ -118,3 +118,25 @@ def test_workers_give_the_same_batches(umaze_file: Path) -> None:
 def test_too_long_horizon_is_a_clear_error(umaze_file: Path) -> None:
     with pytest.raises(ValueError, match="no episode is at least"):
         _module(umaze_file, horizon=100_000)
+
+
+def test_arrival_hold_trains_trips_that_end_at_rest(umaze_file: Path) -> None:
+    plain = Maze2DDataModule(umaze_file, horizon=64, segmentation="timeouts", maze="umaze")
+    hold = Maze2DDataModule(umaze_file, horizon=64, segmentation="timeouts", maze="umaze", arrival="hold")
+    plain.setup(), hold.setup()
+    # U-Maze trips last ~80 steps: most never hold a full 64-step window, every reached one pads.
+    assert len(hold.train_set) > 2 * len(plain.train_set)
+    x = hold.normalizer.unnormalize(hold.train_set[np.arange(len(hold.train_set))]["x"].double())
+    last = x[:, -1]
+    # The last row of every padded window is a state at rest with no action.
+    padded = torch.as_tensor(hold.train_set.stops < hold.train_set.starts + 64)
+    assert padded.float().mean() > 0.5
+    torch.testing.assert_close(last[padded][:, [0, 1, 4, 5]], torch.zeros(int(padded.sum()), 4, dtype=torch.float64),
+                               atol=1e-6, rtol=0)
+    # ... at the position where its trip arrived (the last stream row of the window).
+    ts = hold.train_set
+    arrival_row = torch.as_tensor(ts.stops - ts.starts - 1)[padded]
+    torch.testing.assert_close(last[padded][:, 2:4], x[padded][torch.arange(int(padded.sum())), arrival_row][:, 2:4],
+                               atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="arrival"):
+        Maze2DDataModule(umaze_file, horizon=64, arrival="stay")

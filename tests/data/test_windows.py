@@ -11,8 +11,12 @@ from vdiff.data.windows import (
     FixedBatchSampler,
     RandomBatchSampler,
     SequenceDataset,
+    WindowDataset,
+    arrival_windows,
+    arrived,
     episode_bounds,
     fixed_goal_ends,
+    hold_rows,
     segment_ends,
     transition_rows,
     window_index,
@@ -106,3 +110,42 @@ def test_fixed_batch_sampler_covers_each_item_once() -> None:
     assert len(batches) == 11
     np.testing.assert_array_equal(np.sort(np.concatenate(batches)), np.arange(103))
     assert all(np.array_equal(x, y) for x, y in zip(batches, FixedBatchSampler(103, 10, seed=0), strict=True))
+
+
+def test_arrived_is_the_goal_radius_on_each_episodes_last_row() -> None:
+    obs = np.zeros((6, 4))
+    obs[:, 0] = [0.0, 0.0, 0.49, 0.0, 0.0, 0.51]
+    goals = np.zeros((6, 2))
+    bounds = np.array([[0, 3], [3, 6]])
+    np.testing.assert_array_equal(arrived(obs, goals, bounds), [True, False])
+
+
+def test_arrival_windows_pad_only_trips_that_reached_their_goal() -> None:
+    bounds = np.array([[0, 5], [5, 7], [7, 17]])
+    windows = arrival_windows(bounds, np.array([True, True, False]), horizon=4)
+    # Reached: a window at each of the trip's rows, its stream rows stopping at the trip's end.
+    np.testing.assert_array_equal(windows[windows[:, 2] == 0], [[0, 4, 0], [1, 5, 0], [2, 5, 0], [3, 5, 0],
+                                                                [4, 5, 0]])
+    np.testing.assert_array_equal(windows[windows[:, 2] == 1], [[5, 7, 1], [6, 7, 1]])
+    # Not reached (cut by the goal's step budget): its full windows only, as window_index.
+    np.testing.assert_array_equal(windows[windows[:, 2] == 2][:, :2], window_index(bounds[2:], 4))
+
+
+def test_padded_windows_hold_the_arrival_at_rest() -> None:
+    rng = np.random.default_rng(0)
+    rows = rng.normal(size=(7, 6))  # [action 2, x, y, vx, vy]
+    bounds = np.array([[0, 5], [5, 7]])
+    held = hold_rows(rows, bounds, action_dim=2)
+    np.testing.assert_array_equal(held[:, :2], 0.0)
+    np.testing.assert_array_equal(held[:, 4:], 0.0)
+    np.testing.assert_array_equal(held[:, 2:4], rows[[4, 6], 2:4])
+    flat = np.concatenate([rows, held]).astype(np.float32)
+    windows = arrival_windows(bounds, np.array([True, True]), horizon=4)
+    ds = WindowDataset(flat, windows[:, 0], 4, stops=windows[:, 1], holds=7 + windows[:, 2])
+    x = ds[np.arange(len(ds))]["x"].numpy()  # [7, 4, 6]
+    np.testing.assert_allclose(x[0], flat[0:4])  # a full window is the stream's rows
+    np.testing.assert_allclose(x[3], np.stack([flat[3], flat[4], flat[7], flat[7]]))  # 2 rows, 2 held
+    np.testing.assert_allclose(x[6], np.stack([flat[6], flat[8], flat[8], flat[8]]))  # trip 2's last row
+    np.testing.assert_allclose(ds[3]["x"].numpy(), x[3])
+    with pytest.raises(ValueError, match="hold row"):
+        WindowDataset(flat, windows[:, 0], 4, stops=windows[:, 1], holds=np.full(len(windows), 9))

@@ -190,6 +190,7 @@ def test_non_finite_loss_stops_with_step_and_keeps_checkpoint(tmp_path, data_dir
     assert all(torch.isfinite(v).all() for v in last["state_dict"].values() if v.is_floating_point())
 
 
+@pytest.mark.slow
 def test_resume_after_kill_9_loses_at_most_one_checkpoint_interval(tmp_path, data_dir):
     args = ["budget=smoke", f"run_dir={tmp_path / 'runs'}", "train.max_steps=400",
             "train.ckpt_every=20", "eval.enabled=false", "eval.final_episodes=0",
@@ -290,6 +291,7 @@ def test_an_unknown_also_preset_is_refused_at_config_time():
         load_config(["budget=smoke", "eval.also=[nope]"])
 
 
+@pytest.mark.slow
 def test_ddp_on_two_cpu_processes_writes_one_run(tmp_path, data_dir):
     """Lightning DDP (gloo, two processes on the CPU) as a user starts it: one command, rank 1
     launched by Lightning. One set of checkpoints, one eval_history line per validation, one
