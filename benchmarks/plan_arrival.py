@@ -26,18 +26,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from vdiff.envs.maps import free_cells, get_maze, is_free, xy_to_cell  # noqa: E402
 from vdiff.errors import one_line_errors  # noqa: E402
+from vdiff.evaluation.arrival import arrival_table, first_within, plot_arrival  # noqa: E402
+from vdiff.evaluation.arrival import summary as arrival_summary  # noqa: E402
 from vdiff.evaluation.report import evaluate_planner  # noqa: E402
 from vdiff.evaluation.scores import normalized_score, summarize  # noqa: E402
 from vdiff.planning.bundle import PlannerBundle, load_planner  # noqa: E402
 
-GOAL_RADIUS = 0.5  # Maze2D's reward radius
 LOST_GAP = 1.0  # a cell: the agent that falls this far behind its plan has lost it
-
-
-def first_within(xy: np.ndarray, goals: np.ndarray, missing: int) -> np.ndarray:
-    """[N, T, 2] positions, [N, 2] goals -> [N] first index within the goal radius."""
-    near = np.linalg.norm(xy - goals[:, None], axis=-1) < GOAL_RADIUS
-    return np.where(near.any(1), near.argmax(1), missing)
 
 
 def start_cells(paths: np.ndarray) -> list[tuple[int, int]]:
@@ -45,8 +40,16 @@ def start_cells(paths: np.ndarray) -> list[tuple[int, int]]:
     return [tuple(int(c) for c in xy_to_cell(xy)) for xy in paths[:, 0]]
 
 
-def arrival(system: PlannerBundle, episodes: int = 100, seed: int = 0) -> dict[str, float]:
+def arrival(system: PlannerBundle, episodes: int = 100, seed: int = 0, figure: str | None = None,
+            label: str = "") -> dict[str, float]:
     r = evaluate_planner(system, episodes=episodes, seed=seed, progress=False, keep_paths=True)
+    if figure:  # plans and agent against the expert and the oracle on the same episodes
+        arr = arrival_table(r, seed)
+        s = arrival_summary(arr)
+        plot_arrival(arr, title=f"{label}\nscore {r.summary['score_mean']:.3f}; the plan arrives "
+                                f"{s['plan_minus_oracle_mean']:+.0f} rows after the oracle on average"
+                     ).savefig(figure, dpi=130)
+        print(f"  wrote {figure}: {', '.join(f'{k} {v:.1f}' for k, v in s.items())}", flush=True)
     a = system.action_dim
     plans, goals, paths = np.asarray(r.plans), np.asarray(r.goals), np.asarray(r.paths)
     plan_xy = plans[:, 0, :, a : a + 2]  # [N, H, 2] the first (open-loop: only) plan
@@ -104,6 +107,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="maze of --expert (default: the first checkpoint's, else umaze)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--figure", default=None,
+                   help="also draw each checkpoint's arrivals against the expert's and the oracle's "
+                        "(FIGURE, or FIGURE with the checkpoint's index before the suffix when several)")
     p.add_argument("-v", "--verbose", action="store_true",
                    help="a mistake's traceback, not its one line")
     args = p.parse_args(argv)
@@ -118,8 +124,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"expert on {maze} (start cell: episodes, mean step at the goal):",
               {c: (n, round(m, 1)) for c, (n, m) in expert_arrival(maze, episodes=args.episodes,
                                                                       seed=args.seed).items()})
-    for ckpt, system in systems:
-        m = arrival(system, args.episodes, args.seed)
+    for i, (ckpt, system) in enumerate(systems):
+        figure = args.figure
+        if figure and len(systems) > 1:
+            figure = str(Path(figure).with_stem(f"{Path(figure).stem}{i}"))
+        m = arrival(system, args.episodes, args.seed, figure=figure, label=str(ckpt))
         print(f"{ckpt}: score {m['score']:.3f} ± {m['score_se']:.3f}; plan reaches the goal at row "
               f"{m['plan_row_mean']:.1f} (median {m['plan_row_median']:.0f}); agent at step "
               f"{m['agent_step_mean']:.1f} (median {m['agent_step_median']:.0f}); lag {m['lag']:.1f}; "

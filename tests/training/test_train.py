@@ -40,7 +40,14 @@ def test_smoke_training_writes_checkpoint_logs_and_eval(tmp_path, data_dir):
     run = Path(metrics["run_dir"])
     assert metrics["global_step"] == cfg.train.max_steps
     assert (run / "config.yaml").is_file()
-    assert list((run / "tensorboard").glob("events.out.tfevents.*"))
+    events = list((run / "tensorboard").glob("events.out.tfevents.*"))
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    logged = EventAccumulator(str(events[0]), size_guidance={"images": 0})
+    logged.Reload()
+    # each evaluation draws its plans and when they arrive against the expert and the oracle
+    assert {"eval/plans", "eval/arrival"} <= set(logged.Tags()["images"])
+    assert [e.step for e in logged.Images("eval/arrival")] == [30, 60]
     ckpt = load_checkpoint_dict(run / "checkpoints" / "last.ckpt")  # weights_only=True
     assert ckpt["vdiff"]["config"]["maze"]["name"] == "umaze"
     assert len(ckpt["vdiff"]["commit"]) >= 7

@@ -73,6 +73,13 @@ class PlanningEvalCallback(L.Callback):
                                       f"score {metrics[f'{prefix}/score']:.2f}")
             if fig is not None:
                 trainer.logger.experiment.add_figure(f"{prefix}/plans", fig, trainer.global_step)
+                # when the plans arrive, against the expert and the oracle on the same episodes
+                from vdiff.evaluation.arrival import arrival_table, plot_arrival
+
+                trainer.logger.experiment.add_figure(
+                    f"{prefix}/arrival", plot_arrival(arrival_table(result, cfg.seed),
+                                                      title=f"step {trainer.global_step}"),
+                    trainer.global_step)
         return row
 
 
