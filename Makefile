@@ -74,11 +74,11 @@ notebook-strip: install ## Strip outputs from notebooks/*.ipynb before committin
 	$(PY) notebooks/strip_outputs.py
 
 TEST_WORKERS ?= auto
-test: install ## Run the test suite on every core (pytest-xdist; TEST_WORKERS=1 for one process; CI runs exactly this)
-	$(PY) -m pytest -q -n $(TEST_WORKERS)
+test: install ## Run the test suite on every core, one test file per worker (pytest-xdist; CI runs exactly this)
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 test-fast: install ## The suite without the tests marked slow (end-to-end table, kill -9, DDP)
-	$(PY) -m pytest -q -n $(TEST_WORKERS) -m "not slow"
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
 
 lint: install ## Ruff over the package, tests and scripts; the module contracts (pyproject.toml)
 	$(VENV)/bin/ruff check vdiff tests benchmarks notebooks $(wildcard sweeps/*.py)

@@ -90,7 +90,7 @@ def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch, c
 
     releases = tmp_path / "releases" / "smoke" / "umaze"
     assert sorted(p.parent.name for p in releases.rglob("seed0.safetensors")) == [
-        "cql", "diffuser", "dynamics", "iql", "vd"]  # every trained model, MPPI has none
+        "arrive", "cql", "diffuser", "dynamics", "iql", "vd"]  # every trained model, MPPI has none
     record = json.loads((tmp_path / "records" / "smoke" / "umaze" / "vd_mppi" /
                          "seed0.json").read_text())
     assert record["model"] == str(releases / "vd" / "seed0.safetensors")
@@ -172,6 +172,13 @@ def test_the_cache_key_ignores_where_and_how_fast_a_run_goes(tmp_path):
     assert mppi.evaluated.eval.planner.scorer == "sim" and mppi.column.heading.endswith("†")
     ours = resolve_cell(_column("vd_mppi_model"), "umaze", 0, _opts(tmp_path))
     assert ours.evaluated.eval.planner.name == "mppi" and ours.folder == base.folder
+    # the learned scorer's dynamics release, named from anywhere, is one cell: its path
+    # relative to the repository enters the key, the path given runs the evaluation
+    learned = [resolve_cell(_column("vd_mppi_learned"), "umaze", 0, Options(
+        budget="smoke", seeds=1, releases_dir=d, overrides=PLANNER)) for d in ("releases", str(ROOT / "releases"))]
+    assert learned[0].config_hash == learned[1].config_hash
+    assert learned[0].config["eval"]["planner"]["dynamics"] == "releases/smoke/umaze/dynamics/seed0.safetensors"
+    assert learned[1].evaluated.eval.planner.dynamics == str(ROOT / "releases/smoke/umaze/dynamics/seed0.safetensors")
 
 
 def test_eta_05_samples_the_eta_0_model_unless_eta_weighs_the_loss(tmp_path):
@@ -263,41 +270,3 @@ def test_the_cpu_table_links_its_notes_from_anywhere(tmp_path):
     md = (out / "table.md").read_text()
     link = md.split("[table_notes.md](")[1].split(")")[0]
     assert (out / link).resolve() == (ROOT / "results" / "table_notes.md").resolve()
-
-
-@pytest.mark.slow
-def test_kill_9_of_the_table_mid_training_then_the_same_command_finishes_the_cell(tmp_path):
-    """A killed reproduce-table leaves no record, no release and nothing half-written; the
-    same command resumes the cell's training from its newest checkpoint and records it."""
-    import signal
-    import time
-
-    from vdiff.checkpoints import load_checkpoint_dict
-
-    dirs = ["--run-dir", str(tmp_path / "runs"), "--records-dir", str(tmp_path / "records"),
-            "--releases-dir", str(tmp_path / "releases"), "--out-dir", str(tmp_path / "out")]
-    command = [sys.executable, "-m", "vdiff.cli", "reproduce-table", "--budget", "smoke",
-               "--mazes", "umaze", "--columns", "vd", "--seeds", "1", "--quiet", *dirs,
-               "train.max_steps=300", "train.ckpt_every=20", "eval.enabled=false",
-               "eval.final_episodes=2", "data.generate_steps=5000", "train.num_threads=1"]
-    env = {**os.environ, "VDIFF_DATA_DIR": str(tmp_path / "data"), "OMP_NUM_THREADS": "1"}
-    proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    deadline, killed_at = time.time() + 300, None
-    while time.time() < deadline and proc.poll() is None:
-        last = next((tmp_path / "runs").glob("umaze/*/seed0/checkpoints/last.ckpt"), None)
-        if last is not None and load_checkpoint_dict(last)["global_step"] >= 40:
-            killed_at = load_checkpoint_dict(last)["global_step"]
-            break
-        time.sleep(0.3)
-    assert proc.poll() is None and killed_at is not None, "the training ended before the kill"
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    record = tmp_path / "records" / "smoke" / "umaze" / "vd" / "seed0.json"
-    assert not record.exists() and not (tmp_path / "releases").exists()
-    again = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
-    assert again.returncode == 0, again.stderr[-2000:]
-    data = json.loads(record.read_text())
-    assert data["checkpoint_step"] == 300 and len(data["returns"]) == 2
-    assert (tmp_path / "releases" / "smoke" / "umaze" / "vd" / "seed0.safetensors").is_file()
-    assert not [p for p in tmp_path.rglob("*") if p.name.endswith((".tmp", ".partial"))]

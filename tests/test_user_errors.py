@@ -62,7 +62,36 @@ def test_eval_num_envs_zero_is_refused(capsys, tmp_path):
 def test_data_generate_output_is_checked_before_generating(capsys, a_file, tmp_path, out):
     err = _one_line_error(capsys, ["data", "generate", "umaze", "--steps", "100000",
                                    "--out", out.format(file=a_file, dir=tmp_path)])
-    assert "--out" in err
+    assert "data.path" in err
+
+
+@pytest.mark.parametrize("words,named", [(["umaze", "train.lr=1"], "train.lr"),
+                                         (["umaze", "data.seed=x"], "data.seed"),
+                                         (["umaze", "medium"], "one maze"), (["maze=nowhere"], "maze")])
+def test_data_generate_takes_the_dataset_settings_of_a_run_only(capsys, words, named):
+    assert named in _one_line_error(capsys, ["data", "generate", *words])
+
+
+def test_data_generate_key_value_makes_the_dataset_train_would_use(tmp_path, monkeypatch):
+    """``vdiff data generate maze=M budget=B data.seed=S`` writes what ``vdiff train`` with
+    the same words generates; the flags are the same settings."""
+    import h5py
+
+    from vdiff.cli import main
+
+    monkeypatch.setenv("VDIFF_DATA_DIR", str(tmp_path / "data"))
+    assert main(["data", "generate", "maze=umaze", "budget=smoke", "data.seed=3", "--quiet"]) == 0
+    made = list((tmp_path / "data").glob("*.hdf5"))
+    from vdiff.config import load_config
+    from vdiff.training.train import dataset_path
+
+    assert made == [dataset_path(load_config(["budget=smoke", "data.seed=3"]))]  # found, not remade
+    flags = tmp_path / "flags.hdf5"
+    assert main(["data", "generate", "umaze", "--steps", "20000", "--seed", "3", "--out", str(flags),
+                 "--quiet"]) == 0
+    with h5py.File(made[0]) as a, h5py.File(flags) as b:
+        assert a["observations"].shape == (20000, 4)
+        assert (a["observations"][:] == b["observations"][:]).all()
 
 
 def _tiny_checkpoint(path: Path, *described: str, built: bool = False) -> Path:

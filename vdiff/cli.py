@@ -47,13 +47,33 @@ def _cmd_config(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_data_generate(args: argparse.Namespace) -> int:
-    from vdiff.data.generate import generate_dataset
+# What `vdiff data generate` reads of a run config: the dataset `vdiff train` with the same
+# words trains on (maze=, budget= for its generate_steps, data.generate_steps, data.seed, data.path).
+DATA_KEYS = ("maze", "budget", "data.generate_steps", "data.seed", "data.path")
 
-    if args.out:
-        writable_file(args.out, "--out")
-    path = generate_dataset(args.env, steps=args.steps, seed=args.seed, out=args.out,
-                            progress=not args.quiet)
+
+def _cmd_data_generate(args: argparse.Namespace) -> int:
+    from vdiff.config import ConfigError, load_config
+    from vdiff.data.generate import generate_dataset
+    from vdiff.envs.maps import get_maze
+
+    names = [w for w in args.words if "=" not in w]
+    overrides = [w for w in args.words if "=" in w]
+    if len(names) > 1:
+        raise ConfigError(f"vdiff data generate: one maze, got {' '.join(names)}")
+    for word in overrides:
+        if not word.split("=", 1)[0].startswith(DATA_KEYS):
+            raise ConfigError(f"{word.split('=', 1)[0]}: not a dataset setting; vdiff data generate "
+                              f"takes {', '.join(DATA_KEYS)}")
+    if names:
+        overrides.insert(0, f"maze={get_maze(names[0]).name}")
+    cfg = load_config(overrides)  # the default budget leaves the size to D4RL's 1M / 2M / 4M
+    steps = args.steps if args.steps is not None else cfg.data.generate_steps
+    seed = args.seed if args.seed is not None else cfg.data.seed
+    out = args.out or cfg.data.path
+    if out:
+        writable_file(out, "data.path")
+    path = generate_dataset(cfg.maze.name, steps=steps, seed=seed, out=out, progress=not args.quiet)
     print(path)
     return 0
 
@@ -303,10 +323,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("data", help="datasets")
     dsub = p.add_subparsers(dest="data_command", required=True)
     g = dsub.add_parser("generate", help="generate a Maze2D dataset with D4RL's procedure")
-    g.add_argument("env", help="maze2d-umaze-v1 | maze2d-medium-v1 | maze2d-large-v1 (or umaze ...)")
-    g.add_argument("--steps", type=int, default=None, help="default: 1M / 2M / 4M as D4RL")
-    g.add_argument("--seed", type=int, default=0)
-    g.add_argument("--out", default=None, help="default: data/<env>.hdf5")
+    g.add_argument("words", nargs="*", metavar="MAZE|key=value",
+                   help="the maze (umaze, maze2d-medium-v1, ... or maze=NAME) and the dataset "
+                        "settings of a training run: data.generate_steps (default: 1M / 2M / 4M "
+                        "as D4RL; budget=smoke: its small one), data.seed, data.path (default: "
+                        "data/<env>.hdf5): the dataset `vdiff train` with the same words uses")
+    g.add_argument("--steps", type=int, default=None, help="the same as data.generate_steps")
+    g.add_argument("--seed", type=int, default=None, help="the same as data.seed")
+    g.add_argument("--out", default=None, help="the same as data.path")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_cmd_data_generate)
 
@@ -385,7 +409,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args, extra = parser.parse_known_args(argv)
     # key=value words after the options (`vdiff eval CKPT --episodes 50 eval.planner.k=8`):
     # argparse stops filling a positional list at the first option
-    words = "checkpoint" if args.command == "eval" else "overrides"
+    words = {"eval": "checkpoint", "data": "words"}.get(args.command, "overrides")
     if extra and all("=" in w and not w.startswith("-") for w in extra) and hasattr(args, words) \
             and isinstance(getattr(args, words), list):
         getattr(args, words).extend(extra)

@@ -32,3 +32,12 @@ columns:
   - {key: vd_mppi_learned, label: VD+MPPI (learned scorer), train: [variant=vd],
      evaluate: [planner=mppi, eval.planner.scorer=learned, "eval.planner.dynamics={dynamics}"],
      depends: vd}
+  # ours (issue 18), not in the paper: trained on the trips that reach their goal, padded with
+  # the arrival at rest (variant=arrive), so a plan takes the time its trip needs; open loop
+  - {key: arrive, label: VD arrive (open loop), train: [variant=arrive]}
+  # the vdiff planner: that model under MPPI with the learned scorer (the dataset alone), ties
+  # between candidates broken by the closest approach to the goal
+  - {key: vdiff, label: vdiff planner, train: [variant=arrive],
+     evaluate: [planner=mppi, eval.planner.scorer=learned, "eval.planner.dynamics={dynamics}",
+                eval.planner.tie_break=closest],
+     depends: arrive}

@@ -18,7 +18,8 @@ def test_the_papers_table_in_its_order_with_its_scores():
     table = load_table("paper")
     assert [c.key for c in table.columns] == [
         "mppi", "cql", "iql", "diffuser", "vd", "vd_eta05", "vd_mppi", "vd_mppi_model",
-        "vd_mppi_learned"]
+        "vd_mppi_learned", "arrive", "vdiff"]
+    assert table.column("vdiff").depends == "arrive" and table.column("vdiff").knows == "none"
     vd_mppi = table.column("vd_mppi")
     assert vd_mppi.paper == {"umaze": 1.379, "medium": 1.391, "large": None}  # none for Large
     assert vd_mppi.depends == "vd" and vd_mppi.evaluate == ("planner=paper",)

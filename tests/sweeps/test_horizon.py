@@ -105,6 +105,8 @@ def test_multi_objective_front_on_the_cached_model(workdir, count_trainings, tor
     assert all(len(t.values) == 2 for t in trials)
     assert trials[0].values[1] == 4 * 1 * 16  # sampling steps x candidates x H
     assert "## Pareto front" in (workdir / "results" / "pareto.md").read_text()
+    assert "![Pareto front](pareto_pareto_front.png)" in (workdir / "results" / "pareto.md").read_text()
+    assert (workdir / "results" / "pareto_pareto_front.png").stat().st_size > 0
     assert len(count_trainings) == 0  # the model of the first test is reused
 
 

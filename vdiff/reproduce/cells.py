@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from vdiff.config.table import Column, load_table
+from vdiff.provenance import repo_relative
 from vdiff.release import RELEASES, release_path
 
 log = logging.getLogger("vdiff.reproduce")
@@ -91,7 +92,9 @@ class Cell:
 
 
 def comparable(config: Mapping[str, Any], kind: str) -> dict[str, Any]:
-    """A plain copy of ``config`` without the ``MACHINE_KEYS`` of ``kind``."""
+    """A plain copy of ``config`` without the ``MACHINE_KEYS`` of ``kind``, and the learned
+    scorer's dynamics model named relative to the repository that holds it (where
+    ``--releases-dir`` points from does not change what the cell is)."""
     out = json.loads(json.dumps(config))
     for dotted in MACHINE_KEYS[kind]:
         *path, last = dotted.split(".")
@@ -100,6 +103,9 @@ def comparable(config: Mapping[str, Any], kind: str) -> dict[str, Any]:
             node = node.get(key, {}) if isinstance(node, dict) else {}
         if isinstance(node, dict):
             node.pop(last, None)
+    planner = out.get("eval", {}).get("planner", {}) if kind == "planner" else {}
+    if planner.get("dynamics"):
+        planner["dynamics"] = repo_relative(planner["dynamics"])
     return out
 
 

@@ -597,6 +597,20 @@ def _plot(rows: list[dict[str, Any]], space: dict[str, Any], axis: str, path: Pa
     fig.savefig(path, dpi=110)
 
 
+def _plot_front(study: optuna.Study, cost: str, path: Path) -> None:
+    """Optuna's own Pareto-front plot of a two-objective study (every trial, the front marked)."""
+    import warnings
+
+    import matplotlib.pyplot as plt
+    from optuna.visualization.matplotlib import plot_pareto_front
+
+    with warnings.catch_warnings():  # optuna marks its matplotlib backend experimental
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        ax = plot_pareto_front(study, target_names=["normalized score", f"{cost} per decision"])
+    ax.figure.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(ax.figure)
+
+
 def _fmt(value: Any, digits: int = 3) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
@@ -717,7 +731,9 @@ def write_report(study: optuna.Study, out_dir: Path, url: str) -> Path:
             front = sorted(study.best_trials, key=lambda t: t.values[1])
             by_number = {r["number"]: r for r in rows}
             lines += [_trial_line(by_number[t.number]) for t in front if t.number in by_number]
-            lines.append("")
+            png = out_dir / f"{name}_pareto_front.png"
+            _plot_front(study, cost, png)
+            lines += ["", f"![Pareto front]({png.name})", ""]
         lines += ["## Best trials", "", TRIAL_HEADER]
         lines += [_trial_line(r) for r in sorted(rows, key=lambda r: -r["score"])[:10]]
         lines += ["", "## Smallest T and H reaching 95% of the full-budget score", "",
