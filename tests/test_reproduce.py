@@ -270,3 +270,11 @@ def test_the_cpu_table_links_its_notes_from_anywhere(tmp_path):
     md = (out / "table.md").read_text()
     link = md.split("[table_notes.md](")[1].split(")")[0]
     assert (out / link).resolve() == (ROOT / "results" / "table_notes.md").resolve()
+
+
+def test_dry_run_names_the_dynamics_release_the_learned_column_evaluates_with(tmp_path, capsys):
+    _dry_run(["umaze"], ["vd_mppi_learned"], _opts(tmp_path), force=False)
+    plan = capsys.readouterr().out
+    assert "{dynamics}" not in plan
+    assert f"eval.planner.dynamics={tmp_path / 'releases' / 'smoke' / 'umaze' / 'dynamics' / 'seed0.safetensors'}" \
+        in plan

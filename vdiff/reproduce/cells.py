@@ -74,6 +74,7 @@ class Cell:
     cache: Path  # the cell's result record
     release: Path | None = None  # the released model the cell plans with (None: MPPI)
     evaluated: Any = None  # RunConfig the dependency's checkpoint is evaluated with
+    evaluate: tuple[str, ...] = ()  # the column's evaluation overrides, placeholders filled
     status: str = "pending"
     record: dict[str, Any] | None = None
 
@@ -160,7 +161,8 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
             return resolve_cell(column, maze, seed, opts)
     config = comparable(config_to_dict(evaluated or cfg), "planner")
     return Cell(column, maze, seed, cfg, config, config_hash(config),
-                Path(cfg.run_dir) / cfg.run_name, cache, release, evaluated=evaluated)
+                Path(cfg.run_dir) / cfg.run_name, cache, release, evaluated=evaluated,
+                evaluate=tuple(evaluate))
 
 
 def dynamics_path(opts: Options, maze: str) -> Path:

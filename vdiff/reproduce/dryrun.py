@@ -29,7 +29,7 @@ def _plan(cell: Cell, opts: Options, force: bool, cost: Costs) -> tuple[str, Est
         if text.startswith(("cached", "adopt")):
             training = 0.0
         # the dependency's own evaluation is its own cell's estimate
-        return (f"evaluate with {' '.join(cell.column.evaluate)} after "
+        return (f"evaluate with {' '.join(cell.evaluate)} after "
                 f"{dependency.column.key}: {text}"), (training, evaluation)
     busy = _writer_elsewhere(cell.folder)
     if busy:
