@@ -28,6 +28,7 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
+from vdiff import markdown
 from vdiff.atomic import write_text_atomic
 from vdiff.config import ConfigError, load_config
 from vdiff.config.loading import conf_dir
@@ -130,13 +131,12 @@ def summarize_row(results: list[dict[str, Any]]) -> dict[str, Any]:
 
 def render(rows: Sequence[Row], out: Path, grid: str) -> str:
     """Markdown table of every row that has results in ``out``."""
-    lines = ["| planner | score ± SE | per seed | success | decisions/s | model calls | episodes |",
-             "|---|---|---|---|---|---|---|"]
+    body = []
     commits, steps = set(), set()
     for row in rows:
         results = [json.loads(p.read_text()) for p in sorted(out.glob(f"{row.key}-seed*.json"))]
         if not results:
-            lines.append(f"| {row.label} | not run | | | | | |")
+            body.append([row.label, "not run", "", "", "", "", ""])
             continue
         commits.update(r.get("commit") for r in results)
         steps.update(r.get("checkpoint_step") for r in results)
@@ -144,9 +144,11 @@ def render(rows: Sequence[Row], out: Path, grid: str) -> str:
         mark = " †" if s["privileged"] else ""
         per = " / ".join(f"{v:.3f}" for v in s["seed_scores"])
         calls = "" if s["denoise_steps"] is None else f"{s['denoise_steps']:.0f}"
-        lines.append(f"| {row.label}{mark} | {s['score_mean']:.3f} ± {s['score_se']:.3f} | {per} "
-                     f"| {100 * s['success_rate']:.0f}% | {s['decisions_per_second']:.1f} "
-                     f"| {calls} | {s['episodes']} ({s['seeds']} seeds) |")
+        body.append([f"{row.label}{mark}", f"{s['score_mean']:.3f} ± {s['score_se']:.3f}", per,
+                     f"{100 * s['success_rate']:.0f}%", f"{s['decisions_per_second']:.1f}", calls,
+                     f"{s['episodes']} ({s['seeds']} seeds)"])
+    lines = markdown.table(["planner", "score ± SE", "per seed", "success", "decisions/s", "model calls",
+                            "episodes"], body)
     lines += ["", "† uses the true simulator to score candidates (privileged information).",
               "SE is between training seeds when there are several (else over episodes).",
               "decisions/s: environment actions per second of one process (all its episodes "

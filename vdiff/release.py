@@ -24,6 +24,7 @@ from typing import Any
 
 import torch
 
+from vdiff import markdown
 from vdiff.atomic import atomic_path, write_text_atomic
 from vdiff.checkpoints import BASELINE_CHECKPOINT, BASELINE_FORMAT, DIFFUSION_FORMAT, SUFFIX
 
@@ -112,8 +113,8 @@ def write_index(root: str | Path = RELEASES) -> Path:
         size = path.stat().st_size
         total += size
         cell = " / ".join(parts[:-1]) + f" / {path.stem}" if len(parts) == 4 else str(rel)
-        rows.append(f"| [{rel}]({rel}) | {cell} | {step} | {size / 1e6:.2f} | "
-                    f"{str(meta.get('commit', ''))[:12]} | `{sha256(path)}` |")
+        rows.append([f"[{rel}]({rel})", cell, step, f"{size / 1e6:.2f}", str(meta.get("commit", ""))[:12],
+                     f"`{sha256(path)}`"])
     text = "\n".join([
         "# Released models",
         "",
@@ -129,9 +130,7 @@ def write_index(root: str | Path = RELEASES) -> Path:
         "Made by `vdiff reproduce-table` when a cell finishes, or by "
         "`vdiff release CHECKPOINT OUT`; this page by `vdiff release --index`.",
         "",
-        "| file | budget / maze / column / seed | step | MB | commit | sha256 |",
-        "|---|---|---|---|---|---|",
-        *rows,
+        *markdown.table(["file", "budget / maze / column / seed", "step", "MB", "commit", "sha256"], rows),
         "",
         f"{len(rows)} files, {total / 1e6:.1f} MB in all.",
         "",

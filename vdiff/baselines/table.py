@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from vdiff import markdown
 from vdiff.baselines.config import BASELINE_NAMES
 
 TAGS = tuple(f"{n}-" for n in BASELINE_NAMES)
@@ -42,16 +43,15 @@ def format_table(results: Sequence[dict[str, Any]]) -> str:
     groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
     for r in results:
         groups[(r["maze"], Path(r["run_dir"]).parent.name)].append(r)
-    lines = ["| maze | baseline | ours (score +- SE) | paper | episodes | seeds | true dynamics |",
-             "|---|---|---|---|---|---|---|"]
+    body = []
     for (maze, tag), rs in sorted(groups.items()):
         row = _row(rs)
         paper = rs[0].get("paper_score")
-        lines.append(
-            f"| {maze} | {tag} | {row['score_mean']:.3f} +- {row['score_se']:.3f} | "
-            f"{'' if paper is None else f'{paper:.3f}'} | {row['episodes']} | {row['seeds']} | "
-            f"{'yes' if rs[0].get('privileged') else 'no'} |")
-    return "\n".join(lines)
+        body.append([maze, tag, f"{row['score_mean']:.3f} +- {row['score_se']:.3f}",
+                     "" if paper is None else f"{paper:.3f}", row["episodes"], row["seeds"],
+                     "yes" if rs[0].get("privileged") else "no"])
+    return "\n".join(markdown.table(["maze", "baseline", "ours (score +- SE)", "paper", "episodes", "seeds",
+                                      "true dynamics"], body))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

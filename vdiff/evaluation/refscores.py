@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from vdiff import markdown
 from vdiff.atomic import write_text_atomic
 from vdiff.envs.maps import MAZES, get_maze
 from vdiff.envs.oracle import oracle_returns, return_upper_bound
@@ -141,29 +142,16 @@ def _pm(entry: dict[str, Any] | None, key: str, digits: int) -> str:
 
 def format_table(results: list[dict[str, Any]]) -> str:
     """Markdown tables of returns (ours beside D4RL's) and normalized scores."""
-    head = (
-        "| maze | random | D4RL ref_min | expert, reused (D4RL's procedure) | D4RL ref_max "
-        "| reused / ref_max | expert, fresh | oracle | upper bound |\n"
-        "|---|---|---|---|---|---|---|---|---|\n"
-    )
     rows = []
     for r in results:
         p, d = {k: r["policies"].get(k) for k in POLICIES}, r["d4rl"]
         reused = p["expert_reused"]
-        ratio = f"{reused['return_mean'] / d['ref_max']:.2f}" if reused else "—"
-        bound = f"{p['upper_bound']['return_mean']:.1f}" if p["upper_bound"] else "—"
-        rows.append(
-            f"| {r['maze']} | {_pm(p['random'], 'return', 1)} | {d['ref_min']} "
-            f"| {_pm(reused, 'return', 1)} | {d['ref_max']} | {ratio} "
-            f"| {_pm(p['expert_fresh'], 'return', 1)} | {_pm(p['oracle'], 'return', 1)} "
-            f"| {bound} |"
-        )
-    score_head = (
-        "\n\nNormalized scores (1.0 = D4RL's ref_max), mean ± standard error; success = "
-        "within 0.5 of the goal at least once:\n\n"
-        "| maze | " + " | ".join(LABELS[k] for k in POLICIES) + " |\n"
-        "|---|" + "---|" * len(POLICIES) + "\n"
-    )
+        rows.append([r["maze"], _pm(p["random"], "return", 1), d["ref_min"], _pm(reused, "return", 1),
+                     d["ref_max"], f"{reused['return_mean'] / d['ref_max']:.2f}" if reused else "—",
+                     _pm(p["expert_fresh"], "return", 1), _pm(p["oracle"], "return", 1),
+                     f"{p['upper_bound']['return_mean']:.1f}" if p["upper_bound"] else "—"])
+    returns = markdown.table(["maze", "random", "D4RL ref_min", "expert, reused (D4RL's procedure)",
+                              "D4RL ref_max", "reused / ref_max", "expert, fresh", "oracle", "upper bound"], rows)
     score_rows = []
     for r in results:
         cells = []
@@ -173,10 +161,12 @@ def format_table(results: list[dict[str, Any]]) -> str:
             if e is not None and k != "upper_bound":
                 cell += f" ({100 * e['success_rate']:.0f}% success)"
             cells.append(cell)
-        score_rows.append(f"| {r['maze']} | " + " | ".join(cells) + " |")
+        score_rows.append([r["maze"], *cells])
+    scores = markdown.table(["maze", *(LABELS[k] for k in POLICIES)], score_rows)
     episodes = sorted({r["episodes"] for r in results})
-    title = f"Returns over {', '.join(map(str, episodes))} episodes, mean ± standard error:\n\n"
-    table = title + head + "\n".join(rows) + score_head + "\n".join(score_rows) + "\n"
+    table = "\n".join([f"Returns over {', '.join(map(str, episodes))} episodes, mean ± standard error:", "",
+                       *returns, "", "Normalized scores (1.0 = D4RL's ref_max), mean ± standard error; success = "
+                       "within 0.5 of the goal at least once:", "", *scores]) + "\n"
     return table + _check_table([r for r in results if "check" in r])
 
 
@@ -184,18 +174,12 @@ def _check_table(results: list[dict[str, Any]]) -> str:
     """D4RL's two procedures over many more episodes, beside D4RL's refs."""
     if not results:
         return ""
-    lines = [
-        "\nD4RL's procedures over more episodes (seed + 1, independent of the table above):\n",
-        "| maze | episodes | random | D4RL ref_min | expert, reused | D4RL ref_max | reused / ref_max |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in results:
-        c, d = r["check"], r["d4rl"]
-        lines.append(
-            f"| {r['maze']} | {c['episodes']} | {_pm(c['random'], 'return', 1)} | {d['ref_min']} "
-            f"| {_pm(c['expert_reused'], 'return', 1)} | {d['ref_max']} "
-            f"| {c['expert_reused']['return_mean'] / d['ref_max']:.2f} |"
-        )
+    rows = [[r["maze"], r["check"]["episodes"], _pm(r["check"]["random"], "return", 1), r["d4rl"]["ref_min"],
+             _pm(r["check"]["expert_reused"], "return", 1), r["d4rl"]["ref_max"],
+             f"{r['check']['expert_reused']['return_mean'] / r['d4rl']['ref_max']:.2f}"] for r in results]
+    lines = ["\nD4RL's procedures over more episodes (seed + 1, independent of the table above):\n",
+             *markdown.table(["maze", "episodes", "random", "D4RL ref_min", "expert, reused", "D4RL ref_max",
+                              "reused / ref_max"], rows)]
     return "\n".join(lines) + "\n"
 
 

@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from vdiff import markdown
 from vdiff.atomic import write_text_atomic
 from vdiff.config.table import Column
 from vdiff.reproduce.cells import COLUMNS, MAZE_LABELS, Cell, Options
@@ -78,6 +79,10 @@ def _cell_text(row: Mapping[str, Any]) -> str:
     return text if row["status"] == "ok" else f"{text} ({row['status']})"
 
 
+def _paper(row: Mapping[str, Any]) -> str:
+    return "—" if row["paper"] is None else f"{row['paper']:.3f}"
+
+
 def _minutes(seconds: float | None) -> str:
     return "" if seconds is None else f"{seconds / 60:.1f}"
 
@@ -92,49 +97,33 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
         "when there are several, else over episodes), the paper's Table I beside it. Every "
         "number is a run of vdiff; a cell we did not run says so.",
         "",
-        "| maze | " + " | ".join(c.heading for c in COLUMNS) + " |",
-        "|---|" + "---|" * len(COLUMNS),
     ]
     by_key = {(r["maze"], r["column"]): r for r in rows}
-    for maze in table["mazes"]:
-        cells = []
-        for c in COLUMNS:
-            r = by_key[(maze, c.key)]
-            paper = "—" if r["paper"] is None else f"{r['paper']:.3f}"
-            cells.append(f"{_cell_text(r)} (paper {paper})")
-        lines.append(f"| {MAZE_LABELS[maze]} | " + " | ".join(cells) + " |")
+    body = [[MAZE_LABELS[maze], *(f"{_cell_text(by_key[(maze, c.key)])} (paper {_paper(by_key[(maze, c.key)])})"
+                                  for c in COLUMNS)] for maze in table["mazes"]]
     avg = {r["column"]: r for r in table.get("average", ())}
     if avg:
-        cells = []
-        for c in COLUMNS:
-            r = avg[c.key]
-            paper = "—" if r["paper"] is None else f"{r['paper']:.3f}"
-            text = (f"{r['score_mean']:.3f} ± {r['score_se']:.3f}" if "score_mean" in r
-                    else r["status"])
-            cells.append(f"{text} (paper {paper})")
-        lines.append("| Single-task Avg | " + " | ".join(cells) + " |")
-    lines += [
-        "", "## Every column", "",
-        "| maze | column | ours | paper | seeds | episodes / seed | budget | knows | "
-        "train steps | train min | eval min | commit | records |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
+        body.append(["Single-task Avg", *(
+            (f"{avg[c.key]['score_mean']:.3f} ± {avg[c.key]['score_se']:.3f}" if "score_mean" in avg[c.key]
+             else avg[c.key]["status"]) + f" (paper {_paper(avg[c.key])})" for c in COLUMNS)])
+    lines += markdown.table(["maze", *(c.heading for c in COLUMNS)], body)
+    every = []
     for r in rows:
-        paper = "—" if r["paper"] is None else f"{r['paper']:.3f}"
         if "score_mean" not in r:
             status = r["status"].split(" (")[0][:100]  # the full one is in table.json
-            lines.append(f"| {r['maze']} | {r['label']} | {status} | {paper} | 0 of "
-                         f"{r['seeds']} | | | | | | | | |")
+            every.append([r["maze"], r["label"], status, _paper(r), f"0 of {r['seeds']}", *[""] * 8])
             continue
         links = ", ".join(f"[seed{s['seed']}]({os.path.relpath(p, out_dir)})"
                           for s, p in zip(r["per_seed"], r["records"], strict=True))
-        lines.append(
-            f"| {r['maze']} | {r['label']} | {_cell_text(r)} (SE over {r['se_over']}) | {paper} | "
-            f"{r['seeds_done']} of {r['seeds']} | {', '.join(map(str, r['episodes_per_seed']))} | "
-            f"{', '.join(r['budget'])} | {', '.join(r['knowledge'])} | "
-            f"{', '.join(sorted({str(s) for s in r['checkpoint_steps'] if s is not None}))} | "
-            f"{_minutes(r['train_seconds'])} | {_minutes(r['eval_seconds'])} | "
-            f"{', '.join(r['commits'])} | {links} |")
+        every.append([
+            r["maze"], r["label"], f"{_cell_text(r)} (SE over {r['se_over']})", _paper(r),
+            f"{r['seeds_done']} of {r['seeds']}", ", ".join(map(str, r["episodes_per_seed"])),
+            ", ".join(r["budget"]), ", ".join(r["knowledge"]),
+            ", ".join(sorted({str(s) for s in r["checkpoint_steps"] if s is not None})),
+            _minutes(r["train_seconds"]), _minutes(r["eval_seconds"]), ", ".join(r["commits"]), links])
+    lines += ["", "## Every column", "",
+              *markdown.table(["maze", "column", "ours", "paper", "seeds", "episodes / seed", "budget",
+                               "knows", "train steps", "train min", "eval min", "commit", "records"], every)]
     lines += [
         "",
         "- \"knows\": what a column's planner uses beyond the dataset and the goal: "

@@ -44,6 +44,7 @@ from typing import Any
 import optuna
 from optuna.trial import TrialState
 
+from vdiff import markdown
 from vdiff.atomic import writable_dir
 from vdiff.config import load_config
 from vdiff.errors import one_line_errors
@@ -635,14 +636,13 @@ def _trained(r: dict[str, Any]) -> str:
 
 
 def _trial_line(r: dict[str, Any]) -> str:
-    return (f"| {r['number']} | {r['parameterization']} | {r['T']} | {r['H']} | "
-            f"{r['eta']:.2f} | {r.get('sampling_steps', '-')} | {r['score']:.3f} +- "
-            f"{_attr(r, 'score_se')} | {_attr(r, 'success_rate', 2)} | "
-            f"{_attr(r, 'decision_seconds', 4)} | {_trained(r)} |")
+    return markdown.row([r["number"], r["parameterization"], r["T"], r["H"], f"{r['eta']:.2f}",
+                         r.get("sampling_steps", "-"), f"{r['score']:.3f} +- {_attr(r, 'score_se')}",
+                         _attr(r, "success_rate", 2), _attr(r, "decision_seconds", 4), _trained(r)])
 
 
-TRIAL_HEADER = ("| trial | param | T | H | eta | sampling steps | score +- SE | success | "
-                "s / decision | model |\n|---|---|---|---|---|---|---|---|---|---|")
+TRIAL_HEADER = "\n".join(markdown.table(["trial", "param", "T", "H", "eta", "sampling steps", "score +- SE",
+                                         "success", "s / decision", "model"]))
 
 
 def _answer_lines(answer: dict[str, dict[str, Any]], space: dict[str, Any]) -> list[str]:
@@ -650,18 +650,15 @@ def _answer_lines(answer: dict[str, dict[str, Any]], space: dict[str, Any]) -> l
     lines = []
     for bar_name, title in (("own", "95% of its own full-budget score"),
                             ("common", "95% of the best full-budget score of any parameterization")):
-        lines += [f"Against {title}:", "",
-                  f"| param | full-budget score | bar | smallest T (H = {h_full}) | smallest H "
-                  f"(T = {t_full}) | cheapest (T, H) by T x H |", "|---|---|---|---|---|---|"]
+        body = []
         for p, entry in answer.items():
             res = entry[bar_name]
             if entry["full"] is None:
-                why = f"not determined: no completed trial at T = {t_full}, H = {h_full}"
-                lines.append(f"| {p} | - | - | {why} | | |")
+                body.append([p, "-", "-", f"not determined: no completed trial at T = {t_full}, H = {h_full}",
+                             "", ""])
                 continue
             if res is None:
-                lines.append(f"| {p} | {entry['full']:.3f} | - | not determined: the reference "
-                             "score is <= 0 | | |")
+                body.append([p, f"{entry['full']:.3f}", "-", "not determined: the reference score is <= 0", "", ""])
                 continue
 
             def smallest(key: str, res=res) -> str:
@@ -672,17 +669,17 @@ def _answer_lines(answer: dict[str, dict[str, Any]], space: dict[str, Any]) -> l
                 return f"{res[key]}{note}"
 
             cheap = res["cheapest"]
-            lines.append(f"| {p} | {entry['full']:.3f} | {res['bar']:.3f} | {smallest('T')} | "
-                         f"{smallest('H')} | {cheap if cheap else 'not reached'} |")
-        lines.append("")
+            body.append([p, f"{entry['full']:.3f}", f"{res['bar']:.3f}", smallest("T"), smallest("H"),
+                         cheap if cheap else "not reached"])
+        lines += [f"Against {title}:", "",
+                  *markdown.table(["param", "full-budget score", "bar", f"smallest T (H = {h_full})",
+                                   f"smallest H (T = {t_full})", "cheapest (T, H) by T x H"], body), ""]
     return lines
 
 
 def _cell_lines(rows: list[dict[str, Any]]) -> list[str]:
     """Every (param, T, H) tried: its best trial and the scores of all its trials."""
-    lines = ["## Every (param, T, H) completed", "",
-             "| param | T | H | best score +- SE | its eta | success | s / decision | "
-             "every trial (eta [sampling steps]: score) |", "|---|---|---|---|---|---|---|---|"]
+    body = []
     for (p, t, h), best in sorted(best_by_cell(rows).items()):
         mine = sorted((r for r in rows if (r["parameterization"], r["T"], r["H"]) == (p, t, h)),
                       key=lambda r: r["eta"])
@@ -692,10 +689,11 @@ def _cell_lines(rows: list[dict[str, Any]]) -> list[str]:
             return f"{r['eta']:.2f}" + (f" ({r.get('sampling_steps')} steps)" if several else "")
 
         every = ", ".join(f"{label(r)}: {r['score']:.3f}" for r in mine)
-        lines.append(f"| {p} | {t} | {h} | {best['score']:.3f} +- {_attr(best, 'score_se')} | "
-                     f"{best['eta']:.2f} | {_attr(best, 'success_rate', 2)} | "
-                     f"{_attr(best, 'decision_seconds', 4)} | {every} |")
-    return [*lines, ""]
+        body.append([p, t, h, f"{best['score']:.3f} +- {_attr(best, 'score_se')}", f"{best['eta']:.2f}",
+                     _attr(best, "success_rate", 2), _attr(best, "decision_seconds", 4), every])
+    return ["## Every (param, T, H) completed", "",
+            *markdown.table(["param", "T", "H", "best score +- SE", "its eta", "success", "s / decision",
+                             "every trial (eta [sampling steps]: score)"], body), ""]
 
 
 def write_report(study: optuna.Study, out_dir: Path, url: str) -> Path:
