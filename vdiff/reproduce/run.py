@@ -137,7 +137,7 @@ def evaluate_model(cell: Cell, model: Path) -> dict[str, Any]:
     c = cell.evaluated or cell.cfg
     device = "cuda" if torch.cuda.is_available() else "cpu"
     log.info("%s: evaluating %s%s on %s", cell.name, model,
-             f" with {' '.join(cell.column.evaluate)}" if cell.column.evaluate else "", device)
+             f" with {' '.join(cell.evaluate)}" if cell.evaluate else "", device)
     bundle = load_planner(model).to(device)
     if bundle.cfg.diffusion.eta != c.diffusion.eta:
         bundle = bundle.with_eta(c.diffusion.eta)
