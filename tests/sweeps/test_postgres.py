@@ -77,7 +77,7 @@ def test_two_workers_share_one_postgres_study_and_run_each_cell_once(postgres_ur
     workers = [subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                for _ in range(2)]
     outcomes = [w.communicate(timeout=600) for w in workers]
-    assert [w.returncode for w in workers] == [0, 0], [err[-2000:] for _, err in outcomes]
+    assert [w.returncode for w in workers] == [0, 0], [err.strip().splitlines()[-3:] for _, err in outcomes]
     trials = optuna.load_study(study_name="pg", storage=postgres_url).get_trials()
     done = [t for t in trials if t.state == TrialState.COMPLETE]
     cells = sorted((t.params["parameterization"], t.params["T"], t.params["H"]) for t in done)

@@ -36,6 +36,7 @@ import re
 import sqlite3
 import subprocess
 import sys
+import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -330,15 +331,26 @@ def open_storage(args: argparse.Namespace, url: str) -> optuna.storages.RDBStora
         # A trial whose worker was killed stops beating; the next trial start fails it and
         # enqueues it again with the same parameters (its model resumes from its checkpoint).
         retry = optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=2)
-        try:
-            return optuna.storages.RDBStorage(
-                url, heartbeat_interval=args.heartbeat, grace_period=3 * args.heartbeat,
-                heartbeat_stale_trial_callback=retry)
-        except (SQLAlchemyError, ImportError) as err:
-            flag = "--storage" if args.storage else "storage"
-            why = str(err).splitlines()[0] if str(err) else ""
-            raise ValueError(f"{flag} {shown_url(url)}: cannot open it "
-                             f"({err.__class__.__name__}: {why})") from None
+        # Workers started together on a new server database all create Optuna's tables; all
+        # but one fail on the server's catalog (PostgreSQL: a duplicate key) and find them on
+        # a second try.
+        for attempt in range(4):
+            try:
+                return optuna.storages.RDBStorage(
+                    url, heartbeat_interval=args.heartbeat, grace_period=3 * args.heartbeat,
+                    heartbeat_stale_trial_callback=retry)
+            except ImportError as err:
+                failure = err
+                break
+            except SQLAlchemyError as err:
+                failure = err
+                if url.startswith("sqlite"):
+                    break
+                time.sleep(0.5 + attempt)
+        flag = "--storage" if args.storage else "storage"
+        why = str(failure).splitlines()[0] if str(failure) else ""
+        raise ValueError(f"{flag} {shown_url(url)}: cannot open it "
+                         f"({failure.__class__.__name__}: {why})") from None
 
 
 def open_study(args: argparse.Namespace, setup: dict[str, Any] | None) -> optuna.Study:
