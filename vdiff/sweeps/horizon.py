@@ -324,7 +324,7 @@ def make_sampler(kind: str, space: dict[str, Any], seed: int | None) -> optuna.s
 def open_storage(args: argparse.Namespace, url: str) -> optuna.storages.RDBStorage:
     """The study's RDB storage; a URL that cannot be opened (an unknown dialect, a database
     driver that is not installed, a SQLite file that cannot be made) is one ValueError."""
-    from sqlalchemy.exc import SQLAlchemyError
+    from sqlalchemy.exc import IntegrityError, ProgrammingError, SQLAlchemyError
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
@@ -339,14 +339,12 @@ def open_storage(args: argparse.Namespace, url: str) -> optuna.storages.RDBStora
                 return optuna.storages.RDBStorage(
                     url, heartbeat_interval=args.heartbeat, grace_period=3 * args.heartbeat,
                     heartbeat_stale_trial_callback=retry)
-            except ImportError as err:
+            except (IntegrityError, ProgrammingError) as err:  # the tables' creation raced
+                failure = err
+                time.sleep(0.5 + attempt)
+            except (SQLAlchemyError, ImportError) as err:
                 failure = err
                 break
-            except SQLAlchemyError as err:
-                failure = err
-                if url.startswith("sqlite"):
-                    break
-                time.sleep(0.5 + attempt)
         flag = "--storage" if args.storage else "storage"
         why = str(failure).splitlines()[0] if str(failure) else ""
         raise ValueError(f"{flag} {shown_url(url)}: cannot open it "
