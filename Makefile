@@ -77,7 +77,7 @@ TEST_WORKERS ?= auto
 test: install ## Run the test suite on every core, one test file per worker (pytest-xdist; CI runs exactly this)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
-test-fast: install ## The suite without the tests marked slow (end-to-end table, kill -9, DDP)
+test-fast: install ## The suite without the tests marked slow (end-to-end table, kill -9, DDP, PostgreSQL)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
 
 lint: install ## Ruff over the package, tests and scripts; the module contracts (pyproject.toml)
