@@ -33,7 +33,6 @@ from vdiff.data.windows import (
     normalize_rows,
     segment_ends,
     transition_rows,
-    window_index,
 )
 
 log = logging.getLogger("vdiff.data")
@@ -154,11 +153,8 @@ class Maze2DDataModule(L.LightningDataModule):
 
     def _windows(self, data: dict[str, np.ndarray]) -> np.ndarray:
         """``[M, 3]`` (start, stop, episode) of every window of the stream."""
-        if self.arrival == "none":
-            starts = window_index(self.bounds, self.horizon)[:, 0]
-            lengths = np.maximum(self.bounds[:, 1] - self.bounds[:, 0] - self.horizon + 1, 0)
-            episode = np.repeat(np.arange(len(self.bounds), dtype=np.int64), lengths)
-            return np.stack([starts, starts + self.horizon, episode], axis=1)
+        if self.arrival == "none":  # no trip pads: every episode gives its full windows only
+            return arrival_windows(self.bounds, np.zeros(len(self.bounds), dtype=bool), self.horizon)
         if "goals" not in data:
             from vdiff.data.io import DatasetError
 
