@@ -10,6 +10,7 @@ figure of results/ and of TensorBoard's ``eval/arrival``).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,8 +38,10 @@ class Arrivals:
     max_steps: int
 
 
+@functools.cache  # the same episodes at every in-training evaluation: rolled out once
 def controller_arrivals(maze: str, episodes: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """``(expert [N], oracle [N])`` steps to the goal on the evaluation episodes of ``seed``."""
+    """``(expert [N], oracle [N])`` steps to the goal on the evaluation episodes of ``seed``
+    (read-only arrays: cached)."""
     from vdiff.envs.oracle import OraclePolicy
     from vdiff.envs.policies import ExpertPolicy
 
@@ -46,7 +49,9 @@ def controller_arrivals(maze: str, episodes: int, seed: int = 0) -> tuple[np.nda
     for policy in (ExpertPolicy(maze), OraclePolicy(maze)):
         r = evaluate(policy, maze, episodes=episodes, seed=seed, progress=False, record_paths=True)
         paths = np.asarray(r.paths)
-        steps.append(first_within(paths, np.asarray(r.goals), paths.shape[1]))
+        arrived = first_within(paths, np.asarray(r.goals), paths.shape[1])
+        arrived.flags.writeable = False
+        steps.append(arrived)
     return steps[0], steps[1]
 
 
