@@ -388,6 +388,9 @@ def build_parser() -> argparse.ArgumentParser:
     from vdiff.dynamics.cli import add_parser as add_dynamics_parser
 
     add_dynamics_parser(sub)  # vdiff dynamics train [key=value ...]
+    from vdiff.migrate import add_parser as add_migrate_parser
+
+    add_migrate_parser(sub)  # vdiff migrate [PATH ...]
     p = sub.add_parser("sweep", add_help=False, prefix_chars="\0",
                        help="the halved-horizon Optuna study (vdiff sweep --help; sweeps/README.md)")
     p.add_argument("args", nargs=argparse.REMAINDER)

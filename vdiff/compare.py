@@ -31,9 +31,22 @@ from omegaconf import OmegaConf
 from vdiff import markdown
 from vdiff.atomic import write_text_atomic
 from vdiff.config import ConfigError, load_config
+from vdiff.config.identity import result_config
 from vdiff.config.loading import conf_dir
-from vdiff.config.schema import EvalConfig, PlannerConfig, omit_neutral
+from vdiff.config.schema import EvalConfig, PlannerConfig
 from vdiff.evaluation.scores import summarize, summarize_runs
+
+
+def planner_key(settings: dict[str, Any]) -> str:
+    """A file-name-safe id of a compared planner's settings (a ``PlannerConfig`` as a dict):
+    what its result depends on by the declared roles (``identity.result_config``; the
+    preset's name is a label), hashed."""
+    identity = result_config(settings, PlannerConfig)
+    if identity.get("arrival_fractions") is not None:  # [1, 0.5] and [1.0, 0.5]: one key
+        identity["arrival_fractions"] = [float(f) for f in identity["arrival_fractions"]]
+    blob = json.dumps(identity, sort_keys=True)
+    return f"{settings.get('scorer', 'plan')}-{settings.get('combine', 'select')}-" \
+           f"{settings.get('replan', 'none')}-{hashlib.sha1(blob.encode()).hexdigest()[:10]}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,11 +56,8 @@ class Row:
 
     @property
     def key(self) -> str:
-        """A file-name-safe id of the settings (the label is free text)."""
-        blob = json.dumps(omit_neutral(dataclasses.asdict(self.planner), "eval.planner"),
-                          sort_keys=True)
-        return f"{self.planner.scorer}-{self.planner.combine}-{self.planner.replan}-" \
-               f"{hashlib.sha1(blob.encode()).hexdigest()[:10]}"
+        """The settings' ``planner_key`` (the label is free text)."""
+        return planner_key(dataclasses.asdict(self.planner))
 
 
 def load_grid(name: str, root: Path | None = None) -> list[Row]:
@@ -65,9 +75,6 @@ def load_grid(name: str, root: Path | None = None) -> list[Row]:
             planner = dataclasses.replace(base, **(spec.get("set") or {})).validate()
         except (TypeError, ConfigError) as err:
             raise ConfigError(f"{path.name} row {i} ({spec.get('label')}): {err}") from None
-        if planner.arrival_fractions is not None:  # [1, 0.5] and [1.0, 0.5]: one key
-            planner = dataclasses.replace(
-                planner, arrival_fractions=[float(f) for f in planner.arrival_fractions])
         rows.append(Row(str(spec.get("label", planner.name)), planner))
     return rows
 

@@ -132,7 +132,7 @@ def test_schema_names_match_the_diffusion_registry():
 
 
 def test_later_settings_at_their_neutral_values_stay_out_of_a_configs_plain_form():
-    """A setting added after results were recorded (schema.OMITTED_AT) is left out of
+    """A setting added after results were recorded (declared ``neutral`` on its field) is left out of
     config_to_dict while it has its neutral value, so older configs hash the same; set to
     anything else it is kept, and the YAML loads back either way."""
     from omegaconf import OmegaConf

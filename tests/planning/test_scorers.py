@@ -66,6 +66,32 @@ def test_point_mass_model_explains_the_simulator_exactly():
     assert pos_j[59] == pytest.approx(0.3, abs=1e-9)
 
 
+def test_sim_scorer_returns_what_scratch_envs_stepped_one_by_one_return():
+    """The batched simulations give every candidate the return K scratch envs, each set to
+    the episode's state and stepped with ``sim_step``, give it: the same bits."""
+    env = Maze2DEnv("umaze")
+    obs, _ = env.reset(options={"start": tuple(START), "goal": tuple(GOAL)})
+    for _ in range(5):
+        obs = env.step(np.array([0.8, -0.4]))[0]
+    rng = np.random.default_rng(0)
+    good = expert_states(200, start=obs)
+    cands = np.stack([good] + [good + rng.normal(0, 0.3, good.shape) for _ in range(5)])
+    row, steps = 0, 180
+    expected = np.zeros(len(cands))
+    for j, plan in enumerate(cands):
+        scratch = Maze2DEnv("umaze")
+        scratch.set_sim_state(env.get_sim_state())
+        o, t = scratch.observation(), np.array([row])
+        for _ in range(steps):
+            o = scratch.sim_step(track(plan[None], t, o[None])[0])
+            expected[j] += np.hypot(o[0] - GOAL[0], o[1] - GOAL[1]) <= GOAL_RADIUS
+            t += 1
+    got = SimScorer()(cands[None], ScoreContext(obs[None], GOAL[None], np.array([row]),
+                                                envs=[env], steps_left=np.array([steps])))
+    np.testing.assert_array_equal(got[0], expected)
+    assert expected[0] > 0 and len(set(expected.tolist())) > 1  # the scores tell plans apart
+
+
 def test_sim_scorer_leaves_the_env_untouched_and_prefers_the_working_plan():
     env = Maze2DEnv("umaze")
     obs, _ = env.reset(options={"start": tuple(START), "goal": tuple(GOAL)})

@@ -16,9 +16,12 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from vdiff.config.identity import folder_config
+
 # _one_line: the planners' one-line rendering of an OmegaConf error, shared on purpose.
 from vdiff.config.loading import _one_line, conf_dir, to_validated
 from vdiff.config.registry import BASELINE_NAMES, BASELINES, OFFLINE_NAMES
+from vdiff.config.roles import EVALUATION, LABEL, MACHINE, setting
 from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, ConfigError
 
 BUDGET_NAMES = ("smoke", "cpu", "paper")
@@ -44,7 +47,8 @@ class MPPIParams:
     cost: str = "sparse"
     # Weight of Williams et al.'s control term lambda * u^T Sigma^-1 eps (0: off).
     control_cost: float = 0.0
-    num_threads: int = 1  # MuJoCo batch threads (0: all CPUs); results do not depend on it
+    # MuJoCo batch threads (0: all CPUs); results do not depend on it
+    num_threads: int = setting(1, role=MACHINE)
 
 
 @dataclass
@@ -100,11 +104,13 @@ class BaselineTrainConfig:
     batch_size: int = 256
     gamma: float = 0.99
     ckpt_every: int = 5_000
-    log_every: int = 500
-    max_minutes: float | None = None  # wall-clock cap; the run stops at a checkpoint
-    num_threads: int | None = None  # torch intra-op threads; None: torch's default
-    device: str = "cpu"  # torch device for d3rlpy ("cuda:0" on a GPU)
-    progress: bool = True
+    log_every: int = setting(500, role=MACHINE)
+    # wall-clock cap; the run stops at a checkpoint
+    max_minutes: float | None = setting(None, resumable=True)
+    # torch intra-op threads; None: torch's default
+    num_threads: int | None = setting(None, role=MACHINE)
+    device: str = setting("cpu", role=MACHINE)  # torch device for d3rlpy ("cuda:0" on a GPU)
+    progress: bool = setting(True, role=MACHINE)
 
 
 @dataclass
@@ -113,22 +119,24 @@ class BaselineEvalConfig:
     seed: int = 0  # seed of the episodes' starts and goals (the planners' evaluation seed)
     task: str = "single"
     num_envs: int | None = None  # episodes stepped together; None: all
-    progress: bool = True
+    progress: bool = setting(True, role=MACHINE)
 
 
 @dataclass
 class BaselineConfig:
+    # roles as the planners' (vdiff.config.roles); each algorithm's section is read by that
+    # algorithm only, so IQL's defaults are no part of a CQL cell's key
     name: str = "iql"
     maze: str = "umaze"
-    budget: str = "cpu"
+    budget: str = setting("cpu", role=LABEL)
     seed: int = 0  # training seed (CQL / IQL) or MPPI's sampling seed
-    run_dir: str = "runs"
+    run_dir: str = setting("runs", role=MACHINE)
     data: BaselineDataConfig = field(default_factory=BaselineDataConfig)
     train: BaselineTrainConfig = field(default_factory=BaselineTrainConfig)
-    eval: BaselineEvalConfig = field(default_factory=BaselineEvalConfig)
-    mppi: MPPIParams = field(default_factory=MPPIParams)
-    cql: CQLParams = field(default_factory=CQLParams)
-    iql: IQLParams = field(default_factory=IQLParams)
+    eval: BaselineEvalConfig = setting(factory=BaselineEvalConfig, role=EVALUATION)
+    mppi: MPPIParams = setting(factory=MPPIParams, only_for=True)
+    cql: CQLParams = setting(factory=CQLParams, only_for=True)
+    iql: IQLParams = setting(factory=IQLParams, only_for=True)
 
     @property
     def privileged(self) -> bool:
@@ -280,8 +288,6 @@ def baseline_config_to_yaml(cfg: BaselineConfig) -> str:
 
 
 def training_identity(cfg: BaselineConfig) -> dict[str, Any]:
-    """What a trained checkpoint depends on: a rerun may change the evaluation, not this."""
-    d = baseline_config_to_dict(cfg)
-    train = {k: v for k, v in d["train"].items() if k not in ("progress", "max_minutes", "num_threads", "device", "log_every")}
-    return {"name": cfg.name, "maze": cfg.maze, "seed": cfg.seed, "data": d["data"],
-            "train": train, cfg.name: d[cfg.name]}
+    """What a trained checkpoint depends on (its ``folder_config``): a rerun may change the
+    evaluation, the machine and the time cap, not this."""
+    return folder_config(baseline_config_to_dict(cfg), BaselineConfig)

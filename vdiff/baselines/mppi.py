@@ -20,8 +20,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from vdiff.baselines.config import MPPIParams
-from vdiff.baselines.rollout import BatchRollout
-from vdiff.envs.maze2d import GOAL_RADIUS, Maze2DEnv
+from vdiff.envs.maze2d import GOAL_RADIUS, Maze2DEnv, SimBatch
 from vdiff.envs.policies import reset_mask
 from vdiff.planning.mppi import softmax_weights  # the planners' weights: one definition
 
@@ -56,7 +55,7 @@ class MPPIPolicy:
         self.returns_fn = RETURNS[self.params.cost]
         self.rng = np.random.default_rng(seed)
         self.envs: list[Maze2DEnv] = []
-        self._rollout: BatchRollout | None = None
+        self._rollout: SimBatch | None = None
         self.mean = np.zeros((0, self.params.horizon, 2))  # [M, L, 2]
         self.goal = np.zeros((0, 2))
 
@@ -65,7 +64,7 @@ class MPPIPolicy:
         self.envs = list(envs)
         if self.envs and (self._rollout is None or self._rollout.model is not self.envs[0].model):
             # Every env of a round is the same maze: one model serves all rollouts.
-            self._rollout = BatchRollout(self.envs[0], num_threads=self.params.num_threads)
+            self._rollout = self.envs[0].sim_batch(num_threads=self.params.num_threads)
 
     def reset(self, obs: np.ndarray, goal: np.ndarray, mask: np.ndarray | None = None) -> None:
         m = len(obs)

@@ -21,6 +21,7 @@ from typing import Any
 
 from vdiff.atomic import write_text_atomic
 from vdiff.baselines.config import BaselineConfig, baseline_config_to_dict, baseline_config_to_yaml
+from vdiff.config.identity import result_config
 from vdiff.envs.policies import Policy
 from vdiff.locks import writer_lock
 
@@ -78,12 +79,8 @@ BASELINES: dict[str, Callable[[BaselineConfig, Path], Prepared]] = {
 
 
 def _comparable(config: dict[str, Any]) -> dict[str, Any]:
-    """A config without the display switches, which do not change a result."""
-    out = json.loads(json.dumps(config))
-    for section in ("train", "eval"):
-        out.get(section, {}).pop("progress", None)
-    return out
-
+    """What a baseline's result depends on (``identity.result_config``)."""
+    return result_config(config, BaselineConfig)
 
 
 def _reusable(path: Path, config: dict[str, Any], meta: dict[str, Any]) -> dict[str, Any] | None:

@@ -1,7 +1,9 @@
-"""What identifies a trained model: the resolved config less what only sampling, evaluation or
-bookkeeping reads. The run folder, the sweeps' model cache and the planner comparison all key
-trained models by ``training_hash``; a run folder is named by ``folder_hash``, the same less
-what a resumed run may change (``RESUMABLE``), so that training longer continues its run."""
+"""What identifies a trained model, a run folder and a result: selections of one resolved config
+by the roles its schema declares on every field (``vdiff.config.roles``). The run folder, the
+sweeps' model cache and the planner comparison key trained models by ``training_hash``; a
+run folder is named by ``folder_hash``, the same less what a resumed run may change, so that
+training longer continues its run; a result (a table cell, a compared planner) is keyed by
+``result_config``: what the model is and how it is evaluated."""
 
 from __future__ import annotations
 
@@ -10,39 +12,35 @@ import json
 from typing import Any
 
 from vdiff.config.loading import config_to_dict
+from vdiff.config.roles import EVALUATION, KEY_VERSION, MODEL, not_kept, select
 from vdiff.config.schema import RunConfig
 
-# Resolved-config keys that do not change the trained weights: evaluation and sampling, labels
-# whose values are already resolved elsewhere (variant's T table into diffusion.n_timesteps,
-# param into diffusion.parameterization, budget's values into train/model/data) and
-# bookkeeping. None drops the whole section. Everything else is hashed.
-UNHASHED: dict[str, tuple[str, ...] | None] = {
-    "eval": None,
-    "variant": None,
-    "param": None,
-    "budget": None,
-    "resume": None,
-    "run_dir": None,
-    "maze": ("task",),  # training windows come from the dataset, whatever the eval task
-    "train": ("progress", "num_threads", "log_every", "ckpt_every", "val_batches"),
-    "data": ("num_workers",),
-}
+__all__ = ["KEY_VERSION", "RESUMABLE", "folder_config", "folder_hash", "result_config",
+           "training_config", "training_hash"]
 
 
-def training_config(cfg: RunConfig) -> dict[str, Any]:
-    """The resolved config less what only sampling, evaluation or bookkeeping reads.
-    ``diffusion.eta`` stays when ``diffusion.vlb_term`` is on: the paper's VLB weights
+def _plain(cfg: RunConfig | dict[str, Any]) -> dict[str, Any]:
+    return cfg if isinstance(cfg, dict) else config_to_dict(cfg)
+
+
+def training_config(cfg: RunConfig | dict[str, Any], schema: type = RunConfig) -> dict[str, Any]:
+    """The settings that change the trained weights (role ``model``): the resolved config
+    less evaluation, labels and the machine. ``diffusion.eta`` is one while
+    ``diffusion.vlb_term`` is on: the paper's VLB weights
     w_t = beta_t^2 / (2 sigma_t^2 (1 - abar_t) alpha_t) depend on it through sigma_t."""
-    d = config_to_dict(cfg)
-    for section, keys in UNHASHED.items():
-        if keys is None:
-            d.pop(section, None)
-        else:
-            for key in keys:
-                d[section].pop(key, None)
-    if not cfg.diffusion.vlb_term:
-        d["diffusion"].pop("eta")
-    return d
+    return select(_plain(cfg), schema, {MODEL})
+
+
+def folder_config(cfg: RunConfig | dict[str, Any], schema: type = RunConfig) -> dict[str, Any]:
+    """``training_config`` less what a resumed run may change (how long it trains, where):
+    the identity of a run folder, and of a training checkpoint that may be continued."""
+    return select(_plain(cfg), schema, {MODEL}, resumable=False)
+
+
+def result_config(cfg: RunConfig | dict[str, Any], schema: type = RunConfig) -> dict[str, Any]:
+    """What a result depends on: the model and how it is evaluated (roles ``model`` and
+    ``evaluation``), not labels or the machine."""
+    return select(_plain(cfg), schema, {MODEL, EVALUATION})
 
 
 def training_hash(cfg: RunConfig, seed: bool = True) -> str:
@@ -59,20 +57,15 @@ def _digest(d: dict[str, Any]) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-#: What ``resume=true`` may change: how long, where, how fast and how a run is watched. Any
-#: other difference from the run's stored config is refused (it would not be the same model).
-RESUMABLE = ("run_dir", "resume", "train.max_steps", "train.max_minutes", "train.num_threads",
-             "train.progress", "train.log_every", "train.ckpt_every", "train.val_every",
-             "train.devices", "train.accelerator", "data.num_workers", "eval")
+#: What ``resume=true`` may change: how long, where, how fast and how a run is watched or
+#: evaluated. Any other difference from the run's stored config is refused (it would not be
+#: the same model).
+RESUMABLE: tuple[str, ...] = not_kept(RunConfig, {MODEL}, resumable=False)
 
 
 def folder_hash(cfg: RunConfig) -> str:
-    """The identity a run folder is named by: ``training_hash`` without the seed and the
-    ``RESUMABLE`` settings (``train.max_steps=20000 resume=true`` continues the 13k run)."""
-    d = training_config(cfg)
+    """The identity a run folder is named by: ``folder_config`` without the seed
+    (``train.max_steps=20000 resume=true`` continues the 13k run)."""
+    d = folder_config(cfg)
     d.pop("seed", None)
-    for dotted in RESUMABLE:
-        section, _, key = dotted.partition(".")
-        if key and isinstance(d.get(section), dict):
-            d[section].pop(key, None)
     return _digest(d)

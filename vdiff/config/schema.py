@@ -8,8 +8,11 @@ failures surface as one :class:`ConfigError` line naming the key, before any wor
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
+
+from vdiff.config import roles
+from vdiff.config.roles import EVALUATION, LABEL, MACHINE, setting
 
 PARAMETERIZATIONS = ("eps", "x0", "v")
 MAZE_NAMES = ("umaze", "medium", "large")
@@ -40,45 +43,21 @@ def _check(ok: bool, key: str, message: str, value: Any) -> None:
         raise ConfigError(f"{key}: {message}, got {value!r}")
 
 
-#: Settings added after results were recorded with the configs they extend, each with its
-#: neutral value: the one that computes what was computed before the setting existed. A
-#: config's plain form (``config_to_dict``, and so every config hash and file) leaves a
-#: setting out while it has that value, so results recorded before it existed keep matching.
-OMITTED_AT: dict[str, Any] = {
-    "eval.planner.arrival_fractions": None,
-    "eval.planner.score": "steps",
-    "eval.planner.rollout": "episode",
-    "eval.planner.rollout_from": "current",
-    "eval.planner.dynamics": None,
-    "eval.planner.uncertainty_weight": 0.0,
-    "eval.planner.tie_break": "none",
-    "train.accumulate_grad_batches": 1,
-    "eval.also": [],
-    "eval.also_episodes": 10,
-    "data.arrival": "none",
-}
-
-
 def omit_neutral(plain: dict[str, Any], root: str = "") -> dict[str, Any]:
-    """``plain`` (a config as plain dicts, rooted at the dotted path ``root``) without the
-    ``OMITTED_AT`` settings that hold their neutral value; changed in place and returned."""
-    for dotted, neutral in OMITTED_AT.items():
-        if root and not dotted.startswith(root + "."):
-            continue
-        *path, last = dotted[len(root) + 1 if root else 0:].split(".")
-        node: Any = plain
-        for key in path:
-            node = node.get(key) if isinstance(node, dict) else None
-        if isinstance(node, dict) and last in node and node[last] == neutral:
-            del node[last]
-    return plain
+    """``plain`` (a config as plain dicts, rooted at the dotted path ``root`` of
+    ``RunConfig``) without the settings that hold their declared ``neutral`` value."""
+    cls: type = RunConfig
+    for key in filter(None, root.split(".")):
+        cls = roles.section_type({f.name: f for f in fields(cls)}[key])  # type: ignore[assignment]
+    return roles.omit_neutral(plain, cls)
 
 
 @dataclass
 class MazeConfig:
     name: str = "umaze"
     horizon: int = 128
-    task: str = "single"  # single: D4RL's fixed goal; multi: a random goal cell per episode
+    # single: D4RL's fixed goal; multi: a random goal cell per episode
+    task: str = setting("single", role=EVALUATION)
 
 
 @dataclass
@@ -96,7 +75,9 @@ class VariantConfig:
 class DiffusionConfig:
     parameterization: str = "v"
     n_timesteps: int = 32
-    eta: float = 0.0  # posterior variance interpolation (the paper's / Diffuser's v_posterior)
+    # posterior variance interpolation (the paper's / Diffuser's v_posterior); only sampling
+    # reads it, unless the VLB weights do
+    eta: float = setting(0.0, role=EVALUATION, model_if="diffusion.vlb_term")
     clip_denoised: bool = True
     loss_type: str = "l2"
     action_weight: float = 1.0
@@ -121,9 +102,9 @@ class DataConfig:
     segmentation: str = "fixed_goal"
     # "hold": trips that reach their goal also give windows padded with the arrival at rest,
     # so plans learn to arrive when the distance says and stay (needs segmentation=timeouts).
-    arrival: str = "none"
+    arrival: str = setting("none", neutral="none")
     val_fraction: float = 0.02
-    num_workers: int = 0
+    num_workers: int = setting(0, role=MACHINE)
     seed: int = 0  # seed of the generated dataset
 
 
@@ -132,31 +113,32 @@ class TrainConfig:
     batch_size: int = 32
     # Batches whose gradients add up to one optimizer step (Diffuser's maze2d config: 2).
     # Every *_steps / *_every count below counts optimizer steps.
-    accumulate_grad_batches: int = 1
+    accumulate_grad_batches: int = setting(1, neutral=1)
     lr: float = 2e-4
     weight_decay: float = 0.0
     warmup_steps: int = 0
     # After warm-up: "constant" (Diffuser) or "cosine" decay to lr * min_lr_ratio at max_steps.
     lr_schedule: str = "constant"
     min_lr_ratio: float = 0.0
-    max_steps: int = 10_000
+    max_steps: int = setting(10_000, resumable=True)
     # Wall-clock cap (Lightning's Timer; survives resume): a budget of "minutes on this
     # machine" stops here even if max_steps is not reached. None: no cap.
-    max_minutes: float | None = None
+    max_minutes: float | None = setting(None, resumable=True)
     grad_clip: float | None = 1.0
     ema_decay: float = 0.995
     ema_every: int = 10
     ema_start: int = 2000
-    ckpt_every: int = 1000
-    log_every: int = 50
-    val_every: int = 1000
-    val_batches: int = 8
-    accelerator: str = "auto"
-    devices: Any = "auto"
+    ckpt_every: int = setting(1000, role=MACHINE)
+    log_every: int = setting(50, role=MACHINE)
+    val_every: int = setting(1000, resumable=True)
+    val_batches: int = setting(8, role=MACHINE)
+    accelerator: str = setting("auto", resumable=True)
+    devices: Any = setting("auto", resumable=True)
     strategy: str = "auto"
     precision: str = "32-true"
-    num_threads: int | None = None  # torch intra-op threads on CPU; None: torch's default
-    progress: bool = True
+    # torch intra-op threads on CPU; None: torch's default
+    num_threads: int | None = setting(None, role=MACHINE)
+    progress: bool = setting(True, role=MACHINE)
 
 
 @dataclass
@@ -166,7 +148,7 @@ class PlannerConfig:
     The defaults are Diffuser's open loop: one plan (k = 1) per episode, never replanned.
     """
 
-    name: str = "open_loop"  # the preset's label, recorded with the results
+    name: str = setting("open_loop", role=LABEL)  # the preset's label, recorded with the results
     k: int = 1  # candidate plans per decision (MPPI); 1 = plain Diffuser
     # what each knows beyond the dataset and the goal in brackets: plan: from the plan
     # itself [dynamics+map]; model: the plan tracked on the point mass's equations and the
@@ -177,12 +159,12 @@ class PlannerConfig:
     temperature: float = 1.0  # softmax(score / temperature), in the units of `score`
     # model / sim scorers: steps: the return in reward steps; normalized: D4RL's normalized
     # score of it, (R - ref_min) / (ref_max - ref_min), the seed paper's scale
-    score: str = "steps"
+    score: str = setting("steps", neutral="steps")
     # model / sim rollouts: episode: to the episode's end; horizon: H - 1 steps (the seed's)
-    rollout: str = "episode"
+    rollout: str = setting("episode", neutral="episode")
     # model / sim rollouts track from: current: the row holding the current state; start:
     # row 0 of every plan, also when re-sampled at t > 0 (the seed's code; a defect)
-    rollout_from: str = "current"
+    rollout_from: str = setting("current", neutral="current")
     replan: str = "none"  # none | anchored (the paper's code) | receding
     replan_every: int | None = None  # steps between plans; None: horizon // num_segments
     num_segments: int = 4  # the paper's segments of the horizon
@@ -191,15 +173,15 @@ class PlannerConfig:
     # candidates that arrive early: with the current state on row r, candidate j puts the
     # goal on row r + round(f (H - 1 - r)), f = arrival_fractions[j % len], and stays there
     # (PlannerPolicy.goal_rows); null: all on row H - 1 (Diffuser)
-    arrival_fractions: list[float] | None = None
+    arrival_fractions: list[float] | None = setting(None, neutral=None)
     # the learned scorer's model file (``vdiff dynamics train`` writes it), and the reward
     # steps it takes off per unit of the ensemble's disagreement, summed over the rollout
-    dynamics: str | None = None
-    uncertainty_weight: float = 0.0
+    dynamics: str | None = setting(None, neutral=None)
+    uncertainty_weight: float = setting(0.0, neutral=0.0)
     # learned scorer: closest: candidates that earn the same return are ranked by how near
     # their rollout comes to the goal (Euclidean; it knows only the goal): + 0.5 exp(-d_min),
     # under one reward step, so a return is never outranked
-    tie_break: str = "none"
+    tie_break: str = setting("none", neutral="none")
 
     def validate(self) -> PlannerConfig:
         _check(self.k >= 1, "eval.planner.k", "must be >= 1", self.k)
@@ -256,12 +238,12 @@ class EvalConfig:
     sampling_steps: int | None = None  # None: sample with all n_timesteps
     sampler: str = "ddpm"
     seed: int = 0
-    figure: bool = True
+    figure: bool = setting(True, role=MACHINE)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     # presets of conf/planner/ also evaluated at every validation, each on `also_episodes`
     # episodes, with its own TensorBoard curves (eval/<preset>/...) and eval_history lines
-    also: list[str] = field(default_factory=list)
-    also_episodes: int = 10
+    also: list[str] = setting(factory=list, role=MACHINE, neutral=[])
+    also_episodes: int = setting(10, role=MACHINE, neutral=10)
 
     def validate(self, n_timesteps: int) -> EvalConfig:
         """Range checks; n_timesteps is the model's T (bounds sampling_steps)."""
@@ -285,18 +267,21 @@ class BudgetConfig:
 
 @dataclass
 class RunConfig:
+    # Each setting's role (what it changes, vdiff.config.roles) decides which cache keys it
+    # enters: the model by default, the evaluation for eval, none for the machine's.
     maze: MazeConfig = field(default_factory=MazeConfig)
-    variant: VariantConfig = field(default_factory=VariantConfig)
-    param: str = "v"  # the name of the chosen param group (mirrors diffusion.parameterization)
-    budget: BudgetConfig = field(default_factory=BudgetConfig)
+    variant: VariantConfig = setting(factory=VariantConfig, role=LABEL)
+    # the name of the chosen param group (mirrors diffusion.parameterization)
+    param: str = setting("v", role=LABEL)
+    budget: BudgetConfig = setting(factory=BudgetConfig, role=LABEL)
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     data: DataConfig = field(default_factory=DataConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
+    eval: EvalConfig = setting(factory=EvalConfig, role=EVALUATION)
     seed: int = 0
-    resume: bool = False
-    run_dir: str = "runs"
+    resume: bool = setting(False, role=MACHINE)
+    run_dir: str = setting("runs", role=MACHINE)
 
     def validate(self) -> RunConfig:
         """Range checks that types alone cannot express; raises ConfigError naming the key."""

@@ -1,4 +1,5 @@
-"""N Maze2D envs stepped together, for evaluation.
+"""N Maze2D envs stepped together, for evaluation (each a full ``Maze2DEnv``: planners read
+their states; ``maze2d.SimBatch`` steps bare simulations for planners that look ahead).
 
 gymnasium's `SyncVectorEnv` works with `Maze2DEnv` (tests cover it) but its per-env info
 merging costs: measured on the 2-core machine with 100 U-Maze envs and random actions,
@@ -40,3 +41,4 @@ class EnvBatch:
         obs = np.stack([env.sim_step(a) for env, a in zip(self.envs, actions, strict=True)])
         dist = np.hypot(obs[:, 0] - self.goals[:, 0], obs[:, 1] - self.goals[:, 1])
         return obs, (dist <= GOAL_RADIUS).astype(np.float64)
+

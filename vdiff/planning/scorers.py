@@ -222,16 +222,17 @@ class ModelScorer(Rollout):
 class SimScorer(Rollout):
     """The paper's scorer: each candidate's return when tracked in the true simulator.
 
-    For episode n, K scratch envs of the same maze are set to `ctx.envs[n]`'s MuJoCo state
-    (`get_sim_state` / `set_sim_state`, microseconds; never a deep copy, which loses the
-    state) and step in lockstep, each tracking one candidate with the controller from the
-    current row (see `Rollout`), to the end of the episode (`ctx.steps_left`; the plan's
-    remaining rows when unknown), at most `rollout_steps` steps. The score is the number of
-    steps within `goal_radius`: the return the episode would get from here. Knowledge
-    "simulator" (privileged). Rolling out only the plan's rows would score every candidate
-    0 whenever the goal is more than H steps of driving away (U-Maze's far corner is ~165
-    steps, H = 128), and the softmax of equal scores is uniform: the tracking controller
-    holds the last row past the plan's end, so the episode's remainder is well defined.
+    For episode n, K simulations of the same maze (``env.sim_batch()``, MuJoCo's batch, one
+    call per step for all K) start from `ctx.envs[n]`'s MuJoCo state (`get_sim_state`,
+    microseconds; never a deep copy, which loses the state) and step in lockstep, each
+    tracking one candidate with the controller from the current row (see `Rollout`), to the
+    end of the episode (`ctx.steps_left`; the plan's remaining rows when unknown), at most
+    `rollout_steps` steps. The score is the number of steps within `goal_radius`: the return
+    the episode would get from here. Knowledge "simulator" (privileged). Rolling out only
+    the plan's rows would score every candidate 0 whenever the goal is more than H steps of
+    driving away (U-Maze's far corner is ~165 steps, H = 128), and the softmax of equal
+    scores is uniform: the tracking controller holds the last row past the plan's end, so
+    the episode's remainder is well defined.
     """
 
     knowledge: Knowledge = "simulator"
@@ -241,17 +242,15 @@ class SimScorer(Rollout):
         super().__init__(rollout_steps, from_start)
         self.goal_radius = goal_radius
         self.clip = clip
-        self._pool: list[Any] = []  # scratch envs, one per candidate
-        self._pool_key: tuple | None = None
+        self._batch: Any = None  # the bound envs' SimBatch (one model serves every env)
+        self._batch_key: tuple | None = None
 
-    def _scratch(self, env: Any, k: int) -> list[Any]:
-        # Built from the bound env's own class, so planning needs no MuJoCo import.
+    def _simulations(self, env: Any) -> Any:
+        # Asked of the bound env itself, so planning needs no MuJoCo import.
         key = (type(env), env.spec_maze.name)
-        if key != self._pool_key:
-            self._pool, self._pool_key = [], key
-        while len(self._pool) < k:
-            self._pool.append(type(env)(env.spec_maze.name))
-        return self._pool[:k]
+        if key != self._batch_key:
+            self._batch, self._batch_key = env.sim_batch(), key
+        return self._batch
 
     def __call__(self, states: np.ndarray, ctx: ScoreContext) -> np.ndarray:
         if ctx.envs is None or len(ctx.envs) != len(states):
@@ -270,16 +269,13 @@ class SimScorer(Rollout):
                  steps: int) -> np.ndarray:
         """Return [K] of the K plans [K, H, S] tracked from `env`'s current state."""
         k = len(plans)
-        pool = self._scratch(env, k)
-        state = env.get_sim_state()  # read only: the episode's env is never stepped
-        for scratch in pool:
-            scratch.set_sim_state(state)
-        obs = np.stack([scratch.observation() for scratch in pool])  # [K, 4]
+        sims = self._simulations(env)
+        # read only: the episode's env is never stepped
+        obs = sims.set_states(np.repeat(env.get_sim_state()[None], k, axis=0))  # [K, 4]
         t = np.full(k, row)
         returns = np.zeros(k)
         for _ in range(steps):
-            actions = track(plans, t, obs, clip=self.clip)  # [K, 2]
-            obs = np.stack([s.sim_step(a) for s, a in zip(pool, actions, strict=True)])
+            obs = sims.step(track(plans, t, obs, clip=self.clip))
             returns += np.hypot(obs[:, 0] - goal[0], obs[:, 1] - goal[1]) <= self.goal_radius
             t += 1
         return returns

@@ -30,9 +30,10 @@ every recorded cell's model again and compares the returns with the record.
 
 A cell whose record has the same hash is served from it; failing that, an ``eval.json``
 that a finished run already left in its folder (``vdiff train``, ``vdiff baseline``) is
-adopted when its config resolves the same. The hash leaves out what only says where or how
-fast a run goes (``MACHINE_KEYS``): folders, progress bars, thread counts, device, logging
-and checkpoint intervals. Results from another commit are reused and their commit is shown;
+adopted when its config resolves the same. The hash is of what the result depends on, by
+the roles the schema declares (``vdiff.config.roles``): the model and its evaluation, not
+labels or where and how fast a run goes (folders, progress bars, thread counts, device,
+logging and checkpoint intervals). Results from another commit are reused and their commit is shown;
 ``--force`` evaluates again (training resumes from the run's checkpoint: a finished
 training is not repeated; delete its folder to retrain).
 
@@ -46,7 +47,6 @@ share a run dir.
 from vdiff.reproduce.cells import (
     COLUMN_KEYS,
     COLUMNS,
-    MACHINE_KEYS,
     RECORDS,
     Cell,
     Options,
@@ -61,7 +61,6 @@ from vdiff.reproduce.run import from_released, obtain, reproduce_table
 __all__ = [
     "COLUMNS",
     "COLUMN_KEYS",
-    "MACHINE_KEYS",
     "RECORDS",
     "Cell",
     "Options",

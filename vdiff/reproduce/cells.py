@@ -25,16 +25,6 @@ COLUMN_KEYS = tuple(c.key for c in COLUMNS)
 BY_KEY = {c.key: c for c in COLUMNS}
 MAZE_LABELS = dict(TABLE.mazes)
 
-#: Keys that say where or how fast a run goes, not what it computes: left out of the hash.
-MACHINE_KEYS = {
-    "planner": ("run_dir", "resume", "train.progress", "train.num_threads", "train.log_every",
-                "train.ckpt_every", "data.num_workers", "eval.figure",
-                # what training watches: neither the weights nor the final evaluation
-                "eval.also", "eval.also_episodes"),
-    "baseline": ("run_dir", "train.progress", "eval.progress", "train.num_threads",
-                 "train.device", "train.log_every", "mppi.num_threads"),
-}
-
 #: The baselines' configs know the budgets smoke / cpu / paper (conf/baseline/*.yaml). On
 #: the planners' `gpu` budget they run their `cpu` settings on the GPU and the machine's
 #: cores, each training capped at 8 minutes (scripts/gpu_table.sh fits in 15).
@@ -45,7 +35,9 @@ BASELINE_BUDGETS: dict[str, tuple[str, tuple[str, ...]]] = {
 
 #: The committed result records: ``<RECORDS>/<budget>/<maze>/<column>/seed<k>.json``.
 RECORDS = Path("results") / "records"
-RECORD_VERSION = 1
+#: 1: the first records; 2: ``config`` and ``config_hash`` are ``comparable`` by the schema's
+#: declared roles (key version 2; ``vdiff migrate`` rewrites version 1 records).
+RECORD_VERSION = 2
 
 
 @dataclasses.dataclass
@@ -68,7 +60,7 @@ class Cell:
     maze: str
     seed: int
     cfg: Any  # RunConfig (diffusion columns) or BaselineConfig
-    config: dict[str, Any]  # the resolved config without MACHINE_KEYS
+    config: dict[str, Any]  # what its result depends on (``comparable``)
     config_hash: str
     folder: Path  # the run folder (training or baseline)
     cache: Path  # the cell's result record
@@ -93,18 +85,18 @@ class Cell:
 
 
 def comparable(config: Mapping[str, Any], kind: str) -> dict[str, Any]:
-    """A plain copy of ``config`` without the ``MACHINE_KEYS`` of ``kind``, and the learned
-    scorer's dynamics model named relative to the repository that holds it (where
+    """What a cell's result depends on (``identity.result_config``: the model and how it is
+    evaluated, by the roles the ``kind``'s schema declares), with the learned scorer's
+    dynamics model named relative to the repository that holds it (where
     ``--releases-dir`` points from does not change what the cell is)."""
-    out = json.loads(json.dumps(config))
-    for dotted in MACHINE_KEYS[kind]:
-        *path, last = dotted.split(".")
-        node = out
-        for key in path:
-            node = node.get(key, {}) if isinstance(node, dict) else {}
-        if isinstance(node, dict):
-            node.pop(last, None)
-    planner = out.get("eval", {}).get("planner", {}) if kind == "planner" else {}
+    from vdiff.config.identity import result_config
+
+    if kind == "baseline":
+        from vdiff.baselines.config import BaselineConfig
+
+        return result_config(json.loads(json.dumps(config)), BaselineConfig)
+    out = result_config(json.loads(json.dumps(config)))
+    planner = out.get("eval", {}).get("planner", {})
     if planner.get("dynamics"):
         planner["dynamics"] = repo_relative(planner["dynamics"])
     return out

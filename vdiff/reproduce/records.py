@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from vdiff.provenance import repo_relative
-from vdiff.reproduce.cells import RECORD_VERSION, Cell, comparable
+from vdiff.reproduce.cells import BY_KEY, RECORD_VERSION, Cell, comparable, config_hash
 
 
 def _read_json(path: Path) -> dict[str, Any] | None:
@@ -23,9 +23,28 @@ def _read_json(path: Path) -> dict[str, Any] | None:
 
 
 
+def migrate_record(record: dict[str, Any]) -> dict[str, Any]:
+    """``record`` in the current ``RECORD_VERSION`` (a new dict when it was older; the
+    returns, times and provenance untouched). Version 1 kept its config less a hand-kept
+    list of machine keys; version 2 keys it by the schema's declared roles, which also
+    leave out labels (``budget``, ``variant``, ``param``, a preset's name),
+    ``train.val_batches`` and the other baselines' sections: the hash is made again from
+    the stored config, nothing is evaluated."""
+    if record.get("record_version", 1) >= RECORD_VERSION:
+        return record
+    column = BY_KEY.get(str(record.get("column")))
+    kind = "baseline" if column is not None and column.is_baseline else "planner"
+    config = comparable(record.get("config") or {}, kind)
+    out = dict(record, record_version=RECORD_VERSION, config_hash=config_hash(config))
+    out["config"] = config  # last, as make_record writes it
+    return out
+
+
 def cached_record(cell: Cell) -> dict[str, Any] | None:
-    """The cell's cached result when it was made with the same resolved config."""
+    """The cell's cached result when it was made with the same resolved config (records of
+    an older version are migrated first)."""
     record = _read_json(cell.cache) if cell.cache.is_file() else None
+    record = migrate_record(record) if record is not None else None
     if record is not None and record.get("config_hash") == cell.config_hash:
         return record
     return None

@@ -22,7 +22,6 @@ from vdiff.reproduce.cells import (
     Cell,
     Options,
     _differences,
-    comparable,
     ensure_dynamics,
     resolve_cell,
     resolve_cells,
@@ -60,11 +59,10 @@ def _check_folder(cell: Cell) -> None:
         return
     from omegaconf import OmegaConf
 
-    from vdiff.config import config_to_dict
-    from vdiff.config.schema import omit_neutral
+    from vdiff.config.identity import training_config
 
-    stored = omit_neutral(OmegaConf.to_container(OmegaConf.load(path)))  # type: ignore[arg-type]
-    diff = _differences(_training(stored), _training(config_to_dict(cell.cfg)))
+    stored = OmegaConf.to_container(OmegaConf.load(path))
+    diff = _differences(training_config(stored), training_config(cell.cfg))  # type: ignore[arg-type]
     if diff:
         raise ConfigError(f"{cell.folder} holds a training with other settings "
                           f"({', '.join(diff[:6])}): use another --run-dir or delete that folder")
@@ -165,17 +163,11 @@ def usable_release(cell: Cell) -> Path | None:
 
         same = meta.get("identity") == json.loads(json.dumps(training_identity(cell.cfg)))
     else:
-        from vdiff.config import config_to_dict
-        from vdiff.config.schema import omit_neutral
+        from vdiff.config.identity import training_config
 
-        same = not _differences(_training(omit_neutral(meta.get("config", {}))),
-                                _training(config_to_dict(cell.cfg)))
+        same = not _differences(training_config(meta.get("config", {})),
+                                training_config(cell.cfg))
     return cell.release if same else None
-
-
-def _training(config: Mapping[str, Any]) -> dict[str, Any]:
-    """What defines a diffusion training: its config less the evaluation and the machine."""
-    return {k: v for k, v in comparable(config, "planner").items() if k != "eval"}
 
 
 def _release(cell: Cell) -> None:

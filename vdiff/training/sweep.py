@@ -25,7 +25,7 @@ import optuna
 
 from vdiff.atomic import write_text_atomic
 from vdiff.config import RunConfig
-from vdiff.config.identity import UNHASHED, training_config, training_hash  # noqa: F401 (re-exported)
+from vdiff.config.identity import training_config, training_hash  # noqa: F401 (re-exported)
 
 MODEL_RECORD = "model.json"
 

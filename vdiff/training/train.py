@@ -104,17 +104,17 @@ def _ema_callback(cfg: RunConfig) -> EMAWeightAveraging:
 #: the optimizer, the diffusion) would make the files say something the weights did not do.
 def check_resumable(stored: Path, cfg: RunConfig) -> None:
     """Refuse, in one line naming the keys, to resume the run whose config is ``stored``
-    with settings outside ``RESUMABLE`` changed."""
+    with settings of its ``folder_config`` changed (only ``RESUMABLE`` may change)."""
     if not stored.is_file():
         return
     from omegaconf import OmegaConf
 
-    from vdiff.config import ConfigError, config_to_dict, differences
-    from vdiff.config.schema import omit_neutral
+    from vdiff.config import ConfigError, differences
+    from vdiff.config.identity import folder_config
 
-    old = omit_neutral(OmegaConf.to_container(OmegaConf.load(stored)))  # type: ignore[arg-type]
-    changed = [f"{key} ({a!r} -> {b!r})" for key, a, b in differences(old, config_to_dict(cfg))
-               if not any(key == k or key.startswith(k + ".") for k in RESUMABLE)]
+    old = folder_config(OmegaConf.to_container(OmegaConf.load(stored)))  # type: ignore[arg-type]
+    changed = [f"{key} ({a!r} -> {b!r})"
+               for key, a, b in differences(old, folder_config(cfg))]
     if changed:
         raise ConfigError(f"resume=true: {stored.parent} was trained with other settings: "
                           f"{', '.join(changed[:6])}; only {', '.join(RESUMABLE)} may change "

@@ -1,9 +1,8 @@
-"""Batched rollouts reproduce Maze2DEnv.step, velocity clip and wall contacts included."""
+"""Batched simulations (SimBatch) reproduce Maze2DEnv.step, velocity clip and walls included."""
 
 import numpy as np
 import pytest
 
-from vdiff.baselines.rollout import BatchRollout
 from vdiff.envs import make_env
 from vdiff.envs.maze2d import MAX_VELOCITY, Maze2DEnv
 
@@ -13,7 +12,7 @@ def test_batch_rollout_matches_env_step(maze):
     rng = np.random.default_rng(0)
     sim = Maze2DEnv(maze)
     sim.reset(seed=3)
-    roller = BatchRollout(sim)
+    roller = sim.sim_batch()
     n, horizon = 6, 120
     # Long pushes in one direction: the velocity reaches the +-5 clip and the walls.
     actions = np.repeat(rng.uniform(-1.5, 1.5, size=(n, 6, 2)), horizon // 6, axis=1)
@@ -27,14 +26,14 @@ def test_batch_rollout_matches_env_step(maze):
     got = roller.rollout(np.stack(starts), actions)
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
     assert np.abs(got[..., 2:]).max() > MAX_VELOCITY  # the clip mattered (observed ~5.2)
-    threaded = BatchRollout(sim, num_threads=2).rollout(np.stack(starts), actions)
+    threaded = sim.sim_batch(num_threads=2).rollout(np.stack(starts), actions)
     np.testing.assert_array_equal(threaded, got)  # MuJoCo's batch: same bits on any threads
 
 
 def test_rollout_leaves_the_env_alone_and_checks_shapes():
     env = Maze2DEnv("umaze")
     obs, _ = env.reset(seed=1)
-    roller = BatchRollout(env)
+    roller = env.sim_batch()
     state = env.get_sim_state()
     out = roller.rollout(np.stack([state, state]), np.zeros((2, 5, 2)))
     assert out.shape == (2, 5, 4)

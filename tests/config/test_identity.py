@@ -1,0 +1,198 @@
+"""Every cache key is a selection of one config by the roles its schema declares."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+
+from vdiff.config import config_to_dict, load_config
+from vdiff.config.identity import (
+    RESUMABLE,
+    folder_config,
+    folder_hash,
+    result_config,
+    training_config,
+    training_hash,
+)
+from vdiff.config.roles import EVALUATION, LABEL, MACHINE, MODEL, ROLES, select, setting
+from vdiff.config.schema import PlannerConfig, RunConfig
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _leaves(cls: type, prefix: str = "") -> list[tuple[str, dataclasses.Field]]:
+    out = []
+    for f in dataclasses.fields(cls):
+        factory = f.default_factory
+        if isinstance(factory, type) and dataclasses.is_dataclass(factory):
+            out += _leaves(factory, f"{prefix}{f.name}.")
+        else:
+            out.append((f"{prefix}{f.name}", f))
+    return out
+
+
+def test_every_declared_role_is_a_known_one():
+    from vdiff.baselines.config import BaselineConfig
+
+    for schema in (RunConfig, BaselineConfig):
+        for dotted, f in _leaves(schema):
+            assert f.metadata.get("role", MODEL) in ROLES, dotted
+    with pytest.raises(ValueError, match="role must be one of"):
+        setting(1, role="weights")
+
+
+def test_each_key_keeps_the_roles_it_is_for():
+    """The training key has the model alone, the result key the model and its evaluation;
+    neither has labels or the machine, and a run folder's key is the training key less how
+    long it trains."""
+    plain = config_to_dict(load_config(["train.num_threads=1"]))
+    training, result, folder = training_config(plain), result_config(plain), folder_config(plain)
+    assert "eval" not in training and "variant" not in training and "budget" not in training
+    assert "num_threads" not in training["train"] and "progress" not in training["train"]
+    assert training["train"]["max_steps"] == 13_000 and "max_steps" not in folder["train"]
+    assert "task" not in training["maze"] and result["maze"]["task"] == "single"
+    assert result["eval"]["final_episodes"] == 100 and "figure" not in result["eval"]
+    assert "name" not in result["eval"]["planner"]  # the preset's label
+    assert "param" not in result and "run_dir" not in result and "resume" not in result
+    assert "num_threads" not in result["train"] and "val_batches" not in result["train"]
+    assert result["diffusion"] == {**training["diffusion"], "eta": 0.0}
+
+
+def test_eta_is_part_of_the_model_only_while_the_vlb_weights_read_it():
+    plain = load_config([])
+    assert training_hash(plain) == training_hash(load_config(["diffusion.eta=0.5"]))
+    vlb = load_config(["diffusion.vlb_term=true"])
+    assert training_hash(vlb) != training_hash(load_config(["diffusion.vlb_term=true",
+                                                            "diffusion.eta=0.5"]))
+    assert training_config(vlb)["diffusion"]["eta"] == 0.0
+
+
+def test_machine_labels_and_evaluation_do_not_change_the_model_keys():
+    base = load_config([])
+    for override in ("train.num_threads=1", "train.progress=false", "run_dir=/tmp/x",
+                     "eval.final_episodes=7", "planner=mppi", "maze.task=multi",
+                     "train.val_batches=2", "eval.also=[mppi]", "data.num_workers=2"):
+        other = load_config([override])
+        assert training_hash(other) == training_hash(base), override
+        assert folder_hash(other) == folder_hash(base), override
+    longer = load_config(["train.max_steps=20000"])
+    assert folder_hash(longer) == folder_hash(base) and training_hash(longer) != training_hash(base)
+    assert result_config(config_to_dict(load_config(["planner=mppi"]))) != \
+        result_config(config_to_dict(base))
+    assert result_config(config_to_dict(load_config(["train.num_threads=1"]))) == \
+        result_config(config_to_dict(base))
+
+
+def test_resumable_settings_are_the_ones_outside_the_folder_key():
+    assert {"train.max_steps", "train.max_minutes", "train.num_threads", "eval",
+            "run_dir", "resume"} <= set(RESUMABLE)
+    assert not {"train.lr", "model.dim", "seed", "data.segmentation"} & set(RESUMABLE)
+
+
+def test_neutral_settings_stay_out_until_set():
+    """A setting declared with a neutral value (added after results were recorded) is in
+    no key while it holds that value: the keys made before it existed still match."""
+    plain = config_to_dict(load_config([]))
+    assert "tie_break" not in plain["eval"]["planner"]
+    assert "arrival" not in plain["data"]
+    held = config_to_dict(load_config(["variant=arrive"]))
+    assert held["data"]["arrival"] == "hold"
+    assert select({"data": {"arrival": "none", "seed": 3}}, RunConfig, set(ROLES)) == \
+        {"data": {"seed": 3}}
+
+
+def test_unknown_keys_take_their_sections_role():
+    """A config written by an older (or newer) vdiff may hold keys the schema lost."""
+    plain = {"train": {"lr": 1.0, "old_knob": 2}, "eval": {"old_eval_knob": 1}}
+    assert training_config(plain) == {"train": {"lr": 1.0, "old_knob": 2}}
+    assert result_config(plain)["eval"] == {"old_eval_knob": 1}
+
+
+def test_a_baseline_cell_is_keyed_by_its_own_algorithm_only():
+    """IQL's defaults are no part of a CQL cell's key (each algorithm reads its section)."""
+    from vdiff.baselines.config import (
+        BaselineConfig,
+        baseline_config_to_dict,
+        load_baseline_config,
+        training_identity,
+    )
+
+    cql = baseline_config_to_dict(load_baseline_config("cql", "umaze", ["budget=smoke"]))
+    key = result_config(cql, BaselineConfig)
+    assert "cql" in key and "iql" not in key and "mppi" not in key and "budget" not in key
+    changed = json.loads(json.dumps(cql))
+    changed["iql"]["expectile"] = 0.9
+    assert result_config(changed, BaselineConfig) == key
+    identity = training_identity(load_baseline_config("cql", "umaze", ["budget=smoke"]))
+    assert set(identity) == {"name", "maze", "seed", "data", "train", "cql"}
+    assert not {"progress", "max_minutes", "num_threads", "device", "log_every"} & \
+        set(identity["train"])
+    assert identity["train"]["ckpt_every"] == cql["train"]["ckpt_every"]
+
+
+def test_a_compared_planner_is_keyed_by_its_settings_not_its_name():
+    from vdiff.compare import Row
+
+    paper = load_config(["planner=paper"]).eval.planner
+    renamed = dataclasses.replace(paper, name="the seed's MPPI")
+    assert Row("a", paper).key == Row("b", renamed).key
+    assert Row("a", paper).key != Row("a", dataclasses.replace(paper, k=8)).key
+    fractions = dataclasses.replace(paper, combine="select", arrival_fractions=[1, 0.5])
+    assert Row("a", fractions).key == Row(
+        "a", dataclasses.replace(fractions, arrival_fractions=[1.0, 0.5])).key
+
+
+def test_planner_settings_are_evaluation_settings():
+    for dotted, f in _leaves(PlannerConfig):
+        assert f.metadata.get("role", EVALUATION) in (EVALUATION, LABEL), dotted
+    assert MACHINE not in {f.metadata.get("role") for _, f in _leaves(PlannerConfig)}
+
+
+def test_version_one_records_migrate_to_the_cells_current_key(tmp_path):
+    """A record keyed by the old hand-kept list (it held labels and train.val_batches) is
+    rewritten with the key its cell has now, its returns untouched, and then served."""
+    from vdiff.migrate import migrate
+    from vdiff.reproduce.cells import BY_KEY, Options, config_hash, resolve_cell
+    from vdiff.reproduce.records import cached_record
+
+    opts = Options(records_dir=str(tmp_path / "records"), run_dir=str(tmp_path / "runs"))
+    cell = resolve_cell(BY_KEY["vd"], "umaze", 0, opts)
+    old_config = json.loads(json.dumps(config_to_dict(cell.cfg)))
+    for section, key in (("train", "progress"), ("train", "num_threads"), (None, "run_dir"),
+                         (None, "resume"), ("eval", "figure")):
+        (old_config[section] if section else old_config).pop(key, None)
+    v1 = {"record_version": 1, "column": "vd", "maze": "umaze", "seed": 0, "budget": "cpu",
+          "config_hash": config_hash(old_config), "returns": [3.0, 4.0], "config": old_config}
+    assert v1["config_hash"] != cell.config_hash  # the old key: labels, val_batches in it
+    cell.cache.parent.mkdir(parents=True)
+    cell.cache.write_text(json.dumps(v1))
+    assert cached_record(cell)["returns"] == [3.0, 4.0]  # migrated in memory when read
+    changes = migrate([tmp_path / "records"])
+    assert len(changes) == 1 and "version 1 -> 2" in changes[0]
+    stored = json.loads(cell.cache.read_text())
+    assert stored["config_hash"] == cell.config_hash and stored["returns"] == [3.0, 4.0]
+    assert stored["record_version"] == 2 and stored["config"] == cell.config
+    assert migrate([tmp_path / "records"]) == []  # once
+
+
+def test_compared_planner_results_are_renamed_to_their_new_key(tmp_path):
+    from vdiff.compare import Row
+    from vdiff.migrate import migrate
+
+    planner = load_config(["planner=mppi"]).eval.planner
+    settings = dataclasses.asdict(planner)
+    old = tmp_path / "model-select-receding-0123456789-seed1.json"
+    old.write_text(json.dumps({"planner_settings": settings, "train_seed": 1}))
+    assert migrate([tmp_path], dry_run=True) and old.is_file()
+    migrate([tmp_path])
+    assert (tmp_path / f"{Row('x', planner).key}-seed1.json").is_file() and not old.exists()
+
+
+def test_the_committed_results_are_at_the_current_key_version(tmp_path):
+    """Nothing committed needs ``vdiff migrate`` (a fresh clone serves every record)."""
+    from vdiff.migrate import DEFAULT_PATHS, migrate
+
+    assert migrate([REPO / rel for rel in DEFAULT_PATHS], dry_run=True) == []
