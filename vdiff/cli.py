@@ -409,6 +409,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     # 2-core machine spinning threads made a training step 3x slower (docs/budgets.md).
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     parser = build_parser()
+    from vdiff.config.schema import ConfigError
+    from vdiff.config.words import as_flags
+
+    try:  # a command's options as key=value too (episodes=50: --episodes=50)
+        argv = as_flags(parser, sys.argv[1:] if argv is None else argv)
+    except ConfigError as err:
+        print(f"vdiff: error: {err}", file=sys.stderr)
+        return 2
     args, extra = parser.parse_known_args(argv)
     # key=value words after the options (`vdiff eval CKPT --episodes 50 eval.planner.k=8`):
     # argparse stops filling a positional list at the first option

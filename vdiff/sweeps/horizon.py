@@ -47,7 +47,8 @@ from optuna.trial import TrialState
 
 from vdiff import markdown
 from vdiff.atomic import writable_dir
-from vdiff.config import load_config
+from vdiff.config import ConfigError, load_config
+from vdiff.config.words import as_flags
 from vdiff.errors import one_line_errors
 
 HERE = Path(__file__).resolve().parents[2] / "sweeps"  # the repository's sweeps/: results/
@@ -1006,6 +1007,11 @@ def main(argv: Sequence[str] | None = None, prog: str = PROG) -> int:
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     p = parser()
     p.prog = prog
+    try:  # its options as key=value too (sampler=tpe: --sampler=tpe)
+        argv = as_flags(p, sys.argv[1:] if argv is None else argv)
+    except ConfigError as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return 2
     args = p.parse_args(argv)
 
     def run() -> int:

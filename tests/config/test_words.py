@@ -1,0 +1,51 @@
+"""Every command takes its own options as key=value too: one shape of command line."""
+
+import pytest
+
+from vdiff.cli import build_parser, main
+from vdiff.config import ConfigError
+from vdiff.config.words import as_flags
+
+
+@pytest.fixture(scope="module")
+def parser():
+    return build_parser()
+
+
+def test_options_as_key_value_become_the_flags_they_name(parser):
+    assert as_flags(parser, ["refscores", "umaze", "episodes=3", "no_progress=true",
+                             "policies=random,expert"]) == \
+        ["refscores", "umaze", "--episodes=3", "--no-progress", "--policies", "random", "expert"]
+    assert as_flags(parser, ["reproduce-table", "dry-run=false", "seeds=2",
+                             "eval.final_episodes=5"]) == \
+        ["reproduce-table", "--seeds=2", "eval.final_episodes=5"]
+    # a switch with a --no- form, under a subcommand's options
+    assert as_flags(parser, ["-v", "eval", "ck.pt", "keep_previous=false", "planner=mppi"]) == \
+        ["-v", "eval", "ck.pt", "--no-keep-previous", "--planner=mppi"]
+    # nested subcommands: data generate's --steps
+    assert as_flags(parser, ["data", "generate", "umaze", "steps=5000"]) == \
+        ["data", "generate", "umaze", "--steps=5000"]
+
+
+def test_parsed_the_same_as_the_flags(parser):
+    a = parser.parse_args(as_flags(parser, ["reproduce-table", "mazes=umaze,medium", "seeds=2",
+                                            "force=true", "budget=smoke"]))
+    b = parser.parse_args(["reproduce-table", "--mazes", "umaze", "medium", "--seeds", "2",
+                           "--force", "--budget", "smoke"])
+    assert vars(a) == vars(b)
+    assert a.seeds == 2 and a.force and a.budget == "smoke"
+
+
+def test_config_overrides_are_left_to_the_config(parser):
+    words = ["train", "maze=medium", "train.lr=1e-3", "seed=1"]
+    assert as_flags(parser, words) == words  # train has no such options: all overrides
+
+
+def test_a_key_that_names_nothing_is_one_line_exit_2(parser, capsys):
+    with pytest.raises(ConfigError, match="bogus: not a setting of vdiff refscores"):
+        as_flags(parser, ["refscores", "bogus=1"])
+    with pytest.raises(ConfigError, match="dry_run: must be true or false, got 'maybe'"):
+        as_flags(parser, ["reproduce-table", "dry_run=maybe"])
+    assert main(["migrate", "check=perhaps"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["vdiff: error: check: must be true or false, got 'perhaps'"]
