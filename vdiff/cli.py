@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from vdiff.atomic import atomic_path, writable_dir, writable_file, write_text_atomic
+from vdiff.config.schema import TASKS
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -141,13 +142,21 @@ def _fractions(text: str) -> list[float]:
 
 
 def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None:
-    from vdiff.config.schema import ROLLOUT_FROM, ROLLOUTS, SCORE_SCALES
+    from vdiff.config.schema import (
+        COMBINERS,
+        REPLANNING,
+        ROLLOUT_FROM,
+        ROLLOUTS,
+        SAMPLERS,
+        SCORE_SCALES,
+        SCORERS,
+    )
 
     p.add_argument("--planner", default=default_planner,
                    help="a preset of conf/planner/ (open_loop, mppi, paper); the flags below "
                         f"override its fields (default: {default_planner})")
     p.add_argument("--k", type=int, default=None, help="candidate plans per decision")
-    p.add_argument("--scorer", choices=("plan", "model", "sim", "learned"), default=None,
+    p.add_argument("--scorer", choices=SCORERS, default=None,
                    help="plan: from the plan itself (knows dynamics+map); model: tracked on "
                         "the point mass's equations and the wall map (dynamics+map); sim: "
                         "tracked in the true simulator (simulator, privileged); learned: "
@@ -158,7 +167,7 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
     p.add_argument("--uncertainty-weight", type=float, default=None, dest="uncertainty_weight",
                    help="learned scorer: reward steps lost per unit of ensemble disagreement "
                         "summed over the rollout (default 0)")
-    p.add_argument("--combine", choices=("mean", "select", "sample"), default=None)
+    p.add_argument("--combine", choices=COMBINERS, default=None)
     p.add_argument("--temperature", type=float, default=None, help="of softmax(score / T)")
     p.add_argument("--score", choices=SCORE_SCALES, default=None,
                    help="model / sim: the return in steps, or D4RL's normalized score of it")
@@ -167,7 +176,7 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
     p.add_argument("--rollout-from", choices=ROLLOUT_FROM, default=None, dest="rollout_from",
                    help="model / sim rollouts track from the current state's row, or from "
                         "row 0 of every plan (the seed paper's code)")
-    p.add_argument("--replan", choices=("none", "anchored", "receding"), default=None)
+    p.add_argument("--replan", choices=REPLANNING, default=None)
     p.add_argument("--replan-every", type=int, default=None, dest="replan_every",
                    help="steps between plans (default: horizon / num_segments)")
     p.add_argument("--num-segments", type=int, default=None, dest="num_segments")
@@ -183,7 +192,7 @@ def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None
                         "all on row H - 1)")
     p.add_argument("--sampling-steps", type=int, default=None,
                    help="denoising steps (default: the model's T)")
-    p.add_argument("--sampler", choices=("ddpm", "ddim"), default=None,
+    p.add_argument("--sampler", choices=SAMPLERS, default=None,
                    help="default ddpm (eval.sampler)")
 
 
@@ -342,7 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(e.g. eval.planner.k=8 eval.sampling_steps=32)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0, help="seed of the episodes' starts and goals")
-    p.add_argument("--task", choices=("single", "multi"), default="single")
+    p.add_argument("--task", choices=TASKS, default="single")
     _add_planner_flags(p, default_planner="open_loop")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", default=None, help="also write the full JSON result here")

@@ -131,6 +131,20 @@ def test_schema_names_match_the_diffusion_registry():
     assert set(TIMESTEP_WEIGHTINGS) == set(registry)
 
 
+def test_schema_names_match_the_environment_and_the_command_line():
+    """The schema's names are the ones the env accepts, and the CLI offers them as choices."""
+    from vdiff.cli import build_parser
+    from vdiff.config.schema import SAMPLERS, SCORERS, TASKS
+    from vdiff.envs.maze2d import TASKS as env_tasks
+
+    assert TASKS == env_tasks
+    sub = next(a for a in build_parser()._actions if hasattr(a, "choices") and a.choices
+               and "eval" in a.choices).choices["eval"]
+    choices = {a.dest: tuple(a.choices) for a in sub._actions if a.choices}
+    assert choices["task"] == TASKS and choices["scorer"] == SCORERS
+    assert choices["sampler"] == SAMPLERS
+
+
 def test_later_settings_at_their_neutral_values_stay_out_of_a_configs_plain_form():
     """A setting added after results were recorded (declared ``neutral`` on its field) is left out of
     config_to_dict while it has its neutral value, so older configs hash the same; set to

@@ -22,7 +22,7 @@ from vdiff.config.identity import folder_config
 from vdiff.config.loading import _one_line, conf_dir, to_validated
 from vdiff.config.registry import BASELINE_NAMES, BASELINES, OFFLINE_NAMES
 from vdiff.config.roles import EVALUATION, LABEL, MACHINE, setting
-from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, ConfigError
+from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, TASKS, ConfigError
 
 BUDGET_NAMES = ("smoke", "cpu", "paper")
 MPPI_COSTS = ("sparse", "dense")
@@ -177,7 +177,7 @@ def _validate_eval(cfg: BaselineConfig) -> None:
     e = cfg.eval
     _check(e.episodes >= 1, "eval.episodes", "must be >= 1", e.episodes)
     _check(e.num_envs is None or e.num_envs >= 1, "eval.num_envs", "must be >= 1 or null", e.num_envs)
-    _check(e.task in ("single", "multi"), "eval.task", "must be 'single' or 'multi'", e.task)
+    _check(e.task in TASKS, "eval.task", f"must be one of {TASKS}", e.task)
     # CQL and IQL learn the relabelled reward of the maze's fixed goal: they are not
     # goal-conditioned, so a random goal per episode would score a different task.
     _check(cfg.name == "mppi" or e.task == "single", "eval.task",

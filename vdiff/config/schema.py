@@ -32,6 +32,8 @@ ROLLOUT_FROM = ("current", "start")
 TIE_BREAKS = ("none", "closest")  # the learned scorer's, among candidates of equal return
 ROLLOUT_SCORERS = ("model", "sim")  # the scorers that roll candidates out and return a return
 LR_SCHEDULES = ("constant", "cosine")
+SAMPLERS = ("ddpm", "ddim")
+TASKS = ("single", "multi")  # D4RL's fixed goal; a random goal cell per episode
 
 
 class ConfigError(ValueError):
@@ -250,7 +252,7 @@ class EvalConfig:
         _check(self.episodes >= 1, "eval.episodes", "must be >= 1", self.episodes)
         _check(self.final_episodes >= 0, "eval.final_episodes", "must be >= 0",
                self.final_episodes)
-        _check(self.sampler in ("ddpm", "ddim"), "eval.sampler", "must be 'ddpm' or 'ddim'",
+        _check(self.sampler in SAMPLERS, "eval.sampler", f"must be one of {SAMPLERS}",
                self.sampler)
         _check(self.sampling_steps is None or 1 <= self.sampling_steps <= n_timesteps,
                "eval.sampling_steps", f"must be in [1, diffusion.n_timesteps={n_timesteps}]",
@@ -287,7 +289,7 @@ class RunConfig:
         """Range checks that types alone cannot express; raises ConfigError naming the key."""
         m, d, t, e = self.maze, self.diffusion, self.train, self.eval
         _check(m.name in MAZE_NAMES, "maze.name", f"must be one of {MAZE_NAMES}", m.name)
-        _check(m.task in ("single", "multi"), "maze.task", "must be 'single' or 'multi'", m.task)
+        _check(m.task in TASKS, "maze.task", f"must be one of {TASKS}", m.task)
         _check(m.horizon >= 2, "maze.horizon", "must be >= 2", m.horizon)
         down = 2 ** (len(self.model.dim_mults) - 1)
         _check(
