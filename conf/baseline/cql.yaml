@@ -32,3 +32,8 @@ budgets:
   paper:
     train: {steps: 1000000, ckpt_every: 50000, log_every: 1000}
     eval: {episodes: 100}
+  # The planners' `gpu` budget (scripts/gpu_table.sh, 15 minutes for the U-Maze table): the
+  # cpu budget on the GPU and the machine's cores, training capped at 8 minutes.
+  gpu:
+    extends: cpu
+    train: {device: "cuda:0", num_threads: 2, max_minutes: 8}

@@ -25,3 +25,9 @@ budgets:
   paper:
     mppi: {samples: 128, horizon: 256, num_threads: 0}
     eval: {episodes: 100}
+  # The planners' `gpu` budget (scripts/gpu_table.sh, 15 minutes for the U-Maze table): the
+  # cpu budget on the GPU and the machine's cores, training capped at 8 minutes.
+  gpu:
+    extends: cpu
+    train: {device: "cuda:0", num_threads: 2, max_minutes: 8}
+    mppi: {num_threads: 8}

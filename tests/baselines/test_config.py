@@ -58,3 +58,31 @@ def test_bad_values_fail_in_one_line_naming_the_key(args, key):
 
 def test_mppi_accepts_multi_task():
     assert load_baseline_config("mppi", "large", ["eval.task=multi"]).eval.task == "multi"
+
+
+def test_the_gpu_budget_is_the_cpu_budget_on_the_gpu():
+    """A budget option may extend another: gpu is cpu with the device, threads and a cap."""
+    from vdiff.baselines.config import baseline_config_to_dict, load_baseline_config
+    from vdiff.config import differences
+
+    cpu = baseline_config_to_dict(load_baseline_config("iql", "umaze", ["budget=cpu"]))
+    gpu = baseline_config_to_dict(load_baseline_config("iql", "umaze", ["budget=gpu"]))
+    changed = {key for key, _, _ in differences(cpu, gpu)}
+    assert changed == {"budget", "train.device", "train.max_minutes"}
+    assert gpu["train"]["device"] == "cuda:0" and gpu["train"]["steps"] == cpu["train"]["steps"]
+
+
+def test_an_option_extending_a_missing_one_is_one_line():
+    from omegaconf import OmegaConf
+
+    from vdiff.baselines.config import BaselineConfig
+    from vdiff.config import ConfigError
+    from vdiff.config.loading import compose_layers
+
+    table = {"cpu": {"train": {"steps": 7}}, "gpu": {"extends": "tpu"}}
+    with pytest.raises(ConfigError, match=r"budget.gpu.extends: no option 'tpu'"):
+        compose_layers(BaselineConfig, OmegaConf.create({}), {"budget": table}, ["budget=gpu"],
+                       maze_key="maze")
+    ok = compose_layers(BaselineConfig, OmegaConf.create({}), {"budget": table}, ["budget=cpu"],
+                        record=("budget",), maze_key="maze")
+    assert ok.train.steps == 7 and ok.budget == "cpu"

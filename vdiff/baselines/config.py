@@ -17,14 +17,12 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from vdiff.config.identity import folder_config
-
-# _one_line: the planners' one-line rendering of an OmegaConf error, shared on purpose.
-from vdiff.config.loading import _one_line, conf_dir, to_validated
+from vdiff.config.loading import compose_layers, conf_dir, one_line, to_validated
 from vdiff.config.registry import BASELINE_NAMES, BASELINES, OFFLINE_NAMES
 from vdiff.config.roles import EVALUATION, LABEL, MACHINE, setting
 from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, TASKS, ConfigError
 
-BUDGET_NAMES = ("smoke", "cpu", "paper")
+BUDGET_NAMES = ("smoke", "cpu", "paper", "gpu")
 MPPI_COSTS = ("sparse", "dense")
 
 
@@ -211,44 +209,25 @@ def _validate_mppi(m: MPPIParams) -> None:
     _check(m.control_cost >= 0, "mppi.control_cost", "must be >= 0", m.control_cost)
 
 
-def _budget_choice(overrides: list[str]) -> tuple[str | None, list[str]]:
-    """Split ``budget=NAME`` (a table entry, not a plain value) from the other overrides."""
-    budget, rest = None, []
-    for item in overrides:
-        if "=" not in item:
-            raise ConfigError(f"{item}: an override must look like key=value")
-        key, value = item.split("=", 1)
-        if key.strip() == "budget":
-            budget = value.strip()
-        elif key.strip() in ("name", "maze"):
-            raise ConfigError(f"{key.strip()}: given on the command line (vdiff baseline NAME MAZE)")
-        else:
-            rest.append(item)
-    return budget, rest
-
-
 def compose_baseline(name: str, maze: str, overrides: Iterable[str] = (),
                      root: Path | None = None) -> DictConfig:
-    """Merge schema, ``conf/baseline/<name>.yaml``, its budget entry and the overrides."""
+    """Merge schema, ``conf/baseline/<name>.yaml``, its budget entry and the overrides
+    (``compose_layers``: the runs' composition, its ``budgets:`` table as the group)."""
     root = root or conf_dir()
     _check(name in BASELINE_NAMES, "name", f"must be one of {BASELINE_NAMES}", name)
     path = root / "baseline" / f"{name}.yaml"
     if not path.is_file():
         raise ConfigError(f"name: no config {path}")
-    budget, dotted = _budget_choice(list(overrides))
     try:
         base = OmegaConf.load(path)
-        budgets = base.pop("budgets", {})
-        budget = budget or base.get("budget", "cpu")
-        if budget not in budgets:
-            raise ConfigError(f"budget: unknown option {budget!r} for {name}, choose from "
-                              f"{sorted(budgets)}")
-        layers = [OmegaConf.structured(BaselineConfig), base, budgets[budget],
-                  OmegaConf.create({"name": name, "maze": maze, "budget": budget}),
-                  OmegaConf.from_dotlist(dotted)]
-        return OmegaConf.merge(*layers)
+        budgets = OmegaConf.to_container(base.pop("budgets", {}))
     except OmegaConfBaseException as err:
-        raise ConfigError(_one_line(err)) from None
+        raise ConfigError(one_line(err)) from None
+    given = "given on the command line (vdiff baseline NAME MAZE)"
+    return compose_layers(BaselineConfig, base, {"budget": budgets}, overrides,
+                          record=("budget",), fixed={"name": name, "maze": maze},
+                          refuse={"name": given, "maze": given}, maze_key="maze",
+                          what=f" for {name}")
 
 
 def load_baseline_config(name: str, maze: str, overrides: Iterable[str] = (),
@@ -274,7 +253,7 @@ def config_from_dict(data: dict[str, Any]) -> BaselineConfig:
     try:
         merged = OmegaConf.merge(OmegaConf.structured(BaselineConfig), data)
     except OmegaConfBaseException as err:
-        raise ConfigError(_one_line(err)) from None
+        raise ConfigError(one_line(err)) from None
     return _to_baseline(merged)
 
 

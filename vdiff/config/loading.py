@@ -38,13 +38,15 @@ def group_options(group: str, root: Path | None = None) -> list[str]:
     return sorted(p.stem for p in (root / group).glob("*.yaml"))
 
 
-def _one_line(err: OmegaConfBaseException) -> str:
+def one_line(err: OmegaConfBaseException) -> str:
+    """An OmegaConf error as the one line ``key: message`` every config error is."""
     key = getattr(err, "full_key", None) or getattr(err, "key", None) or "config"
     msg = str(err).splitlines()[0]
     return f"{key}: {msg}"
 
 
-def _parse_overrides(overrides: Iterable[str]) -> tuple[dict[str, str], list[str]]:
+def _parse_overrides(overrides: Iterable[str], groups: Iterable[str],
+                     refuse: Mapping[str, str]) -> tuple[dict[str, str], list[str]]:
     choices: dict[str, str] = {}
     dotted: list[str] = []
     for item in overrides:
@@ -54,47 +56,93 @@ def _parse_overrides(overrides: Iterable[str]) -> tuple[dict[str, str], list[str
         key = key.strip()
         if not key:
             raise ConfigError(f"{item}: empty key")
-        if key in GROUPS:
+        if key in refuse:
+            raise ConfigError(f"{key}: {refuse[key]}")
+        if key in groups:
             choices[key] = value.strip()
         else:
             dotted.append(f"{key}={value}")
     return choices, dotted
 
 
-def compose(overrides: Iterable[str] = (), root: Path | None = None) -> DictConfig:
-    """Merge schema, base, groups and overrides; raises ConfigError (one line) on any problem."""
-    root = root or conf_dir()
-    choices, dotted = _parse_overrides(overrides)
+def compose_layers(schema: type, base: DictConfig, groups: Mapping[str, Path | Mapping[str, Any]],
+                   overrides: Iterable[str] = (), *, record: Iterable[str] = (),
+                   fixed: Mapping[str, Any] | None = None, refuse: Mapping[str, str] | None = None,
+                   maze_key: str = "maze.name", what: str = "") -> DictConfig:
+    """The one composition of every config vdiff has (runs, baselines, dynamics models):
+    the ``schema``, its ``base`` values, the chosen option of each group in order, the
+    groups' ``per_maze`` entries for the config's maze, then the ``key=value`` overrides.
+
+    A group's options are the YAML files of a folder (the runs' ``conf/maze/`` ...) or a
+    table of configs (a baseline's ``budgets:``, popped from its base by the caller).
+    ``group=option`` on the command line picks
+    one; otherwise the base's ``defaults:`` entry or, for a table, the base's own value of
+    that key. Groups in ``record`` keep their chosen option's name as that key's value;
+    ``fixed`` values are set after the groups; keys in ``refuse`` may not be overridden
+    (the message says why). Any problem is one ConfigError line naming the key."""
+    refuse = dict(refuse or {})
+    choices, dotted = _parse_overrides(overrides, groups, refuse)
     try:
-        schema = OmegaConf.structured(RunConfig)
-        base = OmegaConf.load(root / "config.yaml")
-        defaults = dict(base.pop("defaults", {}))
-        unknown = set(choices) - set(GROUPS)
-        if unknown:
-            raise ConfigError(f"{sorted(unknown)[0]}: not a config group {GROUPS}")
-        layers, per_maze = [schema, base], []
-        for group in GROUPS:
+        base = base.copy()
+        defaults = dict(base.pop("defaults", {}) or {})
+        layers: list[Any] = [OmegaConf.structured(schema)]
+        layers.append(base)
+        per_maze: list[Any] = []
+        chosen: dict[str, str] = {}
+        for group, source in groups.items():
             option = choices.get(group, defaults.get(group))
+            if option is None and not isinstance(source, Path):
+                option = base.get(group)
             if option is None:
                 continue
-            path = root / group / f"{option}.yaml"
-            if not path.is_file():
-                raise ConfigError(
-                    f"{group}: unknown option {option!r}, choose from {group_options(group, root)}"
-                )
-            layer = OmegaConf.load(path)
+            if isinstance(source, Path):
+                path = source / f"{option}.yaml"
+                options = sorted(p.stem for p in source.glob("*.yaml"))
+                layer = OmegaConf.load(path) if path.is_file() else None
+            else:
+                options = sorted(source)
+                layer = _table_option(source, option, group) if option in source else None
+            if layer is None:
+                raise ConfigError(f"{group}: unknown option {option!r}{what}, choose from {options}")
             per_maze.append(layer.pop("per_maze", {}))
             layers.append(layer)
+            chosen[group] = option
         # A group's `per_maze: {<maze>: {...}}` holds what it sets differently on one maze (a
         # budget's horizon and step count, measured per maze); it applies after every group
         # and before the command line's overrides.
-        overrides = from_dotlist(dotted)
-        maze = OmegaConf.merge(*layers, overrides).maze.name
+        late = OmegaConf.create({**{g: chosen[g] for g in record if g in chosen},
+                                 **dict(fixed or {})})
+        command_line = from_dotlist(dotted)
+        merged = OmegaConf.merge(*layers, late, command_line)
+        maze = OmegaConf.select(merged, maze_key)
         layers += [table[maze] for table in per_maze if maze in table]
-        layers.append(overrides)
-        return OmegaConf.merge(*layers)
+        return OmegaConf.merge(*layers, late, command_line)
     except OmegaConfBaseException as err:
-        raise ConfigError(_one_line(err)) from None
+        raise ConfigError(one_line(err)) from None
+
+
+def _table_option(table: Mapping[str, Any], option: str, group: str) -> DictConfig:
+    """A table's option; ``extends: <other option>`` merges that one first (a GPU budget
+    that is the cpu budget on another device)."""
+    entry = dict(table[option] or {})
+    parent = entry.pop("extends", None)
+    if parent is None:
+        return OmegaConf.create(entry)
+    if parent not in table or parent == option:
+        raise ConfigError(f"{group}.{option}.extends: no option {parent!r}, choose from "
+                          f"{sorted(set(table) - {option})}")
+    return OmegaConf.merge(_table_option(table, parent, group), entry)
+
+
+def compose(overrides: Iterable[str] = (), root: Path | None = None) -> DictConfig:
+    """A run's config (``RunConfig``): ``conf/config.yaml``, its groups' files and the
+    overrides (``compose_layers``); raises ConfigError (one line) on any problem."""
+    root = root or conf_dir()
+    try:
+        base = OmegaConf.load(root / "config.yaml")
+    except OmegaConfBaseException as err:
+        raise ConfigError(one_line(err)) from None
+    return compose_layers(RunConfig, base, {g: root / g for g in GROUPS}, overrides)
 
 
 def from_dotlist(dotted: Iterable[str]) -> DictConfig:
@@ -121,7 +169,7 @@ def to_validated(cfg: DictConfig | Mapping[str, Any], schema: type[T]) -> T:
             cfg = OmegaConf.merge(OmegaConf.structured(schema), OmegaConf.create(dict(cfg)))
         obj = OmegaConf.to_object(cfg)
     except OmegaConfBaseException as err:
-        raise ConfigError(_one_line(err)) from None
+        raise ConfigError(one_line(err)) from None
     if not isinstance(obj, schema):  # pragma: no cover - the schema guarantees it
         raise ConfigError(f"config: expected a {schema.__name__}, got {type(obj).__name__}")
     return obj.validate()

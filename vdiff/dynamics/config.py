@@ -16,7 +16,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from vdiff.config.loading import _one_line, conf_dir, to_validated
+from vdiff.config.loading import compose_layers, conf_dir, one_line, to_validated
 from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, ConfigError, _check
 
 CONFIG_FILE = "ensemble"
@@ -112,29 +112,16 @@ class DynamicsConfig:
 
 
 def compose_dynamics(overrides: Iterable[str] = (), root: Path | None = None) -> DictConfig:
-    """Merge schema, ``conf/dynamics/ensemble.yaml``, its budget entry and the overrides."""
+    """Merge schema, ``conf/dynamics/ensemble.yaml``, its budget entry and the overrides
+    (``compose_layers``: the runs' composition, its ``budgets:`` table as the group)."""
     root = root or conf_dir()
-    path = root / "dynamics" / f"{CONFIG_FILE}.yaml"
-    budget, dotted = None, []
-    for item in overrides:
-        if "=" not in item:
-            raise ConfigError(f"{item}: an override must look like key=value")
-        key, value = item.split("=", 1)
-        if key.strip() == "budget":  # a table entry, not a plain value
-            budget = value.strip()
-        else:
-            dotted.append(item)
     try:
-        base = OmegaConf.load(path)
-        budgets = base.pop("budgets", {})
-        budget = budget or base.get("budget", "cpu")
-        if budget not in budgets:
-            raise ConfigError(f"budget: unknown option {budget!r}, choose from {sorted(budgets)}")
-        return OmegaConf.merge(OmegaConf.structured(DynamicsConfig), base, budgets[budget],
-                               OmegaConf.create({"budget": budget}),
-                               OmegaConf.from_dotlist(dotted))
+        base = OmegaConf.load(root / "dynamics" / f"{CONFIG_FILE}.yaml")
+        budgets = OmegaConf.to_container(base.pop("budgets", {}))
     except OmegaConfBaseException as err:
-        raise ConfigError(_one_line(err)) from None
+        raise ConfigError(one_line(err)) from None
+    return compose_layers(DynamicsConfig, base, {"budget": budgets}, overrides,
+                          record=("budget",), maze_key="maze")
 
 
 def load_dynamics_config(overrides: Iterable[str] = (), root: Path | None = None) -> DynamicsConfig:

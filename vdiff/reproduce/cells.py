@@ -25,14 +25,6 @@ COLUMN_KEYS = tuple(c.key for c in COLUMNS)
 BY_KEY = {c.key: c for c in COLUMNS}
 MAZE_LABELS = dict(TABLE.mazes)
 
-#: The baselines' configs know the budgets smoke / cpu / paper (conf/baseline/*.yaml). On
-#: the planners' `gpu` budget they run their `cpu` settings on the GPU and the machine's
-#: cores, each training capped at 8 minutes (scripts/gpu_table.sh fits in 15).
-BASELINE_BUDGETS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "gpu": ("cpu", ("train.device=cuda:0", "train.num_threads=2", "mppi.num_threads=8",
-                    "train.max_minutes=8")),
-}
-
 #: The committed result records: ``<RECORDS>/<budget>/<maze>/<column>/seed<k>.json``.
 RECORDS = Path("results") / "records"
 #: 1: the first records; 2: ``config`` and ``config_hash`` are ``comparable`` by the schema's
@@ -113,11 +105,6 @@ def _differences(a: Any, b: Any) -> list[str]:
     return [key for key, _, _ in differences(a, b)]
 
 
-def baseline_budget(budget: str) -> tuple[str, tuple[str, ...]]:
-    """(the baselines' budget, extra overrides) for a planners' budget name."""
-    return BASELINE_BUDGETS.get(budget, (budget, ()))
-
-
 def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
     """The cell's resolved config (ConfigError, one line, on a bad override)."""
     cache = Path(opts.records_dir) / opts.budget / maze / column.key / f"seed{seed}.json"
@@ -127,10 +114,9 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
         from vdiff.baselines.config import baseline_config_to_dict, load_baseline_config
         from vdiff.baselines.run import run_dir
 
-        budget, extra = baseline_budget(opts.budget)
         quiet = () if opts.progress else ("train.progress=false", "eval.progress=false")
         cfg = load_baseline_config(column.baseline, maze, [
-            f"budget={budget}", f"seed={seed}", f"run_dir={opts.run_dir}", *extra, *quiet,
+            f"budget={opts.budget}", f"seed={seed}", f"run_dir={opts.run_dir}", *quiet,
             *opts.baseline_overrides])
         config = comparable(baseline_config_to_dict(cfg), "baseline")
         return Cell(column, maze, seed, cfg, config, config_hash(config), run_dir(cfg), cache,
