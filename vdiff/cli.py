@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import os
@@ -93,12 +94,6 @@ def _print_eval(report: dict) -> None:
           f"success {100 * report['success_rate']:.0f}%, wall {report['wall_seconds']:.1f} s{extra}")
 
 
-# command-line flag -> eval.planner field; a flag left out keeps the preset's value
-_PLANNER_FLAGS = ("k", "scorer", "combine", "temperature", "score", "rollout", "rollout_from",
-                  "replan", "replan_every", "num_segments", "warm_start", "keep_previous",
-                  "arrival_fractions", "dynamics", "uncertainty_weight")
-
-
 def _split_overrides(words: Sequence[str], command: str) -> tuple[list[str], list[str]]:
     """(paths, overrides) of ``vdiff eval / plan``'s positional words: ``key=value`` words
     that are not files are overrides, of how the model is evaluated only (``planner=NAME``,
@@ -120,18 +115,30 @@ def _split_overrides(words: Sequence[str], command: str) -> tuple[list[str], lis
 
 def _eval_config(args: argparse.Namespace, overrides: Sequence[str] = ()):
     """EvalConfig from the `--planner` preset (conf/planner/), then the ``key=value``
-    overrides (``planner=NAME`` replaces the flag's preset), then the flags."""
-    import dataclasses
-
+    overrides (``planner=NAME`` replaces the flag's preset), then the flags: each flag is the
+    ``eval.planner.*`` / ``eval.*`` override it names, validated by the config."""
     from vdiff.config import load_config
 
-    cfg = load_config([f"planner={args.planner}", *overrides]).eval
-    given = {f: getattr(args, f) for f in _PLANNER_FLAGS if getattr(args, f) is not None}
-    planner = dataclasses.replace(cfg.planner, **given).validate()
-    return dataclasses.replace(
-        cfg, planner=planner,
-        sampling_steps=cfg.sampling_steps if args.sampling_steps is None else args.sampling_steps,
-        sampler=cfg.sampler if args.sampler is None else args.sampler)
+    flags = [f"eval.planner.{name}={_yaml(getattr(args, name))}" for name in _planner_fields()
+             if getattr(args, name, None) is not None]
+    flags += [f"eval.{name}={getattr(args, name)}" for name in ("sampling_steps", "sampler")
+              if getattr(args, name) is not None]
+    return load_config([f"planner={args.planner}", *overrides, *flags]).eval
+
+
+def _yaml(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return "[" + ",".join(map(str, value)) + "]"
+    return str(value)
+
+
+def _planner_fields() -> list[str]:
+    """The planner settings that are flags: every ``PlannerConfig`` field but its label."""
+    from vdiff.config.schema import PlannerConfig
+
+    return [f.name for f in dataclasses.fields(PlannerConfig) if f.name != "name"]
 
 
 def _fractions(text: str) -> list[float]:
@@ -142,54 +149,28 @@ def _fractions(text: str) -> list[float]:
 
 
 def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None:
-    from vdiff.config.schema import (
-        COMBINERS,
-        REPLANNING,
-        ROLLOUT_FROM,
-        ROLLOUTS,
-        SAMPLERS,
-        SCORE_SCALES,
-        SCORERS,
-    )
+    """One flag per ``PlannerConfig`` field (``--rollout-from``), its help, type and choices
+    from the schema; ``--planner`` picks the preset they override."""
+    from vdiff.config.schema import SAMPLERS, PlannerConfig
 
     p.add_argument("--planner", default=default_planner,
                    help="a preset of conf/planner/ (open_loop, mppi, paper); the flags below "
                         f"override its fields (default: {default_planner})")
-    p.add_argument("--k", type=int, default=None, help="candidate plans per decision")
-    p.add_argument("--scorer", choices=SCORERS, default=None,
-                   help="plan: from the plan itself (knows dynamics+map); model: tracked on "
-                        "the point mass's equations and the wall map (dynamics+map); sim: "
-                        "tracked in the true simulator (simulator, privileged); learned: "
-                        "tracked on dynamics learned from the dataset alone (none; needs "
-                        "--dynamics)")
-    p.add_argument("--dynamics", default=None, metavar="PATH",
-                   help="the learned scorer's model (vdiff dynamics train writes it)")
-    p.add_argument("--uncertainty-weight", type=float, default=None, dest="uncertainty_weight",
-                   help="learned scorer: reward steps lost per unit of ensemble disagreement "
-                        "summed over the rollout (default 0)")
-    p.add_argument("--combine", choices=COMBINERS, default=None)
-    p.add_argument("--temperature", type=float, default=None, help="of softmax(score / T)")
-    p.add_argument("--score", choices=SCORE_SCALES, default=None,
-                   help="model / sim: the return in steps, or D4RL's normalized score of it")
-    p.add_argument("--rollout", choices=ROLLOUTS, default=None,
-                   help="model / sim rollouts: to the episode's end, or H - 1 steps")
-    p.add_argument("--rollout-from", choices=ROLLOUT_FROM, default=None, dest="rollout_from",
-                   help="model / sim rollouts track from the current state's row, or from "
-                        "row 0 of every plan (the seed paper's code)")
-    p.add_argument("--replan", choices=REPLANNING, default=None)
-    p.add_argument("--replan-every", type=int, default=None, dest="replan_every",
-                   help="steps between plans (default: horizon / num_segments)")
-    p.add_argument("--num-segments", type=int, default=None, dest="num_segments")
-    p.add_argument("--warm-start", type=float, default=None, dest="warm_start",
-                   help="replans re-noise the previous plan to this fraction of T (0: from noise)")
-    p.add_argument("--keep-previous", action=argparse.BooleanOptionalAction, default=None,
-                   dest="keep_previous",
-                   help="a replan scores the plan being followed beside the K new ones")
-    p.add_argument("--arrival-fractions", type=_fractions, default=None, dest="arrival_fractions",
-                   metavar="F,F,...",
-                   help="candidate j puts the goal on row r + round(f (H - 1 - r)) (r: the "
-                        "current state's row), f cycled over the list, and stays (default: "
-                        "all on row H - 1)")
+    for f in dataclasses.fields(PlannerConfig):
+        if f.name == "name":
+            continue
+        kind = str(f.type)
+        options: dict[str, object] = {"dest": f.name, "default": None,  # argparse %-formats help
+                                      "help": (f.metadata.get("help") or "").replace("%", "%%")}
+        if f.metadata.get("choices"):
+            options["choices"] = f.metadata["choices"]
+        if kind.startswith("bool"):
+            options["action"] = argparse.BooleanOptionalAction
+        elif kind.startswith("list"):
+            options.update(type=_fractions, metavar="F,F,...")
+        else:
+            options["type"] = {"int": int, "float": float}.get(kind.split(" ")[0], str)
+        p.add_argument("--" + f.name.replace("_", "-"), **options)
     p.add_argument("--sampling-steps", type=int, default=None,
                    help="denoising steps (default: the model's T)")
     p.add_argument("--sampler", choices=SAMPLERS, default=None,

@@ -16,3 +16,28 @@ def test_every_documented_subcommand_is_registered():
 def test_train_overrides_reach_the_config():
     args = build_parser().parse_args(["train", "maze=medium", "train.lr=1e-3"])
     assert args.overrides == ["maze=medium", "train.lr=1e-3"]
+
+
+def test_every_planner_setting_is_a_flag_that_means_its_override():
+    """vdiff eval / plan's flags are generated from PlannerConfig: each field (its label
+    aside) is one, and a flag is the eval.planner override it names."""
+    import dataclasses
+
+    from vdiff.cli import _eval_config, build_parser
+    from vdiff.config import load_config
+    from vdiff.config.schema import PlannerConfig
+
+    parser = build_parser()
+    for command in ("eval", "plan"):
+        sub = next(a for a in parser._actions if hasattr(a, "choices") and a.choices
+                   and command in a.choices).choices[command]
+        dests = {a.dest for a in sub._actions}
+        assert {f.name for f in dataclasses.fields(PlannerConfig)} - {"name"} <= dests
+        sub.format_help()  # every help string renders
+    args = parser.parse_args(["eval", "ckpt.pt", "--planner", "mppi", "--k", "8",
+                              "--arrival-fractions", "1,0.5", "--keep-previous",
+                              "--tie-break", "none", "--sampler", "ddim"])
+    got = _eval_config(args)
+    want = load_config(["planner=mppi", "eval.planner.k=8", "eval.planner.arrival_fractions=[1,0.5]",
+                        "eval.planner.keep_previous=true", "eval.sampler=ddim"]).eval
+    assert got == want and got.planner.k == 8 and got.planner.arrival_fractions == [1.0, 0.5]

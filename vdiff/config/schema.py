@@ -150,40 +150,52 @@ class PlannerConfig:
     The defaults are Diffuser's open loop: one plan (k = 1) per episode, never replanned.
     """
 
-    name: str = setting("open_loop", role=LABEL)  # the preset's label, recorded with the results
-    k: int = 1  # candidate plans per decision (MPPI); 1 = plain Diffuser
-    # what each knows beyond the dataset and the goal in brackets: plan: from the plan
-    # itself [dynamics+map]; model: the plan tracked on the point mass's equations and the
-    # maze map [dynamics+map]; sim: tracked in the true simulator [simulator, privileged]
-    # learned: tracked on dynamics learned from the dataset alone (``dynamics``) [none]
-    scorer: str = "plan"
-    combine: str = "select"  # mean: the paper's weighted mean; select: best; sample: by weight
-    temperature: float = 1.0  # softmax(score / temperature), in the units of `score`
-    # model / sim scorers: steps: the return in reward steps; normalized: D4RL's normalized
-    # score of it, (R - ref_min) / (ref_max - ref_min), the seed paper's scale
-    score: str = setting("steps", neutral="steps")
-    # model / sim rollouts: episode: to the episode's end; horizon: H - 1 steps (the seed's)
-    rollout: str = setting("episode", neutral="episode")
-    # model / sim rollouts track from: current: the row holding the current state; start:
-    # row 0 of every plan, also when re-sampled at t > 0 (the seed's code; a defect)
-    rollout_from: str = setting("current", neutral="current")
-    replan: str = "none"  # none | anchored (the paper's code) | receding
-    replan_every: int | None = None  # steps between plans; None: horizon // num_segments
-    num_segments: int = 4  # the paper's segments of the horizon
-    warm_start: float = 0.0  # replans re-noise the previous plan to this fraction of T; 0: from noise
-    keep_previous: bool = False  # a replan scores the plan being followed beside the new ones
-    # candidates that arrive early: with the current state on row r, candidate j puts the
-    # goal on row r + round(f (H - 1 - r)), f = arrival_fractions[j % len], and stays there
-    # (PlannerPolicy.goal_rows); null: all on row H - 1 (Diffuser)
-    arrival_fractions: list[float] | None = setting(None, neutral=None)
-    # the learned scorer's model file (``vdiff dynamics train`` writes it), and the reward
-    # steps it takes off per unit of the ensemble's disagreement, summed over the rollout
-    dynamics: str | None = setting(None, neutral=None)
-    uncertainty_weight: float = setting(0.0, neutral=0.0)
-    # learned scorer: closest: candidates that earn the same return are ranked by how near
-    # their rollout comes to the goal (Euclidean; it knows only the goal): + 0.5 exp(-d_min),
-    # under one reward step, so a return is never outranked
-    tie_break: str = setting("none", neutral="none")
+    # Each field's help and choices are its `vdiff eval` / `vdiff plan` flag (--rollout-from).
+    name: str = setting("open_loop", role=LABEL, help="the preset's label, recorded with the results")
+    k: int = setting(1, help="candidate plans per decision (MPPI); 1 = plain Diffuser")
+    scorer: str = setting(
+        "plan", choices=SCORERS,
+        help="plan: from the plan itself (knows dynamics+map); model: tracked on the point "
+             "mass's equations and the wall map (dynamics+map); sim: tracked in the true "
+             "simulator (simulator, privileged); learned: tracked on dynamics learned from the "
+             "dataset alone (none; needs dynamics)")
+    combine: str = setting("select", choices=COMBINERS,
+                           help="mean: the paper's weighted mean; select: best; sample: by weight")
+    temperature: float = setting(1.0, help="softmax(score / temperature), in the units of score")
+    score: str = setting("steps", neutral="steps", choices=SCORE_SCALES,
+                         help="model / sim scorers: the return in reward steps, or D4RL's "
+                              "normalized score of it, (R - ref_min) / (ref_max - ref_min), "
+                              "the seed paper's scale")
+    rollout: str = setting("episode", neutral="episode", choices=ROLLOUTS,
+                           help="model / sim rollouts: to the episode's end, or H - 1 steps "
+                                "(the seed's)")
+    rollout_from: str = setting("current", neutral="current", choices=ROLLOUT_FROM,
+                                help="model / sim rollouts track from the row holding the "
+                                     "current state, or from row 0 of every plan, also when "
+                                     "re-sampled at t > 0 (the seed's code; a defect)")
+    replan: str = setting("none", choices=REPLANNING,
+                          help="none | anchored (the paper's code) | receding")
+    replan_every: int | None = setting(
+        None, help="steps between plans (default: horizon // num_segments)")
+    num_segments: int = setting(4, help="the paper's segments of the horizon")
+    warm_start: float = setting(
+        0.0, help="replans re-noise the previous plan to this fraction of T (0: from noise)")
+    keep_previous: bool = setting(
+        False, help="a replan scores the plan being followed beside the new ones")
+    arrival_fractions: list[float] | None = setting(
+        None, neutral=None,
+        help="candidates that arrive early: with the current state on row r, candidate j "
+             "puts the goal on row r + round(f (H - 1 - r)), f = arrival_fractions[j % len], "
+             "and stays there (default: all on row H - 1, Diffuser)")
+    dynamics: str | None = setting(
+        None, neutral=None, help="the learned scorer's model file (vdiff dynamics train)")
+    uncertainty_weight: float = setting(
+        0.0, neutral=0.0, help="learned scorer: reward steps taken off per unit of the "
+                               "ensemble's disagreement, summed over the rollout")
+    tie_break: str = setting(
+        "none", neutral="none", choices=TIE_BREAKS,
+        help="learned scorer: closest ranks candidates that earn the same return by how near "
+             "their rollout comes to the goal (+ 0.5 exp(-d_min), under one reward step)")
 
     def validate(self) -> PlannerConfig:
         _check(self.k >= 1, "eval.planner.k", "must be >= 1", self.k)
