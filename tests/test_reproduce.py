@@ -96,7 +96,10 @@ def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch, c
     assert record["model"] == str(releases / "vd" / "seed0.safetensors")
     assert record["model_sha256"] == sha256(record["model"])
     assert len(record["returns"]) == 2 and record["eval_seed"] == 0
-    assert record["threads"]["cpu_count"] >= 1 and record["config"]["eval"]["planner"]["name"]
+    assert record["threads"]["cpu_count"] >= 1 and record["planner"] == "paper"
+    # the record's config is what the result depends on: the planner's settings, not its label
+    assert record["config"]["eval"]["planner"]["scorer"] == "sim"
+    assert "name" not in record["config"]["eval"]["planner"] and "budget" not in record["config"]
     meta = read_meta(releases / "vd" / "seed0.safetensors")
     assert meta["global_step"] == 20 and meta["config"]["seed"] == 0
     ckpt = tmp_path / "runs" / load_config(["budget=smoke"]).run_name / "checkpoints" / "last.ckpt"

@@ -29,8 +29,8 @@ def _plan(cell: Cell, opts: Options, force: bool, cost: Costs) -> tuple[str, Est
         if text.startswith(("cached", "adopt")):
             training = 0.0
         # the dependency's own evaluation is its own cell's estimate
-        return (f"evaluate with {' '.join(cell.evaluate)} after "
-                f"{dependency.column.key}: {text}"), (training, evaluation)
+        return (f"to evaluate with {' '.join(cell.evaluate)}, the model of "
+                f"{dependency.column.key} ({text})"), (training, evaluation)
     busy = _writer_elsewhere(cell.folder)
     if busy:
         return f"running elsewhere ({busy})", (None, evaluation)
