@@ -12,7 +12,7 @@ their own:
 - ``LABEL``: a name whose meaning is already resolved into other settings (``budget=cpu``
   is its ``train.*`` values): two configs that differ only here compute the same thing.
 
-and three refinements:
+and four refinements:
 
 - ``neutral``: a setting added after results were recorded, with the value that computes
   what was computed before it existed. Left out of every plain form while it holds that
