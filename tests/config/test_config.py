@@ -218,6 +218,35 @@ def test_a_groups_per_maze_settings_apply_to_that_maze_only(tmp_path):
     assert steps("maze=medium", "train.max_steps=9", "maze.horizon=32") == (9, 32)  # CLI wins
 
 
+def test_a_budgets_per_variant_settings_apply_to_that_variant_and_maze_only(tmp_path):
+    import shutil
+
+    from vdiff.config.loading import compose
+
+    root = tmp_path / "conf"
+    shutil.copytree(conf_dir(), root)
+    (root / "budget" / "mine.yaml").write_text(
+        "budget: {name: mine}\nper_maze:\n  medium: {train: {max_steps: 7}, maze: {horizon: 64}}\n"
+        "per_variant:\n  diffuser:\n    medium: {train: {max_steps: 3}, maze: {horizon: 96}}\n")
+
+    def steps(*overrides):
+        cfg = to_run_config(compose(["budget=mine", *overrides], root))
+        return cfg.train.max_steps, cfg.maze.horizon
+
+    assert steps("maze=medium", "variant=diffuser") == (3, 96)  # after the maze's entry
+    assert steps("maze=medium", "variant=vd") == (7, 64)
+    assert steps("maze=umaze", "variant=diffuser") == steps("maze=umaze", "variant=vd")
+    assert steps("maze=medium", "variant=diffuser", "maze.horizon=32") == (3, 32)  # CLI wins
+
+
+def test_the_cpu_diffuser_column_plans_at_diffusers_horizon_for_vds_training_time():
+    for maze, horizon in (("medium", 256), ("large", 384)):
+        vd, diffuser = (load_config([f"variant={v}", f"maze={maze}"]) for v in ("vd", "diffuser"))
+        assert diffuser.maze.horizon == horizon == 2 * vd.maze.horizon
+        # fewer steps at the longer horizon: a step costs 1.7-1.8x (docs/budgets.md)
+        assert 0.5 < diffuser.train.max_steps / vd.train.max_steps < 0.65
+
+
 def test_arrive_variant_pads_trips_and_keeps_vds_recipe():
     cfg = load_config(["variant=arrive"])
     vd = load_config([])

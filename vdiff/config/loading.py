@@ -68,10 +68,12 @@ def _parse_overrides(overrides: Iterable[str], groups: Iterable[str],
 def compose_layers(schema: type, base: DictConfig, groups: Mapping[str, Path | Mapping[str, Any]],
                    overrides: Iterable[str] = (), *, record: Iterable[str] = (),
                    fixed: Mapping[str, Any] | None = None, refuse: Mapping[str, str] | None = None,
-                   maze_key: str = "maze.name", what: str = "") -> DictConfig:
+                   maze_key: str = "maze.name", variant_key: str | None = None,
+                   what: str = "") -> DictConfig:
     """The one composition of every config vdiff has (runs, baselines, dynamics models):
     the ``schema``, its ``base`` values, the chosen option of each group in order, the
-    groups' ``per_maze`` entries for the config's maze, then the ``key=value`` overrides.
+    groups' ``per_maze`` entries for the config's maze, their ``per_variant`` entries for
+    its variant (``variant_key``) and maze, then the ``key=value`` overrides.
 
     A group's options are the YAML files of a folder (the runs' ``conf/maze/`` ...) or a
     table of configs (a baseline's ``budgets:``, popped from its base by the caller).
@@ -88,6 +90,7 @@ def compose_layers(schema: type, base: DictConfig, groups: Mapping[str, Path | M
         layers: list[Any] = [OmegaConf.structured(schema)]
         layers.append(base)
         per_maze: list[Any] = []
+        per_variant: list[Any] = []
         chosen: dict[str, str] = {}
         for group, source in groups.items():
             option = choices.get(group, defaults.get(group))
@@ -105,17 +108,23 @@ def compose_layers(schema: type, base: DictConfig, groups: Mapping[str, Path | M
             if layer is None:
                 raise ConfigError(f"{group}: unknown option {option!r}{what}, choose from {options}")
             per_maze.append(layer.pop("per_maze", {}))
+            per_variant.append(layer.pop("per_variant", {}))
             layers.append(layer)
             chosen[group] = option
         # A group's `per_maze: {<maze>: {...}}` holds what it sets differently on one maze (a
         # budget's horizon and step count, measured per maze); it applies after every group
-        # and before the command line's overrides.
+        # and before the command line's overrides. `per_variant: {<variant>: {<maze>: ...}}`
+        # is what one variant sets differently on one maze (Diffuser's own horizon, with
+        # the step count of the same training time), applied after every `per_maze`.
         late = OmegaConf.create({**{g: chosen[g] for g in record if g in chosen},
                                  **dict(fixed or {})})
         command_line = from_dotlist(dotted)
         merged = OmegaConf.merge(*layers, late, command_line)
         maze = OmegaConf.select(merged, maze_key)
         layers += [table[maze] for table in per_maze if maze in table]
+        variant = OmegaConf.select(merged, variant_key) if variant_key else None
+        layers += [table[variant][maze] for table in per_variant
+                   if maze in (table.get(variant) or {})]
         return OmegaConf.merge(*layers, late, command_line)
     except OmegaConfBaseException as err:
         raise ConfigError(one_line(err)) from None
@@ -142,7 +151,8 @@ def compose(overrides: Iterable[str] = (), root: Path | None = None) -> DictConf
         base = OmegaConf.load(root / "config.yaml")
     except OmegaConfBaseException as err:
         raise ConfigError(one_line(err)) from None
-    return compose_layers(RunConfig, base, {g: root / g for g in GROUPS}, overrides)
+    return compose_layers(RunConfig, base, {g: root / g for g in GROUPS}, overrides,
+                          variant_key="variant.name")
 
 
 def from_dotlist(dotted: Iterable[str]) -> DictConfig:
