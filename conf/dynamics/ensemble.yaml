@@ -9,8 +9,10 @@ train:
   batch_size: 256
   lr: 1.0e-3
 budgets:
-  # seconds: a wiring check, not a model
+  # seconds: a wiring check, not a model, on the runs' small smoke dataset (not D4RL's 1M
+  # steps, which take ~100 s to generate)
   smoke:
+    data: {generate_steps: 20000}
     model: {members: 2, hidden: [32, 32]}
     train: {max_steps: 50, val_every: 25, val_batches: 2}
     eval: {windows: 50, probe_starts: 20}

@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from vdiff.config.identity import folder_config
-from vdiff.config.loading import compose_layers, conf_dir, one_line, to_validated
+from vdiff.config.loading import compose_layers, conf_dir, one_line, plain, to_validated
 from vdiff.config.registry import BASELINE_NAMES, BASELINES, OFFLINE_NAMES
 from vdiff.config.roles import EVALUATION, LABEL, MACHINE, setting
 from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, TASKS, ConfigError
@@ -250,16 +250,12 @@ def _to_baseline(cfg: DictConfig) -> BaselineConfig:
 
 def config_from_dict(data: dict[str, Any]) -> BaselineConfig:
     """The config stored in a checkpoint or a result, back as a validated dataclass."""
-    try:
-        merged = OmegaConf.merge(OmegaConf.structured(BaselineConfig), data)
-    except OmegaConfBaseException as err:
-        raise ConfigError(one_line(err)) from None
-    return _to_baseline(merged)
+    return to_validated(data, BaselineConfig)
 
 
 def baseline_config_to_dict(cfg: BaselineConfig) -> dict[str, Any]:
     """Plain containers (for JSON results, YAML and ``torch.load(weights_only=True)``)."""
-    return OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)  # type: ignore[return-value]
+    return plain(cfg)
 
 
 def baseline_config_to_yaml(cfg: BaselineConfig) -> str:

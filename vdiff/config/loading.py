@@ -9,6 +9,8 @@ picks a group file, ``train.lr=1e-3`` sets a value. No Hydra: plain OmegaConf.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -87,7 +89,7 @@ def compose_layers(schema: type, base: DictConfig, groups: Mapping[str, Path | M
     try:
         base = base.copy()
         defaults = dict(base.pop("defaults", {}) or {})
-        layers: list[Any] = [OmegaConf.structured(schema)]
+        layers: list[Any] = [_structured(schema)]
         layers.append(base)
         per_maze: list[Any] = []
         per_variant: list[Any] = []
@@ -128,6 +130,26 @@ def compose_layers(schema: type, base: DictConfig, groups: Mapping[str, Path | M
         return OmegaConf.merge(*layers, late, command_line)
     except OmegaConfBaseException as err:
         raise ConfigError(one_line(err)) from None
+
+
+@functools.cache
+def _structured(schema: type) -> DictConfig:
+    """The schema's defaults as a config, built once per schema: building it walks every
+    dataclass (~0.2 s for RunConfig), and a table composes hundreds of configs.
+    ``OmegaConf.merge`` copies its inputs, so the cached node is never changed."""
+    return OmegaConf.structured(schema)
+
+
+def plain(obj: Any) -> Any:
+    """A validated config dataclass as plain dicts, lists and scalars (what
+    ``OmegaConf.to_container(OmegaConf.structured(obj))`` gives, without building a config)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, list | tuple):
+        return [plain(v) for v in obj]
+    if isinstance(obj, Mapping):
+        return {k: plain(v) for k, v in obj.items()}
+    return obj
 
 
 def _table_option(table: Mapping[str, Any], option: str, group: str) -> DictConfig:
@@ -176,7 +198,7 @@ def to_validated(cfg: DictConfig | Mapping[str, Any], schema: type[T]) -> T:
     onto the schema first) and validate ranges; any failure is a one-line ConfigError."""
     try:
         if not isinstance(cfg, DictConfig):
-            cfg = OmegaConf.merge(OmegaConf.structured(schema), OmegaConf.create(dict(cfg)))
+            cfg = OmegaConf.merge(_structured(schema), OmegaConf.create(dict(cfg)))
         obj = OmegaConf.to_object(cfg)
     except OmegaConfBaseException as err:
         raise ConfigError(one_line(err)) from None
@@ -208,8 +230,7 @@ def planner_preset(name: str, root: Path | None = None) -> Any:
 def config_to_dict(cfg: RunConfig) -> dict[str, Any]:
     """Plain, resolved containers (safe for ``torch.load(weights_only=True)`` and YAML),
     without the settings of ``schema.OMITTED_AT`` at their neutral values."""
-    plain = OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
-    return omit_neutral(plain)  # type: ignore[arg-type]
+    return omit_neutral(plain(cfg))
 
 
 def config_to_yaml(cfg: RunConfig) -> str:

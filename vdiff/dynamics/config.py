@@ -16,7 +16,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from vdiff.config.loading import compose_layers, conf_dir, one_line, to_validated
+from vdiff.config.loading import compose_layers, conf_dir, one_line, plain, to_validated
 from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, ConfigError, _check
 
 CONFIG_FILE = "ensemble"
@@ -135,4 +135,4 @@ def dynamics_config_from_dict(data: dict[str, Any]) -> DynamicsConfig:
 
 
 def dynamics_config_to_dict(cfg: DynamicsConfig) -> dict[str, Any]:
-    return OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)  # type: ignore[return-value]
+    return plain(cfg)
