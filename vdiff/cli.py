@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
 import json
 import logging
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from vdiff.atomic import atomic_path, writable_dir, writable_file, write_text_atomic
@@ -296,7 +297,41 @@ def _cmd_refscores(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _add_refscores(sub: argparse._SubParsersAction) -> None:
+    from vdiff.evaluation.refscores import add_arguments
+
+    p = sub.add_parser("refscores", help=PACKAGE_COMMANDS["refscores"][0])
+    add_arguments(p)
+    p.set_defaults(func=_cmd_refscores)
+
+
+def _package_parser(module: str) -> Callable[[argparse._SubParsersAction], None]:
+    def build(sub: argparse._SubParsersAction) -> None:
+        importlib.import_module(module).add_parser(sub)
+    return build
+
+
+#: Commands whose options are defined by their own package, which imports torch or MuJoCo
+#: (5-10 s): only the command being run builds its options, so that `vdiff --help` and a
+#: bad key of another command answer at once. The help texts are the packages' own
+#: (tests/config/test_cli.py compares them).
+PACKAGE_COMMANDS: dict[str, tuple[str, Callable[[argparse._SubParsersAction], None]]] = {
+    "refscores": ("random / expert / oracle reference returns", _add_refscores),
+    "baseline": ("Table I baselines: vdiff baseline mppi|cql|iql MAZE [budget=...] [seed=...]",
+                 _package_parser("vdiff.baselines.cli")),
+    "reproduce-table": ("train and evaluate every column of Table I",
+                        _package_parser("vdiff.reproduce.cli")),
+    "dynamics": ("learned dynamics for the `learned` scorer", _package_parser("vdiff.dynamics.cli")),
+    "migrate": ("rewrite committed results keyed by an older key version",
+                _package_parser("vdiff.migrate")),
+}
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """vdiff's parser, every command with its options; given the command line ``argv``, of
+    the PACKAGE_COMMANDS only the one it names (its first word that is not an option)."""
+    every = argv is None
+    command = next((w for w in argv or () if not w.startswith("-")), None)
     parser = argparse.ArgumentParser(prog="vdiff", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -364,23 +399,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default folder: releases)")
     p.set_defaults(func=_cmd_release)
 
-    p = sub.add_parser("refscores", help="random / expert / oracle reference returns")
-    from vdiff.evaluation.refscores import add_arguments as refscores_arguments
-
-    refscores_arguments(p)
-    p.set_defaults(func=_cmd_refscores)
-    from vdiff.baselines.cli import add_parser as add_baseline_parser
-
-    add_baseline_parser(sub)  # vdiff baseline mppi|cql|iql MAZE
-    from vdiff.reproduce.cli import add_parser as add_reproduce_parser
-
-    add_reproduce_parser(sub)  # vdiff reproduce-table [--mazes ...] [--budget ...]
-    from vdiff.dynamics.cli import add_parser as add_dynamics_parser
-
-    add_dynamics_parser(sub)  # vdiff dynamics train [key=value ...]
-    from vdiff.migrate import add_parser as add_migrate_parser
-
-    add_migrate_parser(sub)  # vdiff migrate [PATH ...]
+    for name, (help_text, build) in PACKAGE_COMMANDS.items():
+        if every or name == command:
+            build(sub)
+        else:  # listed by `vdiff --help`; its options are built only when it runs
+            sub.add_parser(name, help=help_text)
     p = sub.add_parser("sweep", add_help=False, prefix_chars="\0",
                        help="the halved-horizon Optuna study (vdiff sweep --help; sweeps/README.md)")
     p.add_argument("args", nargs=argparse.REMAINDER)
@@ -398,12 +421,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     # Before torch loads OpenMP: idle OpenMP threads sleep instead of spinning. On a shared
     # 2-core machine spinning threads made a training step 3x slower (docs/budgets.md).
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     from vdiff.config.schema import ConfigError
     from vdiff.config.words import as_flags
 
     try:  # a command's options as key=value too (episodes=50: --episodes=50)
-        argv = as_flags(parser, sys.argv[1:] if argv is None else argv)
+        argv = as_flags(parser, argv)
     except ConfigError as err:
         print(f"vdiff: error: {err}", file=sys.stderr)
         return 2
