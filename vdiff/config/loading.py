@@ -125,8 +125,9 @@ def compose_layers(schema: type, base: DictConfig, groups: Mapping[str, Path | M
         maze = OmegaConf.select(merged, maze_key)
         layers += [table[maze] for table in per_maze if maze in table]
         variant = OmegaConf.select(merged, variant_key) if variant_key else None
-        layers += [table[variant][maze] for table in per_variant
-                   if maze in (table.get(variant) or {})]
+        if variant is not None:
+            layers += [table[variant][maze] for table in per_variant
+                       if maze in (table.get(variant) or {})]
         return OmegaConf.merge(*layers, late, command_line)
     except OmegaConfBaseException as err:
         raise ConfigError(one_line(err)) from None
