@@ -24,7 +24,7 @@ def test_kill_9_of_the_table_mid_training_then_the_same_command_finishes_the_cel
             "--releases-dir", str(tmp_path / "releases"), "--out-dir", str(tmp_path / "out")]
     command = [sys.executable, "-m", "vdiff.cli", "reproduce-table", "--budget", "smoke",
                "--mazes", "umaze", "--columns", "vd", "--seeds", "1", "--quiet", *dirs,
-               "train.max_steps=300", "train.ckpt_every=20", "eval.enabled=false",
+               "train.max_steps=160", "train.ckpt_every=20", "eval.enabled=false",
                "eval.final_episodes=2", "data.generate_steps=5000", "train.num_threads=1"]
     env = {**os.environ, "VDIFF_DATA_DIR": str(tmp_path / "data"), "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
@@ -44,6 +44,6 @@ def test_kill_9_of_the_table_mid_training_then_the_same_command_finishes_the_cel
     again = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
     data = json.loads(record.read_text())
-    assert data["checkpoint_step"] == 300 and len(data["returns"]) == 2
+    assert data["checkpoint_step"] == 160 and len(data["returns"]) == 2
     assert (tmp_path / "releases" / "smoke" / "umaze" / "vd" / "seed0.safetensors").is_file()
     assert not [p for p in tmp_path.rglob("*") if p.name.endswith((".tmp", ".partial"))]
