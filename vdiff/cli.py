@@ -297,25 +297,25 @@ def _cmd_refscores(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_refscores(sub: argparse._SubParsersAction) -> None:
+def _add_refscores(sub: argparse._SubParsersAction, help: str) -> None:
     from vdiff.evaluation.refscores import add_arguments
 
-    p = sub.add_parser("refscores", help=PACKAGE_COMMANDS["refscores"][0])
+    p = sub.add_parser("refscores", help=help)
     add_arguments(p)
     p.set_defaults(func=_cmd_refscores)
 
 
-def _package_parser(module: str) -> Callable[[argparse._SubParsersAction], None]:
-    def build(sub: argparse._SubParsersAction) -> None:
-        importlib.import_module(module).add_parser(sub)
+def _package_parser(module: str) -> Callable[[argparse._SubParsersAction, str], None]:
+    def build(sub: argparse._SubParsersAction, help: str) -> None:
+        importlib.import_module(module).add_parser(sub, help)
     return build
 
 
 #: Commands whose options are defined by their own package, which imports torch or MuJoCo
 #: (5-10 s): only the command being run builds its options, so that `vdiff --help` and a
-#: bad key of another command answer at once. The help texts are the packages' own
-#: (tests/config/test_cli.py compares them).
-PACKAGE_COMMANDS: dict[str, tuple[str, Callable[[argparse._SubParsersAction], None]]] = {
+#: bad key of another command answer at once. Each entry: the command's help, listed by
+#: `vdiff --help` either way, and what adds its parser.
+PACKAGE_COMMANDS: dict[str, tuple[str, Callable[[argparse._SubParsersAction, str], None]]] = {
     "refscores": ("random / expert / oracle reference returns", _add_refscores),
     "baseline": ("Table I baselines: vdiff baseline mppi|cql|iql MAZE [budget=...] [seed=...]",
                  _package_parser("vdiff.baselines.cli")),
@@ -401,7 +401,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
 
     for name, (help_text, build) in PACKAGE_COMMANDS.items():
         if every or name == command:
-            build(sub)
+            build(sub, help_text)
         else:  # listed by `vdiff --help`; its options are built only when it runs
             sub.add_parser(name, help=help_text)
     p = sub.add_parser("sweep", add_help=False, prefix_chars="\0",

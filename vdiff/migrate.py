@@ -57,8 +57,8 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
     return changes
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("migrate", help="rewrite committed results keyed by an older key version")
+def add_parser(sub: argparse._SubParsersAction, help: str) -> None:
+    p = sub.add_parser("migrate", help=help)
     p.add_argument("paths", nargs="*", default=list(DEFAULT_PATHS),
                    help=f"folders or files of results (default: {' '.join(DEFAULT_PATHS)})")
     p.add_argument("--check", action="store_true",

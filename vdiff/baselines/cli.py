@@ -34,10 +34,10 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(subparsers: argparse._SubParsersAction, help: str) -> argparse.ArgumentParser:
     """Add the ``baseline`` subcommand to ``vdiff``'s subparsers."""
     p = subparsers.add_parser(
-        "baseline", help="Table I baselines: vdiff baseline mppi|cql|iql MAZE [budget=...] [seed=...]",
+        "baseline", help=help,
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=BASELINE_NAMES, help="mppi (true dynamics), cql or iql (d3rlpy)")
     p.add_argument("maze", help="umaze | medium | large (or maze2d-*-v1)")

@@ -30,9 +30,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_parser(subparsers: argparse._SubParsersAction, help: str) -> argparse.ArgumentParser:
     """Add the ``dynamics`` subcommand to ``vdiff``'s subparsers."""
-    p = subparsers.add_parser("dynamics", help="learned dynamics for the `learned` scorer",
+    p = subparsers.add_parser("dynamics", help=help,
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="dynamics_command", required=True)

@@ -16,8 +16,8 @@ from vdiff.reproduce.format import TABLE_FILES, default_out_dir, format_markdown
 from vdiff.reproduce.run import from_released, reproduce_table
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("reproduce-table", help="train and evaluate every column of Table I",
+def add_parser(sub: argparse._SubParsersAction, help: str) -> None:
+    p = sub.add_parser("reproduce-table", help=help,
                        description=_DOC.split("\n\n")[0])
     p.add_argument("overrides", nargs="*", help="key=value for the diffusion columns' runs "
                    "(e.g. eval.final_episodes=50); baseline.KEY=VALUE for MPPI / CQL / IQL")
