@@ -21,6 +21,12 @@ budgets:
   cpu:
     mppi: {num_threads: 2}
     eval: {episodes: 100}
+    # Medium and Large episodes are 2x and 2.7x U-Maze's 300 steps and their walls step
+    # slower, so 32 samples would take 2.5-3.5 hours on one thread. Fewer samples give every
+    # maze the same 246M simulator steps per 100 episodes (one run fits 75 minutes).
+    per_maze:
+      medium: {mppi: {samples: 16}}
+      large: {mppi: {samples: 12}}
   # 4x the samples (a machine with more cores: the batch runs on mppi.num_threads).
   paper:
     mppi: {samples: 128, horizon: 256, num_threads: 0}

@@ -56,6 +56,22 @@ def test_bad_values_fail_in_one_line_naming_the_key(args, key):
     assert key in str(err.value) and "\n" not in str(err.value)
 
 
+def test_mppi_cpu_budget_gives_every_maze_the_same_simulator_steps():
+    """A budget's per_maze entry: Medium / Large episodes are longer, so fewer samples keep
+    the 100-episode evaluation at U-Maze's simulator steps (and within one 75-minute run)."""
+    from vdiff.envs.maps import get_maze
+
+    def steps(maze, overrides=()):
+        m = load_baseline_config("mppi", maze, ["budget=cpu", *overrides]).mppi
+        return get_maze(maze).max_episode_steps * m.samples * m.horizon
+
+    assert [load_baseline_config("mppi", m).mppi.samples for m in ("umaze", "medium", "large")] \
+        == [32, 16, 12]
+    assert steps("medium") == steps("large") == steps("umaze") == 300 * 32 * 256
+    # the command line still wins over the budget's per-maze value
+    assert load_baseline_config("mppi", "medium", ["mppi.samples=32"]).mppi.samples == 32
+
+
 def test_mppi_accepts_multi_task():
     assert load_baseline_config("mppi", "large", ["eval.task=multi"]).eval.task == "multi"
 
