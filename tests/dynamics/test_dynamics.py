@@ -109,6 +109,58 @@ def test_the_support_map_stops_a_step_leaving_the_visited_positions_per_axis():
     torch.testing.assert_close(kept, torch.tensor([[0.9, 0.6, 0.0, 1.0], [0.6, 0.6, 1.0, 1.0]]))
 
 
+def _staircase_map(cell: float = 0.05) -> DynamicsEnsemble:
+    """Visited positions below a ragged edge: y <= 1 + 0.1 * (floor(x / 0.2) % 2), a
+    corridor wall with a step every 0.2 (as the data's grid has along real walls)."""
+    model = DynamicsEnsemble(4, 2, members=2, hidden=(8,))
+    x, y = torch.meshgrid(torch.arange(0, 3, 0.01), torch.arange(0, 1.2, 0.01), indexing="ij")
+    keep = y <= 1 + 0.1 * ((x / 0.2).floor() % 2)
+    model.fit_support(torch.stack([x[keep], y[keep]], -1), cell=cell)
+    return model
+
+
+def _drive(model: DynamicsEnsemble, contact: str, steps: int = 200) -> torch.Tensor:
+    """A particle pushed diagonally into the edge (+x along it, +y into it) for ``steps``."""
+    state = torch.tensor([[0.5, 0.9, 0.0, 0.0]], dtype=torch.float64)
+    model = model.double()
+    for _ in range(steps):
+        v = state[:, 2:] * 0.9 + torch.tensor([[0.5, 0.5]], dtype=torch.float64)
+        nxt = torch.cat([state[:, :2] + 0.01 * v, v], -1)
+        state = (model.stay_in_support(state, nxt) if contact == "axis"
+                 else model.slide_in_support(state, nxt, sigma=2.0))
+    return state[0]
+
+
+def test_the_smooth_contact_slides_along_a_ragged_learned_wall_where_the_axis_one_catches():
+    model = _staircase_map()
+    axis, smooth = _drive(model, "axis"), _drive(model, "smooth")
+    # 200 steps at ~5 units/s along x: free, the particle would travel ~9.5; caught on the
+    # first step of the edge, the axis contact stops it within 0.2 of its start
+    assert axis[0] < 0.9 and abs(axis[2]) < 1e-12
+    assert smooth[0] > 2.5  # it slid past the steps (the map ends at x ~3)
+    # ... and stayed inside the learned wall's blurred edge (within a cell of the ragged one)
+    assert smooth[1] < 1.1 + 0.05
+
+
+def test_the_smooth_contact_leaves_inside_moves_alone_and_takes_only_the_outward_velocity():
+    model = _staircase_map().double()
+    # the second ends one step (0.04) beyond the edge (at y = 1.1 for 1.0 <= x < 1.2)
+    state = torch.tensor([[1.0, 0.5, 1.0, 1.0], [1.08, 1.1, 2.0, 4.0]], dtype=torch.float64)
+    nxt = torch.tensor([[1.01, 0.51, 1.0, 1.0], [1.1, 1.14, 2.0, 4.0]], dtype=torch.float64)
+    kept = model.slide_in_support(state, nxt, sigma=2.0)
+    torch.testing.assert_close(kept[0], nxt[0])  # deep inside: untouched, bit for bit
+    value, grad = model.field_at(model.support_field(2.0), kept[1:, :2])
+    assert value.item() >= 0.5 - 1e-6  # pulled back onto the edge
+    normal = grad[0] / grad[0].norm()
+    assert (kept[1, 2:] @ normal).item() > -1e-9  # no velocity left into the wall
+    assert kept[1, 2].item() > 1.0  # along the edge it keeps moving (vx was 2; axis: 2, vy 0)
+    # a particle outside the data (no map there) moves freely
+    far = torch.tensor([[5.0, 5.0, 1.0, 0.0]], dtype=torch.float64)
+    torch.testing.assert_close(model.slide_in_support(far, far + 0.01, sigma=2.0), far + 0.01)
+    with pytest.raises(ValueError, match="contact must be one of"):
+        model.step(state.float(), torch.zeros(2, 2), contact="bounce")
+
+
 def test_a_second_run_into_the_same_folder_is_refused(trained):
     cfg, _ = trained
     with pytest.raises(ValueError, match="exists"):

@@ -122,6 +122,11 @@ def test_registered_unprivileged_knowing_nothing_and_refusing_another_maze(dynam
     plans, obs, goals = candidates()
     scores = scorer(plans.astype(np.float32), ScoreContext(obs=obs, goal=goals, rows=np.zeros(3, int)))
     assert scores.shape == (3, 6) and np.isfinite(scores).all()
+    smooth = build_scorer("learned", "umaze", dynamics=str(dynamics_file), contact="smooth",
+                          contact_sigma=1.0)
+    assert smooth.step.keywords == {"contact": "smooth", "contact_sigma": 1.0}
+    with pytest.raises(ValueError, match="contact must be one of"):
+        build_scorer("learned", "umaze", dynamics=str(dynamics_file), contact="bounce")
     with pytest.raises(ValueError, match="learned on 'umaze', planning in 'medium'"):
         build_scorer("learned", "medium", dynamics=str(dynamics_file))
     with pytest.raises(FileNotFoundError, match="no such dynamics model file"):
@@ -136,6 +141,11 @@ def test_config_needs_the_model_file_and_a_non_negative_weight():
     with pytest.raises(ConfigError, match="^eval.planner.uncertainty_weight"):
         PlannerConfig(scorer="learned", dynamics="m.safetensors", uncertainty_weight=-1).validate()
     assert PlannerConfig(scorer="learned", dynamics="m.safetensors").validate().dynamics
+    with pytest.raises(ConfigError, match="^eval.planner.contact: applies to the learned scorer"):
+        PlannerConfig(scorer="model", contact="smooth").validate()
+    with pytest.raises(ConfigError, match="^eval.planner.contact_sigma: must be > 0"):
+        PlannerConfig(scorer="learned", dynamics="m.safetensors", contact="smooth",
+                      contact_sigma=0).validate()
 
 
 def test_mppi_preset_plans_with_the_learned_scorer(dynamics_file, tmp_path, capsys):

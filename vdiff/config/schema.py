@@ -30,6 +30,7 @@ SCORE_SCALES = ("steps", "normalized")
 ROLLOUTS = ("episode", "horizon")
 ROLLOUT_FROM = ("current", "start")
 TIE_BREAKS = ("none", "closest")  # the learned scorer's, among candidates of equal return
+CONTACTS = ("axis", "smooth")  # the learned map's contact (vdiff.models.dynamics.CONTACTS)
 ROLLOUT_SCORERS = ("model", "sim")  # the scorers that roll candidates out and return a return
 LR_SCHEDULES = ("constant", "cosine")
 SAMPLERS = ("ddpm", "ddim")
@@ -196,6 +197,13 @@ class PlannerConfig:
         "none", neutral="none", choices=TIE_BREAKS,
         help="learned scorer: closest ranks candidates that earn the same return by how near "
              "their rollout comes to the goal (+ 0.5 exp(-d_min), under one reward step)")
+    contact: str = setting(
+        "axis", neutral="axis", choices=CONTACTS,
+        help="learned scorer: a step leaving the learned map is cancelled axis by axis (axis) "
+             "or slides along the map's blurred edge (smooth), as along a wall")
+    contact_sigma: float = setting(
+        1.5, neutral=1.5, help="learned scorer, smooth contact: the blur of the map's grid, "
+                               "in grid cells")
 
     def validate(self) -> PlannerConfig:
         _check(self.k >= 1, "eval.planner.k", "must be >= 1", self.k)
@@ -210,6 +218,12 @@ class PlannerConfig:
                f"must be one of {TIE_BREAKS}", self.tie_break)
         _check(self.tie_break == "none" or self.scorer == "learned", "eval.planner.tie_break",
                "applies to the learned scorer only", self.tie_break)
+        _check(self.contact in CONTACTS, "eval.planner.contact", f"must be one of {CONTACTS}",
+               self.contact)
+        _check(self.contact == "axis" or self.scorer == "learned", "eval.planner.contact",
+               "applies to the learned scorer only", self.contact)
+        _check(self.contact_sigma > 0, "eval.planner.contact_sigma", "must be > 0",
+               self.contact_sigma)
         _check(self.combine in COMBINERS, "eval.planner.combine", f"must be one of {COMBINERS}",
                self.combine)
         _check(self.temperature >= 0, "eval.planner.temperature", "must be >= 0 (0: argmax)",

@@ -16,6 +16,13 @@ wall, where no data is, the members extrapolate straight through it. What the da
 show is where the particle can be: ``fit_support`` keeps a grid of the positions the
 dataset visits, and ``step`` cancels a move, per axis, that would leave it (the velocity
 on that axis zeroed): a map of the maze learned from the dataset alone.
+
+That axis-by-axis contact is the `model` scorer's with a straight wall; on the grid's ragged
+edge it catches: a particle pushed diagonally into a step of the edge can move on neither
+axis and stays there, where against a real wall it would slide. ``contact="smooth"`` makes
+the edge the 0.5 level set of the grid blurred by a Gaussian (``contact_sigma`` cells):
+a move that ends outside is pulled back along the blurred field's gradient and loses only
+its outward velocity, so the particle slides along the learned walls as along real ones.
 """
 
 from __future__ import annotations
@@ -23,7 +30,15 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
+
+
+#: How a step that would leave the learned map is resolved (``DynamicsEnsemble.step``), and
+#: the smooth contact's blur in grid cells (chosen on the first decisions of U-Maze, Medium
+#: and Large: docs/usage.md).
+CONTACTS = ("axis", "smooth")
+CONTACT_SIGMA = 1.5
 
 
 class EnsembleLinear(nn.Module):
@@ -101,6 +116,7 @@ class DynamicsEnsemble(nn.Module):
     def fit_support(self, xy: Tensor, cell: float, min_count: int = 1) -> None:
         """The grid cells (side ``cell``) holding at least ``min_count`` of positions
         ``xy [M, 2]``, over their bounding box plus one cell."""
+        self.__dict__.pop("_fields", None)  # the blurred fields of the old grid
         xy = xy.double()
         lo = xy.min(0).values - cell
         shape = ((xy.max(0).values + cell - lo) / cell).ceil().long()
@@ -139,6 +155,77 @@ class DynamicsEnsemble(nn.Module):
             vel[..., axis] = torch.where(hit, torch.zeros_like(vel[..., axis]), vel[..., axis])
         return torch.cat([pos, vel], dim=-1)
 
+    def support_field(self, sigma: float, dtype: torch.dtype = torch.float64
+                      ) -> tuple[Tensor, Tensor]:
+        """(``[gx, gy]`` the visited grid blurred by a Gaussian of ``sigma`` cells, values in
+        [0, 1] and 0.5 on a straight edge; the grid padded by the blur's reach, ``lo [2]``
+        its corner); computed once per (sigma, dtype, device)."""
+        key = (float(sigma), dtype, self.support.device)
+        cache = self.__dict__.setdefault("_fields", {})
+        if key not in cache:
+            half = int(math.ceil(3 * sigma))
+            x = torch.arange(-half, half + 1, dtype=torch.float64, device=self.support.device)
+            g = torch.exp(-0.5 * (x / sigma) ** 2)
+            g = g / g.sum()
+            grid = F.pad(self.support.double()[None, None], (half, half, half, half))
+            blurred = F.conv2d(F.conv2d(grid, g.view(1, 1, -1, 1), padding=(half, 0)),
+                               g.view(1, 1, 1, -1), padding=(0, half))
+            lo = self.support_lo.double() - half * self.support_cell.double()
+            cache[key] = (blurred[0, 0].to(dtype), lo.to(dtype))
+        return cache[key]
+
+    def field_at(self, field: tuple[Tensor, Tensor], xy: Tensor) -> tuple[Tensor, Tensor]:
+        """Bilinear value ``[B]`` and gradient ``[B, 2]`` (per unit of position) of a
+        ``support_field`` at positions ``xy [B, 2]``; cell centres are the grid points."""
+        field, lo = field
+        cell = self.support_cell.to(xy.dtype)
+        u = (xy - lo.to(xy.dtype)) / cell - 0.5
+        gx, gy = field.shape
+        i = u.floor().long()
+        ix, iy = i[:, 0].clamp(0, gx - 2), i[:, 1].clamp(0, gy - 2)
+        fx = (u[:, 0] - ix).clamp(0, 1)
+        fy = (u[:, 1] - iy).clamp(0, 1)
+        f00, f10 = field[ix, iy], field[ix + 1, iy]
+        f01, f11 = field[ix, iy + 1], field[ix + 1, iy + 1]
+        value = f00 * (1 - fx) * (1 - fy) + f10 * fx * (1 - fy) + f01 * (1 - fx) * fy + f11 * fx * fy
+        grad = torch.stack([(f10 - f00) * (1 - fy) + (f11 - f01) * fy,
+                            (f01 - f00) * (1 - fx) + (f11 - f10) * fx], dim=-1) / cell
+        inside = ((u >= 0) & (u <= torch.tensor([gx - 1, gy - 1], device=u.device))).all(-1)
+        # beyond the padded grid no data was seen: value 0, no gradient
+        return torch.where(inside, value, 0.0), torch.where(inside[:, None], grad, 0.0)
+
+    def slide_in_support(self, state: Tensor, nxt: Tensor, sigma: float, level: float = 0.5,
+                         iterations: int = 4) -> Tensor:
+        """``nxt`` kept inside the blurred map's ``level`` set: a position that ends outside
+        is moved back along the field's gradient (Newton steps of at most one cell), and the
+        velocity loses its outward normal part (an inelastic, frictionless contact). A move
+        still outside after that is cancelled with the velocity zeroed. A particle already
+        outside the map (where the data never went) moves freely until it enters it."""
+        if not self.has_support or self.state_dim != 4:
+            return nxt
+        field = self.support_field(sigma, nxt.dtype)
+        pos, vel = nxt[..., :2], nxt[..., 2:4]
+        cell = float(self.support_cell)
+        # a particle where the data never went (field ~0: no edge to hold it) moves freely
+        was_in = self.field_at(field, state[..., :2])[0] > 1e-3
+        touched = torch.zeros(pos.shape[0], dtype=torch.bool, device=pos.device)
+        for _ in range(iterations):
+            value, grad = self.field_at(field, pos)
+            out = (value < level) & was_in
+            if not bool(out.any()):
+                break
+            touched |= out
+            step = ((level - value) / (grad * grad).sum(-1).clamp_min(1e-12))[:, None] * grad
+            pos = torch.where(out[:, None], pos + step.clamp(-cell, cell), pos)
+        value, grad = self.field_at(field, pos)
+        normal = grad / grad.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        v_n = (vel * normal).sum(-1, keepdim=True)
+        vel = torch.where(touched[:, None] & (v_n < 0), vel - v_n * normal, vel)
+        stuck = (value < level - 1e-3) & was_in
+        pos = torch.where(stuck[:, None], state[..., :2], pos)
+        vel = torch.where(stuck[:, None], torch.zeros_like(vel), vel)
+        return torch.cat([pos, vel], dim=-1)
+
     # ------------------------------------------------------------------ forward
     def forward(self, state: Tensor, action: Tensor) -> Tensor:
         """Normalized residuals ``[E, B, S]`` of every member for ``state [B, S]``,
@@ -159,15 +246,21 @@ class DynamicsEnsemble(nn.Module):
         z = self(state, action)
         return self.prior(state) + z * self.out_std.to(z.dtype) + self.out_mean.to(z.dtype)
 
-    def step(self, state: Tensor, action: Tensor, use_support: bool = True
+    def step(self, state: Tensor, action: Tensor, use_support: bool = True,
+             contact: str = "axis", contact_sigma: float = CONTACT_SIGMA
              ) -> tuple[Tensor, Tensor]:
         """(the members' mean next state ``[B, S]``, kept in the support when fitted and
-        ``use_support``; their disagreement ``[B]``: the standard deviation over members of
-        the normalized residual, averaged over S)."""
+        ``use_support`` by the ``contact`` model, ``axis`` (``stay_in_support``) or ``smooth``
+        (``slide_in_support``); their disagreement ``[B]``: the standard deviation over
+        members of the normalized residual, averaged over S)."""
+        if contact not in CONTACTS:
+            raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
         z = self(state, action)  # [E, B, S]
         mean_z = z.mean(0)
         nxt = self.prior(state) + mean_z * self.out_std.to(z.dtype) + self.out_mean.to(z.dtype)
-        if use_support:
+        if use_support and contact == "axis":
             nxt = self.stay_in_support(state, nxt)
+        elif use_support:
+            nxt = self.slide_in_support(state, nxt, contact_sigma)
         spread = z.std(0, correction=0).mean(-1) if self.members > 1 else z.new_zeros(z.shape[1])
         return nxt, spread

@@ -56,7 +56,8 @@ def _scorer(p: PlannerConfig, maze: str, horizon: int) -> Scorer:
     kwargs: dict[str, Any] = {}
     if p.scorer == "learned":
         kwargs = {"dynamics": p.dynamics, "uncertainty_weight": p.uncertainty_weight,
-                  "tie_break": p.tie_break}
+                  "tie_break": p.tie_break, "contact": p.contact,
+                  "contact_sigma": p.contact_sigma}
     if p.scorer in ROLLOUT_SCORERS:
         kwargs = {"rollout_steps": horizon - 1 if p.rollout == "horizon" else None,
                   "from_start": p.rollout_from == "start"}

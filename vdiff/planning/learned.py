@@ -9,18 +9,22 @@ walls) and nothing else. Score = steps within the goal radius to the episode's e
 ensemble's disagreement summed over those steps. ``tie_break="closest"`` adds 0.5 exp(-d),
 d the rollout's closest approach to the goal: candidates of equal return (on Medium most
 often all zero: the learned rollouts fall short far more than the true ones) are ranked by
-how near they come, and a return is never outranked. All N x K rollouts step together in torch.
+how near they come, and a return is never outranked. ``contact`` is how a step that would
+leave the learned map ends (`DynamicsEnsemble.step`): ``axis`` cancels the move axis by axis,
+``smooth`` slides along the blurred map's edge. All N x K rollouts step together in torch.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from vdiff.models.dynamics import CONTACT_SIGMA, CONTACTS
 from vdiff.planning.controller import track
 from vdiff.planning.scorers import GOAL_RADIUS, ScoreContext
 
@@ -40,14 +44,20 @@ class LearnedScorer:
 
     def __init__(self, step, goal_radius: float = GOAL_RADIUS, clip: float = 1.0,
                  rollout_steps: int | None = None, uncertainty_weight: float = 0.0,
-                 dtype: torch.dtype | None = None, tie_break: str = "none") -> None:
+                 dtype: torch.dtype | None = None, tie_break: str = "none",
+                 contact: str = "axis", contact_sigma: float = CONTACT_SIGMA) -> None:
         if uncertainty_weight < 0:
             raise ValueError(f"uncertainty_weight must be >= 0, got {uncertainty_weight}")
         if tie_break not in ("none", "closest"):
             raise ValueError(f"tie_break must be 'none' or 'closest', got {tie_break!r}")
         self.tie_break = tie_break
         self.model = step if isinstance(step, torch.nn.Module) else None
-        self.step: StepFn = step.step if self.model is not None else step
+        if contact not in CONTACTS:
+            raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
+        if contact_sigma <= 0:
+            raise ValueError(f"contact_sigma must be > 0, got {contact_sigma}")
+        self.step: StepFn = (partial(step.step, contact=contact, contact_sigma=contact_sigma)
+                             if self.model is not None else step)
         if dtype is None:
             dtype = next(self.model.parameters()).dtype if self.model is not None else torch.float64
         self.dtype = dtype
