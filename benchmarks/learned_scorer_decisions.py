@@ -3,14 +3,17 @@ scorer (the point mass's equations and the wall map: the reference).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/learned_scorer_decisions.py \
         releases/cpu/medium/vd/seed0.safetensors releases/cpu/medium/dynamics/seed0.safetensors \
-        [--episodes 40] [--seed 0] [--json OUT]
+        [--episodes 40] [--seed 0] [--sigmas 1,1.5,2] [--json OUT]
 
 The first decision of the table's `mppi` preset (the budget's sampling steps) for each of
 ``--episodes`` episodes (the table's starts): its K candidates are scored by the reference,
-by the learned scorer, and by the learned scorer with ``tie_break=closest``. Printed per
-learned variant: the reference value of its pick (mean over episodes), its regret (best
-reference value minus that), how often its pick is a reference-best one; and how often a
-candidate's rollout reaches the goal at all under each scorer. No episode is played.
+by the learned scorer with each contact of its map (``axis``, and ``smooth`` at each blur
+of ``--sigmas``), each with ``tie_break`` none and closest. Printed per learned variant:
+the reference value of its pick (mean over episodes), its regret (best reference value
+minus that), how often its pick is a reference-best one, and how often a candidate's
+rollout reaches the goal at all. Two hybrids split the learned scorer's error between its
+parts: the learned dynamics with the true wall map, and the true dynamics (the point
+mass's equations) with the learned map (axis contact). No episode is played.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from vdiff.errors import one_line_errors  # noqa: E402
 from vdiff.evaluation.runner import episode_seeds  # noqa: E402
 from vdiff.planning.build import build_policy  # noqa: E402
 from vdiff.planning.bundle import load_planner  # noqa: E402
+from vdiff.planning.learned import LearnedScorer  # noqa: E402
 from vdiff.planning.scorers import build_scorer  # noqa: E402
 
 
@@ -62,6 +66,40 @@ def picks(reference: np.ndarray, scores: np.ndarray) -> dict[str, float]:
             "pick_is_best": float((value == reference.max(1)).mean())}
 
 
+def hybrid_steps(maze: str, dynamics: str):
+    """Step functions (``LearnedScorer``'s) mixing the learned model's parts with the true
+    ones, to tell which part loses the learned scorer's picks."""
+    from vdiff.dynamics.io import load_dynamics
+    from vdiff.envs.pointmass import PointMassLimits
+
+    model = load_dynamics(dynamics).double()
+    walls = build_scorer("model", maze)  # its _blocked: the particle's disk against the map
+    lim = PointMassLimits()
+
+    def true_map(state, nxt):
+        pos, vel = state[:, :2].clone(), nxt[:, 2:4].clone()
+        for axis in (0, 1):
+            moved = pos.clone()
+            moved[:, axis] = nxt[:, axis]
+            hit = torch.as_tensor(walls._blocked(moved.numpy()))
+            pos = torch.where(hit[:, None], pos, moved)
+            vel[:, axis] = torch.where(hit, 0.0, vel[:, axis])
+        return torch.cat([pos, vel], -1)
+
+    def point_mass(state, u):
+        v = state[:, 2:4].clamp(-lim.max_velocity, lim.max_velocity) * (1 - lim.decay) + lim.gain * u
+        return torch.cat([state[:, :2] + lim.dt * v, v], -1)
+
+    def zero(state):
+        return torch.zeros(len(state), dtype=state.dtype)
+
+    return {
+        "learned_dynamics_true_map":
+            lambda s, u: (true_map(s, model.step(s, u, use_support=False)[0]), zero(s)),
+        "true_dynamics_learned_map": lambda s, u: (model.stay_in_support(s, point_mass(s, u)), zero(s)),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="benchmarks/learned_scorer_decisions.py",
                                 description=__doc__.split("\n\n")[0])
@@ -69,6 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("dynamics", help="the maze's learned dynamics (vdiff dynamics train)")
     p.add_argument("--episodes", type=int, default=40)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--sigmas", default="1,1.5,2",
+                   help="the smooth contact's blurs (grid cells), comma-separated")
     p.add_argument("--json", type=Path, default=None)
     p.add_argument("-v", "--verbose", action="store_true")
     args = p.parse_args(argv)
@@ -87,14 +127,21 @@ def main(argv: list[str] | None = None) -> int:
                   "reference_mean_candidate": float(reference.mean()),
                   "reaches_goal": {"reference": float((reference > 0).mean())},
                   "all_zero_decisions": {"reference": float((reference.max(1) == 0).mean())}}
-        for tie_break in ("none", "closest"):
-            scores = build_scorer("learned", maze, dynamics=args.dynamics,
-                                  tie_break=tie_break)(states, ctx)
-            name = "learned" if tie_break == "none" else "learned_closest"
+        contacts = [("axis", None)] + [("smooth", float(v)) for v in args.sigmas.split(",") if v]
+        for contact, sigma in contacts:
+            for tie_break in ("none", "closest"):
+                kwargs = {"contact_sigma": sigma} if sigma is not None else {}
+                scores = build_scorer("learned", maze, dynamics=args.dynamics, tie_break=tie_break,
+                                      contact=contact, **kwargs)(states, ctx)
+                name = "learned" + (f"_smooth{sigma:g}" if sigma is not None else "")
+                result[name + ("_closest" if tie_break == "closest" else "")] = picks(reference, scores)
+                if tie_break == "none":
+                    result["reaches_goal"][name] = float((scores >= 1).mean())
+                    result["all_zero_decisions"][name] = float((scores.max(1) < 1).mean())
+        for name, step in hybrid_steps(maze, args.dynamics).items():
+            scores = LearnedScorer(step, dtype=torch.float64)(states, ctx)
             result[name] = picks(reference, scores)
-            if tie_break == "none":
-                result["reaches_goal"]["learned"] = float((scores > 0).mean())
-                result["all_zero_decisions"]["learned"] = float((scores.max(1) == 0).mean())
+            result["reaches_goal"][name] = float((scores >= 1).mean())
         print(json.dumps(result, indent=1))
         if args.json:
             write_text_atomic(args.json, json.dumps(result, indent=1) + "\n")
