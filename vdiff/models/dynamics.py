@@ -33,7 +33,6 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-
 #: How a step that would leave the learned map is resolved (``DynamicsEnsemble.step``), and
 #: the smooth contact's blur in grid cells (chosen on the first decisions of U-Maze, Medium
 #: and Large: docs/usage.md).
