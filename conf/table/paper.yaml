@@ -36,8 +36,9 @@ columns:
   # the arrival at rest (variant=arrive), so a plan takes the time its trip needs; open loop
   - {key: arrive, label: VD arrive (open loop), train: [variant=arrive]}
   # the vdiff planner: that model under MPPI with the learned scorer (the dataset alone), ties
-  # between candidates broken by the closest approach to the goal
+  # between candidates broken by the closest approach to the goal, and the learned wall as the
+  # level set of the blurred visited grid, which a move slides along (contact=smooth)
   - {key: vdiff, label: vdiff planner, train: [variant=arrive],
      evaluate: [planner=mppi, eval.planner.scorer=learned, "eval.planner.dynamics={dynamics}",
-                eval.planner.tie_break=closest],
+                eval.planner.tie_break=closest, eval.planner.contact=smooth],
      depends: arrive}
