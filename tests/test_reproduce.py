@@ -184,6 +184,40 @@ def test_the_cache_key_ignores_where_and_how_fast_a_run_goes(tmp_path):
     assert learned[1].evaluated.eval.planner.dynamics == str(ROOT / "releases/smoke/umaze/dynamics/seed0.safetensors")
 
 
+def test_a_learned_cell_is_keyed_by_its_dynamics_release_content(tmp_path):
+    """A retrained dynamics model is another cell, though its release keeps its path; a
+    record made before the key named the content is migrated to it (served, not redone)."""
+    import hashlib
+
+    from vdiff.reproduce.cells import config_hash
+    from vdiff.reproduce.records import cached_record
+
+    opts = _opts(tmp_path)
+    path = tmp_path / "releases" / "smoke" / "umaze" / "dynamics" / "seed0.safetensors"
+    missing = resolve_cell(_column("vd_mppi_learned"), "umaze", 0, opts)
+    assert missing.config["eval"]["planner"]["dynamics_sha256"] is None  # not trained yet
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"first model")
+    first = resolve_cell(_column("vd_mppi_learned"), "umaze", 0, opts)
+    planner = first.config["eval"]["planner"]
+    assert planner["dynamics_sha256"] == hashlib.sha256(b"first model").hexdigest()
+    assert first.config_hash != missing.config_hash
+    old = {k: v for k, v in planner.items() if k != "dynamics_sha256"}
+    old_config = {**first.config, "eval": {**first.config["eval"], "planner": old}}
+    first.cache.parent.mkdir(parents=True)
+    first.cache.write_text(json.dumps({
+        "record_version": 2, "column": "vd_mppi_learned", "maze": "umaze", "seed": 0,
+        "config_hash": config_hash(old_config), "returns": [7.0], "config": old_config}))
+    assert cached_record(first)["returns"] == [7.0]
+    from vdiff.migrate import migrate
+
+    assert len(migrate([tmp_path / "records"])) == 1  # the content it was made with, pinned
+    path.write_bytes(b"second model")
+    second = resolve_cell(_column("vd_mppi_learned"), "umaze", 0, opts)
+    assert second.config["eval"]["planner"]["dynamics"] == planner["dynamics"]
+    assert second.config_hash != first.config_hash and cached_record(second) is None
+
+
 def test_eta_05_samples_the_eta_0_model_unless_eta_weighs_the_loss(tmp_path):
     """eta only sets the sampler's posterior variance, so VD eta=0.5 evaluates VD eta=0's
     checkpoint; with the VLB term on, eta weighs the loss and the column trains its own."""

@@ -28,8 +28,10 @@ MAZE_LABELS = dict(TABLE.mazes)
 #: The committed result records: ``<RECORDS>/<budget>/<maze>/<column>/seed<k>.json``.
 RECORDS = Path("results") / "records"
 #: 1: the first records; 2: ``config`` and ``config_hash`` are ``comparable`` by the schema's
-#: declared roles (key version 2; ``vdiff migrate`` rewrites version 1 records).
-RECORD_VERSION = 2
+#: declared roles (key version 2; ``vdiff migrate`` rewrites version 1 records); 3: a learned
+#: scorer's cell is keyed by its dynamics release's content (``dynamics_sha256``), not only
+#: its path.
+RECORD_VERSION = 3
 
 
 @dataclasses.dataclass
@@ -80,7 +82,8 @@ def comparable(config: Mapping[str, Any], kind: str) -> dict[str, Any]:
     """What a cell's result depends on (``identity.result_config``: the model and how it is
     evaluated, by the roles the ``kind``'s schema declares), with the learned scorer's
     dynamics model named relative to the repository that holds it (where
-    ``--releases-dir`` points from does not change what the cell is)."""
+    ``--releases-dir`` points from does not change what the cell is) and by its content's
+    sha256 (a retrained dynamics model is another cell; None while it is not trained yet)."""
     from vdiff.config.identity import result_config
 
     if kind == "baseline":
@@ -90,8 +93,20 @@ def comparable(config: Mapping[str, Any], kind: str) -> dict[str, Any]:
     out = result_config(json.loads(json.dumps(config)))
     planner = out.get("eval", {}).get("planner", {})
     if planner.get("dynamics"):
+        planner["dynamics_sha256"] = _release_digest(planner["dynamics"])
         planner["dynamics"] = repo_relative(planner["dynamics"])
     return out
+
+
+def _release_digest(path: str) -> str | None:
+    """sha256 of a released file named as given (absolute, or relative to the working
+    directory), else relative to this checkout (a committed record names it so)."""
+    from vdiff.release import sha256
+
+    for candidate in (Path(path), Path(__file__).resolve().parents[2] / path):
+        if candidate.is_file():
+            return sha256(candidate)
+    return None
 
 
 def config_hash(config: Mapping[str, Any]) -> str:

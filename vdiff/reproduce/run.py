@@ -22,6 +22,8 @@ from vdiff.reproduce.cells import (
     Cell,
     Options,
     _differences,
+    comparable,
+    config_hash,
     ensure_dynamics,
     resolve_cell,
     resolve_cells,
@@ -97,6 +99,11 @@ def _evaluate_cell(cell: Cell, dependency: Cell, opts: Options) -> dict[str, Any
     evaluated with the column's overrides (planner, eta)."""
     if cell.evaluated is not None and cell.evaluated.eval.planner.scorer == "learned":
         ensure_dynamics(opts, cell.maze)
+        # keyed by the dynamics model's content, which exists only now when it was just trained
+        from vdiff.config import config_to_dict
+
+        cell.config = comparable(config_to_dict(cell.evaluated), "planner")
+        cell.config_hash = config_hash(cell.config)
     obtain(dependency, force=False)
     if dependency.record is None:
         raise CellBusy(f"needs {dependency.name}: {dependency.status}")
