@@ -315,3 +315,22 @@ def test_dry_run_names_the_dynamics_release_the_learned_column_evaluates_with(tm
     assert "{dynamics}" not in plan
     assert f"eval.planner.dynamics={tmp_path / 'releases' / 'smoke' / 'umaze' / 'dynamics' / 'seed0.safetensors'}" \
         in plan
+
+
+def test_dry_run_estimates_a_new_cell_from_the_same_planner_on_its_maze(tmp_path):
+    """A column never run on Large costs what its planner costs there, not the mean of its
+    shorter mazes."""
+    from vdiff.reproduce.dryrun import Costs
+
+    opts = _opts(tmp_path)
+    for column, maze, seconds in (("vd_mppi_learned", "large", 4980.0), ("vdiff", "umaze", 720.0),
+                                  ("vd_mppi", "large", 60.0)):
+        cell = resolve_cell(_column(column), maze, 0, opts)
+        cell.cache.parent.mkdir(parents=True, exist_ok=True)
+        cell.cache.write_text(json.dumps({"column": column, "maze": maze, "seed": 0,
+                                          "eval_seconds": seconds, "config": cell.config}))
+    cost = Costs(opts)
+    assert cost.eval_minutes(resolve_cell(_column("vdiff"), "large", 0, opts)) == 83.0
+    assert cost.eval_minutes(resolve_cell(_column("vdiff"), "umaze", 1, opts)) == 12.0
+    # nothing alike on Medium: the column's own records elsewhere
+    assert cost.eval_minutes(resolve_cell(_column("vdiff"), "medium", 0, opts)) == 12.0

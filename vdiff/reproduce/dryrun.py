@@ -67,8 +67,18 @@ class Costs:
             if (r := _read_json(path)) is not None]
 
     def _similar(self, cell: Cell) -> list[dict[str, Any]]:
+        """The records whose cost is the cell's: its column's on its maze; else, for a
+        column not run on this maze yet, those of the same planner and scorer on this maze
+        (planning, not the model, is what an evaluation costs; a maze's episodes differ in
+        length by 2.7x); else its column's on the other mazes."""
         same = [r for r in self._records if r.get("column") == cell.column.key]
-        return [r for r in same if r.get("maze") == cell.maze] or same
+        here = [r for r in same if r.get("maze") == cell.maze]
+        if here or cell.column.is_baseline:
+            return here or same
+        planner = _planner(cell.config)
+        alike = [r for r in self._records if r.get("maze") == cell.maze
+                 and _planner(r.get("config") or {}) == planner]
+        return alike or same
 
     def eval_minutes(self, cell: Cell) -> float | None:
         seconds = [r["eval_seconds"] for r in self._similar(cell) if r.get("eval_seconds")]
@@ -87,6 +97,11 @@ class Costs:
         if key not in self._steps:
             self._steps[key] = measure_step_seconds(cell.cfg)
         return cell.cfg.train.max_steps * self._steps[key] / 60
+
+
+def _planner(config: dict[str, Any]) -> tuple[Any, Any]:
+    planner = (config.get("eval") or {}).get("planner") or {}
+    return planner.get("name"), planner.get("scorer")
 
 
 def _dry_run(mazes: Sequence[str], columns: Sequence[str], opts: Options, force: bool) -> int:
