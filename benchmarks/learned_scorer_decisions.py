@@ -13,7 +13,10 @@ the reference value of its pick (mean over episodes), its regret (best reference
 minus that), how often its pick is a reference-best one, and how often a candidate's
 rollout reaches the goal at all. Two hybrids split the learned scorer's error between its
 parts: the learned dynamics with the true wall map, and the true dynamics (the point
-mass's equations) with the learned map (axis contact). No episode is played.
+mass's equations) with the learned map (axis contact). ``--dilations`` also scores the
+smooth contact (its default blur) on the visited grid grown by discs of those radii (grid
+cells): is the map's wall too close, since the expert keeps off the real walls? No episode
+is played.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -100,6 +104,24 @@ def hybrid_steps(maze: str, dynamics: str):
     }
 
 
+def dilated(dynamics: str, radius: int, folder: Path) -> str:
+    """A copy of the dynamics file whose visited grid is grown by a disc of ``radius``
+    cells (what is learned is unchanged)."""
+    import torch.nn.functional as F
+
+    from vdiff.dynamics.io import load_dynamics, read_dynamics_meta, save_dynamics
+
+    model = load_dynamics(dynamics)
+    r = radius
+    yy, xx = torch.meshgrid(torch.arange(-r, r + 1), torch.arange(-r, r + 1), indexing="ij")
+    disc = ((yy ** 2 + xx ** 2) <= r * r + 0.5).float()[None, None]
+    grown = F.conv2d(F.pad(model.support.float()[None, None], (r, r, r, r)), disc) > 0
+    model.support.copy_(grown[0, 0].to(model.support.dtype))
+    meta = {k: v for k, v in read_dynamics_meta(dynamics).items()
+            if k not in ("format", "format_version", "architecture")}
+    return str(save_dynamics(folder / f"dilated{radius}.safetensors", model, meta))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="benchmarks/learned_scorer_decisions.py",
                                 description=__doc__.split("\n\n")[0])
@@ -109,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sigmas", default="1,1.5,2",
                    help="the smooth contact's blurs (grid cells), comma-separated")
+    p.add_argument("--dilations", default="",
+                   help="grow the visited grid by discs of these radii (cells), comma-separated")
     p.add_argument("--json", type=Path, default=None)
     p.add_argument("-v", "--verbose", action="store_true")
     args = p.parse_args(argv)
@@ -138,6 +162,15 @@ def main(argv: list[str] | None = None) -> int:
                 if tie_break == "none":
                     result["reaches_goal"][name] = float((scores >= 1).mean())
                     result["all_zero_decisions"][name] = float((scores.max(1) < 1).mean())
+        with tempfile.TemporaryDirectory() as folder:
+            for radius in (int(v) for v in args.dilations.split(",") if v):
+                grown = dilated(args.dynamics, radius, Path(folder))
+                for tie_break in ("none", "closest"):
+                    scores = build_scorer("learned", maze, dynamics=grown, tie_break=tie_break,
+                                          contact="smooth")(states, ctx)
+                    name = f"learned_smooth_dilated{radius}" + (
+                        "_closest" if tie_break == "closest" else "")
+                    result[name] = picks(reference, scores)
         for name, step in hybrid_steps(maze, args.dynamics).items():
             scores = LearnedScorer(step, dtype=torch.float64)(states, ctx)
             result[name] = picks(reference, scores)
