@@ -20,11 +20,9 @@ budgets:
     cql: {hidden: [32, 32], n_action_samples: 4}
     train: {steps: 100, batch_size: 32, ckpt_every: 50, log_every: 25}
     eval: {episodes: 4}
-  # What this 2-core machine trains in ~45 minutes. A CQL step here costs ~0.4 s of one
-  # core (10 sampled actions x 3 sources x 2 critics at batch 256; measured 2026-12-13, one
-  # thread, ~0.6 of a core free: 0.7 s/step), ~10x an IQL step, so 6k steps, not the 30k
-  # a faster machine's timing suggested. A step count, not a wall-clock cap, so the budget
-  # does not depend on the load. Far from converged: compare with `paper` (1M steps).
+  # What a 2-core machine trains inside one session: a CQL step (sampled actions x sources
+  # x critics) costs ~10x an IQL step, so far fewer steps (timings: docs/budgets.md). A step
+  # count, not a wall-clock cap, so the budget does not depend on the load.
   cpu:
     train: {steps: 6000, ckpt_every: 1000, log_every: 250, num_threads: 2}
     eval: {episodes: 100}

@@ -22,8 +22,8 @@ budgets:
     iql: {hidden: [64, 64]}
     train: {steps: 200, batch_size: 64, ckpt_every: 100, log_every: 50}
     eval: {episodes: 4}
-  # ~12-16 s per 1000 steps on the 2-core machine: 100k steps is ~20-27 minutes.
-  # A step count, not a wall-clock cap, so the budget does not depend on the load.
+  # What a 2-core machine trains inside one session (timings: docs/budgets.md). A step
+  # count, not a wall-clock cap, so the budget does not depend on the load.
   cpu:
     train: {steps: 100000, ckpt_every: 5000, log_every: 500, num_threads: 2}
     eval: {episodes: 100}

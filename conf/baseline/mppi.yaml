@@ -16,14 +16,12 @@ budgets:
   smoke:
     mppi: {samples: 8, horizon: 8}
     eval: {episodes: 4}
-  # 100 U-Maze episodes: 100 x 300 x 32 x 256 = 246M simulator steps, ~155k steps/s per
-  # thread on U-Maze (fewer walls than Medium / Large, which step ~2x slower).
+  # 100 U-Maze episodes: 100 x 300 x 32 x 256 = 246M simulator steps.
   cpu:
     mppi: {num_threads: 2}
     eval: {episodes: 100}
-    # Medium and Large episodes are 2x and 2.7x U-Maze's 300 steps and their walls step
-    # slower, so 32 samples would take 2.5-3.5 hours on one thread. Fewer samples give every
-    # maze the same 246M simulator steps per 100 episodes (one run fits 75 minutes).
+    # Medium and Large episodes are 2x and 2.7x U-Maze's 300 steps: fewer samples give
+    # every maze the same simulator steps per 100 episodes, so one run fits a session.
     per_maze:
       medium: {mppi: {samples: 16}}
       large: {mppi: {samples: 12}}

@@ -1,16 +1,15 @@
-# The U-Maze model a 2-core CPU trains in at most 45 minutes. A narrower U-Net than
+# The U-Maze model a 2-core CPU trains inside one session. A narrower U-Net than
 # Diffuser's (dim_mults 1,2,4: 1.0 M parameters instead of 3.7 M, ~2.7x cheaper a step), a
 # higher learning rate with warm-up, and a faster EMA, so that the short run converges.
-# On this machine a step takes ~190 ms (2 threads, quiet): 13k steps is ~42 minutes plus
-# the in-training evaluations. The budget is the step count (reproducible); on a shared
-# machine it takes longer (train.max_minutes=45 caps wall time instead, if you prefer). Measurements behind these choices: docs/budgets.md.
+# The budget is the step count (reproducible); train.max_minutes caps wall time instead,
+# if you prefer. Timings and the measurements behind these choices: docs/budgets.md.
 budget: {name: cpu}
 model: {dim: 32, dim_mults: [1, 2, 4]}
 train:
   batch_size: 32
   lr: 5.0e-4
   warmup_steps: 500
-  lr_schedule: cosine  # decays to lr * min_lr_ratio at max_steps (constant lr plateaued at ~1.1)
+  lr_schedule: cosine  # decays to lr * min_lr_ratio at max_steps (docs/budgets.md: why)
   min_lr_ratio: 0.05
   max_steps: 13000
   grad_clip: 1.0

@@ -230,7 +230,7 @@ def planner_preset(name: str, root: Path | None = None) -> Any:
 
 def config_to_dict(cfg: RunConfig) -> dict[str, Any]:
     """Plain, resolved containers (safe for ``torch.load(weights_only=True)`` and YAML),
-    without the settings of ``schema.OMITTED_AT`` at their neutral values."""
+    without the settings declared with a ``neutral`` value (``config.roles``) at that value."""
     return omit_neutral(plain(cfg))
 
 
