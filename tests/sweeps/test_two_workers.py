@@ -1,6 +1,7 @@
-"""Two sweep workers on one PostgreSQL study, as the README's several-workers recipe runs
-them: every cell of the cross design runs once. A throwaway cluster in a temporary folder
-(initdb, pg_ctl); skipped where PostgreSQL or psycopg2 is not installed."""
+"""Two sweep workers on one study, as the README's several-workers recipe runs them: every
+cell of the cross design runs once. On PostgreSQL (a throwaway cluster in a temporary folder,
+initdb and pg_ctl; skipped where PostgreSQL or psycopg2 is not installed) and on the default
+SQLite file (a few workers on one machine)."""
 
 from __future__ import annotations
 
@@ -61,10 +62,17 @@ def postgres_url():
         shutil.rmtree(folder, ignore_errors=True)
 
 
+@pytest.fixture(params=["postgresql", "sqlite"])
+def storage_url(request, tmp_path):
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'study.db'}"
+    return request.getfixturevalue("postgres_url")
+
+
 @pytest.mark.slow
-def test_two_workers_share_one_postgres_study_and_run_each_cell_once(postgres_url, tmp_path):
+def test_two_workers_share_one_study_and_run_each_cell_once(storage_url, tmp_path):
     argv = [sys.executable, str(ROOT / "sweeps" / "horizon.py"), "--budget", "smoke", "--study", "pg",
-            "--storage", postgres_url, "--sampler", "cross", "--pruner", "none", "--trials", "3",
+            "--storage", storage_url, "--sampler", "cross", "--pruner", "none", "--trials", "3",
             "--params", "v", "--T", "4,8", "--H", "16", "--eta-grid", "0", "--episodes", "2",
             "--latency-reps", "1", "--results-dir", str(tmp_path / "results"),
             "--models-dir", str(tmp_path / "models"), "data.generate_steps=5000", "train.max_steps=20",
@@ -78,7 +86,7 @@ def test_two_workers_share_one_postgres_study_and_run_each_cell_once(postgres_ur
                for _ in range(2)]
     outcomes = [w.communicate(timeout=600) for w in workers]
     assert [w.returncode for w in workers] == [0, 0], [err.strip().splitlines()[-3:] for _, err in outcomes]
-    trials = optuna.load_study(study_name="pg", storage=postgres_url).get_trials()
+    trials = optuna.load_study(study_name="pg", storage=storage_url).get_trials()
     done = [t for t in trials if t.state == TrialState.COMPLETE]
     cells = sorted((t.params["parameterization"], t.params["T"], t.params["H"]) for t in done)
     assert cells == [("v", 4, 16), ("v", 8, 16)]  # the cross design's two cells, each once
