@@ -68,7 +68,7 @@ sweep: install ## The halved-horizon Optuna study on MAZE/BUDGET (SAMPLER=grid|c
 	$(PY) sweeps/horizon.py --maze $(MAZE) --budget $(BUDGET) --sampler $(SAMPLER) --study $(STUDY) $(ARGS)
 
 compare-planners: install ## The planner grid (conf/compare/planners.yaml) on the released VD models of MAZE/BUDGET
-	$(PY) -m vdiff.compare releases/$(BUDGET)/$(MAZE)/vd/seed*.safetensors --episodes 50
+	$(VDIFF) compare releases/$(BUDGET)/$(MAZE)/vd/seed*.safetensors episodes=50
 
 notebook-strip: install ## Strip outputs from notebooks/*.ipynb before committing
 	$(PY) notebooks/strip_outputs.py

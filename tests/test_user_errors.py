@@ -177,13 +177,13 @@ def _script(path: str):
 
 
 def _compare(bad: str, tmp: Path) -> int:
-    from vdiff.compare import main as compare
+    from vdiff.cli import main
 
-    return compare([bad, "--episodes", "1", "--out", str(tmp / "cmp")])
+    return main(["compare", bad, "episodes=1", f"out={tmp / 'cmp'}"])
 
 
 BAD_CHECKPOINT_COMMANDS = {
-    "compare": ("python -m vdiff.compare", _compare),
+    "compare": ("vdiff", _compare),
     "bench_eval": ("", lambda bad, tmp: _script("benchmarks/bench_eval.py").main(
         ["--checkpoint", bad, "--quick", "--threads", "1", "--json", str(tmp / "b.json")])),
     "plan_arrival": ("", lambda bad, tmp: _script("benchmarks/plan_arrival.py").main(

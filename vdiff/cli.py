@@ -324,6 +324,8 @@ PACKAGE_COMMANDS: dict[str, tuple[str, Callable[[argparse._SubParsersAction, str
     "dynamics": ("learned dynamics for the `learned` scorer", _package_parser("vdiff.dynamics.cli")),
     "migrate": ("rewrite committed results keyed by an older key version",
                 _package_parser("vdiff.migrate")),
+    "compare": ("the planner grid (conf/compare/<grid>.yaml) over the same checkpoints and "
+                "episodes", _package_parser("vdiff.compare")),
 }
 
 

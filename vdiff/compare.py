@@ -1,7 +1,7 @@
 """Planners side by side: the same checkpoints and episodes through every row of a grid.
 
-    python -m vdiff.compare CKPT [CKPT ...] [--grid planners] [--episodes 50]
-        [--out results/planners] [--rows 0,3] [--force]
+    vdiff compare CKPT [CKPT ...] [grid=planners] [episodes=50]
+        [out=results/planners] [rows=0,3] [--force]
 
 A grid (``conf/compare/<name>.yaml``) lists rows, each a preset of ``conf/planner/`` with
 field overrides of ``eval.planner``. Every (row, checkpoint) result is a JSON file under
@@ -20,7 +20,6 @@ import argparse
 import dataclasses
 import hashlib
 import json
-import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -167,9 +166,7 @@ def render(rows: Sequence[Row], out: Path, grid: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m vdiff.compare", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("checkpoint", nargs="*", help="checkpoints (one per training seed)")
     p.add_argument("--grid", default="planners", help="conf/compare/<grid>.yaml")
     p.add_argument("--episodes", type=int, default=50, help="episodes per checkpoint and row")
@@ -179,13 +176,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--force", action="store_true", help="re-measure results already on disk")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     p.add_argument("--no-progress", action="store_true")
-    p.add_argument("-v", "--verbose", action="store_true",
-                   help="a mistake's traceback, not its one line")
-    args = p.parse_args(argv)
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads, as `vdiff` does
-    from vdiff.errors import one_line_errors
 
-    return one_line_errors(p.prog, args.verbose, lambda: _run(args))
+
+def add_parser(sub: argparse._SubParsersAction, help: str) -> None:
+    """``vdiff compare CKPT ... [grid=planners] [episodes=50] ...``."""
+    p = sub.add_parser("compare", help=help, description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    _add_arguments(p)
+    p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -209,6 +207,3 @@ def _run(args: argparse.Namespace) -> int:
     print(table)
     return 0
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -135,8 +135,11 @@ def test_cli_plan_draws_candidates(checkpoint, tmp_path, capsys):
 
 
 def test_compare_grid_caches_each_result_and_renders_a_table(checkpoint, tmp_path):
+    from vdiff.cli import main
     from vdiff.compare import load_grid
-    from vdiff.compare import main as compare
+
+    def compare(argv):
+        return main(["compare", *argv])
 
     rows = load_grid("planners")
     assert rows[0].planner.k == 1 and rows[1].planner.scorer == "sim"  # open loop, the paper
