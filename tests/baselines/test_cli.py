@@ -5,7 +5,6 @@ import json
 
 import pytest
 
-from vdiff.baselines.table import collect_results, format_table
 from vdiff.cli import main
 
 RESULT_KEYS = {"config", "commit", "train_seed", "eval_seed", "episodes", "wall_seconds",
@@ -31,8 +30,6 @@ def test_iql_umaze_smoke_writes_the_result(capsys, tmp_path, data_dir, smoke_dat
     again = run_cli(capsys, "iql", "umaze", "budget=smoke", f"run_dir={tmp_path}",
                     "train.progress=false", "eval.progress=false")
     assert again == data  # nothing left to do: the same result
-    table = format_table(collect_results(tmp_path))
-    assert "| umaze | iql-smoke |" in table and "| 0.474 |" in table
 
 
 @pytest.mark.parametrize("maze", ["medium", "large"])

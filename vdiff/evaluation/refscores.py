@@ -11,14 +11,13 @@ All policies play the same episodes (`evaluate` with one seed):
 - `oracle`: the best of a family of full-speed controllers per episode (`envs.oracle`), a
   return a controller can reach, and `upper_bound`, a return none can beat.
 
-Run: `python -m vdiff.evaluation.refscores umaze medium large` (or `vdiff refscores MAZE`).
+Run: `vdiff refscores umaze medium large`.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -206,7 +205,7 @@ repeats D4RL's two procedures over many more episodes for the tighter comparison
 
 def format_report(results: list[dict[str, Any]]) -> str:
     """The markdown page: title, the command that produced it, the tables, the notes."""
-    command = results[0].get("command", "python -m vdiff.evaluation.refscores")
+    command = results[0].get("command", "vdiff refscores")
     return (
         "# Maze2D reference returns\n\n"
         f"Produced by `{command}` (episodes per policy and maze: "
@@ -216,7 +215,7 @@ def format_report(results: list[dict[str, Any]]) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """The options of `vdiff refscores` (also `python -m vdiff.evaluation.refscores`)."""
+    """The options of `vdiff refscores`."""
     parser.add_argument("mazes", nargs="*", default=list(MAZES), help="umaze, medium, large")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
@@ -256,12 +255,6 @@ def run(args: argparse.Namespace, command: str) -> None:
     _write(results, args)
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = add_arguments(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
-    argv = sys.argv[1:] if argv is None else argv
-    run(parser.parse_args(argv), "vdiff refscores " + " ".join(argv))
-
-
 def _write(results: list[dict[str, Any]], args: argparse.Namespace) -> None:
     """Print the tables; write the JSON (unless re-rendering) and the markdown page."""
     print(format_table(results))
@@ -270,6 +263,3 @@ def _write(results: list[dict[str, Any]], args: argparse.Namespace) -> None:
     if args.md:
         write_text_atomic(args.md, format_report(results))
 
-
-if __name__ == "__main__":
-    main()

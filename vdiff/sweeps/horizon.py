@@ -1020,6 +1020,3 @@ def main(argv: Sequence[str] | None = None, prog: str = PROG) -> int:
 
     return one_line_errors(prog, args.verbose, run)
 
-
-if __name__ == "__main__":
-    sys.exit(main())
