@@ -61,3 +61,26 @@ def test_train_refuses_a_run_another_process_is_writing(tmp_path):
         proc.kill()
         proc.wait()
     assert sorted(p.name for p in run_dir(cfg).iterdir()) == [LOCK_NAME]
+
+
+def test_an_exclusive_lock_waits_for_the_process_that_holds_it(tmp_path):
+    """A cell's record (and a sweep's model) is made by one process at a time: the second
+    waits until the first lets go, then gets the lock."""
+    import time
+
+    from vdiff.locks import exclusive
+
+    path = tmp_path / "cell" / "seed0.lock"
+    code = ("import time\nfrom vdiff.locks import exclusive\n"
+            f"with exclusive({str(path)!r}):\n    print('up', flush=True)\n    time.sleep(1.5)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
+                            cwd=Path(__file__).resolve().parents[1])
+    try:
+        assert proc.stdout.readline() == "up\n"
+        start = time.monotonic()
+        with exclusive(path):
+            waited = time.monotonic() - start
+        assert waited > 0.5  # it waited for the holder to finish
+    finally:
+        proc.kill()
+        proc.wait()

@@ -62,3 +62,13 @@ def writer_elsewhere(folder: str | os.PathLike) -> bool:
         return True
     lock.release()
     return False
+
+
+@contextlib.contextmanager
+def exclusive(path: str | os.PathLike) -> Iterator[None]:
+    """Hold an exclusive lock on the file ``path`` for the block, waiting for it as long as
+    another process holds it (a cell's record, a sweep's model being trained); released when
+    the process ends, however it ends."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with FileLock(str(path), timeout=-1, is_singleton=False):
+        yield

@@ -4,18 +4,17 @@ their records (``from_released``)."""
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import json
 import logging
 import os
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from vdiff.atomic import write_text_atomic
 from vdiff.config.schema import MAZE_NAMES, ConfigError
+from vdiff.locks import exclusive
 from vdiff.reproduce.cells import (
     BY_KEY,
     COLUMN_KEYS,
@@ -68,18 +67,6 @@ def _check_folder(cell: Cell) -> None:
     if diff:
         raise ConfigError(f"{cell.folder} holds a training with other settings "
                           f"({', '.join(diff[:6])}): use another --run-dir or delete that folder")
-
-
-@contextlib.contextmanager
-def _locked(path: Path) -> Iterator[None]:
-    """An exclusive lock on ``path`` (blocking), for as long as the block runs."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def _train_cell(cell: Cell) -> dict[str, Any]:
@@ -228,7 +215,7 @@ def obtain(cell: Cell, force: bool = False, opts: Options | None = None,
         if cell.record is None and (busy := _writer_elsewhere(cell.folder)):
             cell.status = f"running elsewhere: {busy}"
         return cell
-    with _locked(cell.cache.with_suffix(".lock")):
+    with exclusive(cell.cache.with_suffix(".lock")):
         if not force and (record := cached_record(cell)) is not None:  # made meanwhile
             cell.record, cell.status = record, "cached"
             return cell
@@ -289,7 +276,7 @@ def _ensure_datasets(cells: Sequence[Cell]) -> None:
         wanted.add((cell.maze, data.generate_steps, data.seed))
     for maze, steps, seed in sorted(wanted, key=str):
         path = default_dataset_path(maze, steps, seed)
-        with _locked(path.with_name(path.name + ".lock")):
+        with exclusive(path.with_name(path.name + ".lock")):
             ensure_dataset(maze, steps=steps, seed=seed)
 
 

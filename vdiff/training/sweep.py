@@ -11,11 +11,9 @@
 
 from __future__ import annotations
 
-import contextlib
 import copy
-import fcntl
 import json
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,6 +24,7 @@ import optuna
 from vdiff.atomic import write_text_atomic
 from vdiff.config import RunConfig
 from vdiff.config.identity import training_config, training_hash  # noqa: F401 (re-exported)
+from vdiff.locks import exclusive
 
 MODEL_RECORD = "model.json"
 
@@ -36,17 +35,6 @@ class CachedModel:
     checkpoint: Path
     trained: bool  # True: this call trained it; False: an earlier trial's model was reused
     record: dict[str, Any]
-
-
-@contextlib.contextmanager
-def _file_lock(path: Path) -> Iterator[None]:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 class ModelCache:
@@ -76,7 +64,7 @@ class ModelCache:
         from vdiff.training.train import train
 
         folder = self.folder(cfg)
-        with _file_lock(self.root / f"{folder.name}.lock"):
+        with exclusive(self.root / f"{folder.name}.lock"):
             found = self.lookup(cfg)
             if found is not None:
                 return found
