@@ -112,7 +112,7 @@ def dilated(dynamics: str, radius: int, folder: Path) -> str:
     from vdiff.dynamics.io import load_dynamics, read_dynamics_meta, save_dynamics
 
     model = load_dynamics(dynamics)
-    r = radius
+    r = radius  # the disc's radius in grid cells
     yy, xx = torch.meshgrid(torch.arange(-r, r + 1), torch.arange(-r, r + 1), indexing="ij")
     disc = ((yy ** 2 + xx ** 2) <= r * r + 0.5).float()[None, None]
     grown = F.conv2d(F.pad(model.support.float()[None, None], (r, r, r, r)), disc) > 0

@@ -66,21 +66,20 @@ def test_train_refuses_a_run_another_process_is_writing(tmp_path):
 def test_an_exclusive_lock_waits_for_the_process_that_holds_it(tmp_path):
     """A cell's record (and a sweep's model) is made by one process at a time: the second
     waits until the first lets go, then gets the lock."""
-    import time
-
     from vdiff.locks import exclusive
 
-    path = tmp_path / "cell" / "seed0.lock"
-    code = ("import time\nfrom vdiff.locks import exclusive\n"
-            f"with exclusive({str(path)!r}):\n    print('up', flush=True)\n    time.sleep(1.5)\n")
+    path, done = tmp_path / "cell" / "seed0.lock", tmp_path / "holder-done"
+    # the holder writes its marker as the last thing it does while holding the lock
+    code = ("import time\nfrom pathlib import Path\nfrom vdiff.locks import exclusive\n"
+            f"with exclusive({str(path)!r}):\n    print('up', flush=True)\n    time.sleep(1)\n"
+            f"    Path({str(done)!r}).write_text('x')\n")
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
                             cwd=Path(__file__).resolve().parents[1])
     try:
         assert proc.stdout.readline() == "up\n"
-        start = time.monotonic()
+        assert not done.exists()
         with exclusive(path):
-            waited = time.monotonic() - start
-        assert waited > 0.5  # it waited for the holder to finish
+            assert done.exists()  # it got the lock only after the holder's block ended
     finally:
         proc.kill()
         proc.wait()
