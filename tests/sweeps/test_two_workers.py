@@ -5,6 +5,8 @@ SQLite file (a few workers on one machine)."""
 
 from __future__ import annotations
 
+import argparse
+import multiprocessing
 import os
 import shutil
 import subprocess
@@ -91,3 +93,30 @@ def test_two_workers_share_one_study_and_run_each_cell_once(storage_url, tmp_pat
     cells = sorted((t.params["parameterization"], t.params["T"], t.params["H"]) for t in done)
     assert cells == [("v", 4, 16), ("v", 8, 16)]  # the cross design's two cells, each once
     assert (tmp_path / "results" / "pg.md").is_file()
+
+
+def _open(url: str, results) -> None:
+    from vdiff.sweeps.horizon import open_storage
+
+    try:
+        open_storage(argparse.Namespace(heartbeat=60, storage=url), url)
+        results.put("ok")
+    except Exception as err:  # noqa: BLE001 - reported to the parent
+        results.put(f"{type(err).__name__}: {err}")
+
+
+def test_workers_opening_a_new_sqlite_storage_together_all_succeed(tmp_path):
+    """Without the lock beside the file, two of three rounds of three processes lose the
+    race to create Optuna's tables ("table studies already exists")."""
+    ctx = multiprocessing.get_context("fork")  # the test module is not importable by name
+    for round_ in range(4):
+        url = f"sqlite:///{tmp_path / f'new{round_}.db'}"
+        results = ctx.Queue()
+        workers = [ctx.Process(target=_open, args=(url, results)) for _ in range(3)]
+        for w in workers:
+            w.start()
+        for w in workers:
+            w.join(timeout=120)
+        assert sorted(results.get(timeout=5) for _ in workers) == ["ok"] * 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [f"new{r}.db" for r in range(4)] + [f"new{r}.db.lock" for r in range(4)])

@@ -50,6 +50,7 @@ from vdiff.atomic import writable_dir
 from vdiff.config import ConfigError, load_config
 from vdiff.config.words import as_flags
 from vdiff.errors import one_line_errors
+from vdiff.locks import exclusive
 
 HERE = Path(__file__).resolve().parents[2] / "sweeps"  # the repository's sweeps/: results/
 PROG = "sweeps/horizon.py"
@@ -322,6 +323,18 @@ def make_sampler(kind: str, space: dict[str, Any], seed: int | None) -> optuna.s
     return optuna.samplers.TPESampler(seed=seed, multivariate=True)
 
 
+@contextlib.contextmanager
+def _creation_lock(url: str):
+    """While Optuna creates its tables: the SQLite file's lock (``<file>.lock``); nothing for
+    a server database, or where the folder cannot hold a lock (Optuna then says why)."""
+    path = sqlite_file(url)
+    with contextlib.ExitStack() as stack:
+        if path is not None:
+            with contextlib.suppress(OSError):
+                stack.enter_context(exclusive(path.with_name(path.name + ".lock")))
+        yield
+
+
 def open_storage(args: argparse.Namespace, url: str) -> optuna.storages.RDBStorage:
     """The study's RDB storage; a URL that cannot be opened (an unknown dialect, a database
     driver that is not installed, a SQLite file that cannot be made) is one ValueError."""
@@ -335,11 +348,14 @@ def open_storage(args: argparse.Namespace, url: str) -> optuna.storages.RDBStora
         # Workers started together on a new server database all create Optuna's tables; all
         # but one fail on the server's catalog (PostgreSQL: a duplicate key) and find them on
         # a second try.
+        # a second try. SQLite has no such catalog (the loser's CREATE TABLE fails outright),
+        # so workers of one SQLite file take turns through a lock file beside it.
         for attempt in range(4):
             try:
-                return optuna.storages.RDBStorage(
-                    url, heartbeat_interval=args.heartbeat, grace_period=3 * args.heartbeat,
-                    heartbeat_stale_trial_callback=retry)
+                with _creation_lock(url):
+                    return optuna.storages.RDBStorage(
+                        url, heartbeat_interval=args.heartbeat, grace_period=3 * args.heartbeat,
+                        heartbeat_stale_trial_callback=retry)
             except (IntegrityError, ProgrammingError) as err:  # the tables' creation raced
                 failure = err
                 time.sleep(0.5 + attempt)
