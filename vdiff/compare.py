@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import sys
 from collections.abc import Sequence
@@ -30,7 +29,7 @@ from omegaconf import OmegaConf
 from vdiff import markdown
 from vdiff.atomic import write_text_atomic
 from vdiff.config import ConfigError, load_config
-from vdiff.config.identity import result_config
+from vdiff.config.identity import digest, result_config
 from vdiff.config.loading import conf_dir
 from vdiff.config.schema import EvalConfig, PlannerConfig
 from vdiff.evaluation.scores import summarize, summarize_runs
@@ -43,9 +42,8 @@ def planner_key(settings: dict[str, Any]) -> str:
     identity = result_config(settings, PlannerConfig)
     if identity.get("arrival_fractions") is not None:  # [1, 0.5] and [1.0, 0.5]: one key
         identity["arrival_fractions"] = [float(f) for f in identity["arrival_fractions"]]
-    blob = json.dumps(identity, sort_keys=True)
     return f"{settings.get('scorer', 'plan')}-{settings.get('combine', 'select')}-" \
-           f"{settings.get('replan', 'none')}-{hashlib.sha1(blob.encode()).hexdigest()[:10]}"
+           f"{settings.get('replan', 'none')}-{digest(identity, 10)}"
 
 
 @dataclasses.dataclass(frozen=True)

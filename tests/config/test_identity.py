@@ -155,7 +155,7 @@ def test_version_one_records_migrate_to_the_cells_current_key(tmp_path):
     """A record keyed by the old hand-kept list (it held labels and train.val_batches) is
     rewritten with the key its cell has now, its returns untouched, and then served."""
     from vdiff.migrate import migrate
-    from vdiff.reproduce.cells import BY_KEY, Options, config_hash, resolve_cell
+    from vdiff.reproduce.cells import BY_KEY, RECORD_VERSION, Options, config_hash, resolve_cell
     from vdiff.reproduce.records import cached_record
 
     opts = Options(records_dir=str(tmp_path / "records"), run_dir=str(tmp_path / "runs"))
@@ -171,10 +171,10 @@ def test_version_one_records_migrate_to_the_cells_current_key(tmp_path):
     cell.cache.write_text(json.dumps(v1))
     assert cached_record(cell)["returns"] == [3.0, 4.0]  # migrated in memory when read
     changes = migrate([tmp_path / "records"])
-    assert len(changes) == 1 and "version 1 -> 3" in changes[0]
+    assert len(changes) == 1 and f"version 1 -> {RECORD_VERSION}" in changes[0]
     stored = json.loads(cell.cache.read_text())
     assert stored["config_hash"] == cell.config_hash and stored["returns"] == [3.0, 4.0]
-    assert stored["record_version"] == 3 and stored["config"] == cell.config
+    assert stored["record_version"] == RECORD_VERSION and stored["config"] == cell.config
     assert migrate([tmp_path / "records"]) == []  # once
 
 

@@ -15,7 +15,7 @@ from vdiff.config.loading import config_to_dict
 from vdiff.config.roles import EVALUATION, KEY_VERSION, MODEL, not_kept, select
 from vdiff.config.schema import RunConfig
 
-__all__ = ["KEY_VERSION", "RESUMABLE", "folder_config", "folder_hash", "result_config",
+__all__ = ["KEY_VERSION", "RESUMABLE", "digest", "folder_config", "folder_hash", "result_config",
            "training_config", "training_hash"]
 
 
@@ -49,12 +49,15 @@ def training_hash(cfg: RunConfig, seed: bool = True) -> str:
     d = training_config(cfg)
     if not seed:
         d.pop("seed", None)
-    return _digest(d)
+    return digest(d)
 
 
-def _digest(d: dict[str, Any]) -> str:
-    blob = json.dumps(d, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+def digest(obj: Any, length: int | None = 16) -> str:
+    """The one content hash of every key vdiff derives (run folders, trained models, table
+    records, compared planners): sha256 of the canonical JSON (sorted keys, no spaces), hex,
+    its first ``length`` characters (all 64 with ``None``)."""
+    blob = json.dumps(obj, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:length]
 
 
 #: What ``resume=true`` may change: how long, where, how fast and how a run is watched or
@@ -68,4 +71,4 @@ def folder_hash(cfg: RunConfig) -> str:
     (``train.max_steps=20000 resume=true`` continues the 13k run)."""
     d = folder_config(cfg)
     d.pop("seed", None)
-    return _digest(d)
+    return digest(d)

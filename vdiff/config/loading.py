@@ -103,15 +103,15 @@ def compose_layers(schema: type, base: DictConfig, groups: Mapping[str, Path | M
             if isinstance(source, Path):
                 path = source / f"{option}.yaml"
                 options = sorted(p.stem for p in source.glob("*.yaml"))
-                layer = OmegaConf.load(path) if path.is_file() else None
+                parts = _option_file(path, _stamp(path)) if path.is_file() else None
             else:
                 options = sorted(source)
-                layer = _table_option(source, option, group) if option in source else None
-            if layer is None:
+                parts = _split(_table_option(source, option, group)) if option in source else None
+            if parts is None:
                 raise ConfigError(f"{group}: unknown option {option!r}{what}, choose from {options}")
-            per_maze.append(layer.pop("per_maze", {}))
-            per_variant.append(layer.pop("per_variant", {}))
-            layers.append(layer)
+            layers.append(parts[0])
+            per_maze.append(parts[1])
+            per_variant.append(parts[2])
             chosen[group] = option
         # A group's `per_maze: {<maze>: {...}}` holds what it sets differently on one maze (a
         # budget's horizon and step count, measured per maze); it applies after every group
@@ -121,16 +121,41 @@ def compose_layers(schema: type, base: DictConfig, groups: Mapping[str, Path | M
         late = OmegaConf.create({**{g: chosen[g] for g in record if g in chosen},
                                  **dict(fixed or {})})
         command_line = from_dotlist(dotted)
-        merged = OmegaConf.merge(*layers, late, command_line)
-        maze = OmegaConf.select(merged, maze_key)
+        # Which maze and variant: read from the layers without the schema's, as merging
+        # onto the structured schema (a deep copy of every node) is most of a compose's cost.
+        unstructured = OmegaConf.merge(*layers[1:], late, command_line)
+
+        def chosen_value(key: str) -> Any:
+            value = OmegaConf.select(unstructured, key)
+            return OmegaConf.select(layers[0], key) if value is None else value
+
+        maze = chosen_value(maze_key)
         layers += [table[maze] for table in per_maze if maze in table]
-        variant = OmegaConf.select(merged, variant_key) if variant_key else None
+        variant = chosen_value(variant_key) if variant_key else None
         if variant is not None:
             layers += [table[variant][maze] for table in per_variant
                        if maze in (table.get(variant) or {})]
         return OmegaConf.merge(*layers, late, command_line)
     except OmegaConfBaseException as err:
         raise ConfigError(one_line(err)) from None
+
+
+def _split(layer: DictConfig) -> tuple[DictConfig, Any, Any]:
+    """A group option's own values, its ``per_maze`` and its ``per_variant`` tables."""
+    return layer, layer.pop("per_maze", {}), layer.pop("per_variant", {})
+
+
+def _stamp(path: Path) -> tuple[int, int]:
+    stat = path.stat()
+    return stat.st_mtime_ns, stat.st_size
+
+
+@functools.lru_cache(maxsize=512)
+def _option_file(path: Path, stamp: tuple[int, int]) -> tuple[DictConfig, Any, Any]:
+    """A group's YAML file, parsed once per content stamp (a table composes hundreds of
+    configs from the same few files). Never changed by its users: ``OmegaConf.merge`` copies
+    its inputs, like the cached schema below."""
+    return _split(OmegaConf.load(path))
 
 
 @functools.cache

@@ -5,7 +5,6 @@ columns are data: ``conf/table/paper.yaml`` (``vdiff.config.table``)."""
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
 from collections.abc import Mapping, Sequence
@@ -30,8 +29,9 @@ RECORDS = Path("results") / "records"
 #: 1: the first records; 2: ``config`` and ``config_hash`` are ``comparable`` by the schema's
 #: declared roles (key version 2; ``vdiff migrate`` rewrites version 1 records); 3: a learned
 #: scorer's cell is keyed by its dynamics release's content (``dynamics_sha256``), not only
-#: its path.
-RECORD_VERSION = 3
+#: its path; 4: ``config_hash`` is ``identity.digest`` (canonical JSON: no spaces), the one
+#: hash of every key.
+RECORD_VERSION = 4
 
 
 @dataclasses.dataclass
@@ -110,7 +110,10 @@ def _release_digest(path: str) -> str | None:
 
 
 def config_hash(config: Mapping[str, Any]) -> str:
-    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()
+    """A record's key: the full ``identity.digest`` of its comparable config."""
+    from vdiff.config.identity import digest
+
+    return digest(config, None)
 
 
 def _differences(a: Any, b: Any) -> list[str]:
