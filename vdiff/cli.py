@@ -3,8 +3,10 @@
     vdiff train [key=value ...]            train a planner (conf/ + overrides)
     vdiff config [key=value ...]           print the resolved config of a run
     vdiff data generate ENV [--steps N]    generate a Maze2D dataset (D4RL's procedure)
-    vdiff eval CHECKPOINT [--episodes N]   evaluate a trained planner in the environment
-    vdiff plan CHECKPOINT --start X,Y --goal X,Y --out plan.png   draw one MPPI decision
+    vdiff eval CHECKPOINT [planner=NAME] [eval.KEY=VALUE ...] [--episodes N]
+                                           evaluate a trained planner in the environment
+    vdiff plan CHECKPOINT --start X,Y --goal X,Y --out plan.png [key=value ...]
+                                           draw one MPPI decision
     vdiff refscores MAZE                   random / expert / oracle reference returns
     vdiff dynamics train [key=value ...]   learn the dynamics from the dataset (`learned` scorer)
     vdiff reproduce-table [--mazes ...]    train and evaluate every column of Table I
@@ -108,74 +110,71 @@ def _split_overrides(words: Sequence[str], command: str) -> tuple[list[str], lis
             if key != "planner" and not key.startswith("eval."):
                 raise ConfigError(f"{key}: vdiff {command} takes planner=NAME and eval.* "
                                   "overrides only (the model's own settings are its checkpoint's)")
+            field = key.split(".")[1] if key.startswith("eval.") else ""
+            if field in TRAINING_TIME_EVAL:
+                raise ConfigError(f"{key}: a setting of the evaluations during training; "
+                                  f"{TRAINING_TIME_EVAL[field].format(command)}")
             overrides.append(word)
         else:
             paths.append(word)
     return paths, overrides
 
 
-def _eval_config(args: argparse.Namespace, overrides: Sequence[str] = ()):
-    """EvalConfig from the `--planner` preset (conf/planner/), then the ``key=value``
-    overrides (``planner=NAME`` replaces the flag's preset), then the flags: each flag is the
-    ``eval.planner.*`` / ``eval.*`` override it names, validated by the config."""
+#: ``eval.*`` settings that only the evaluations during training read, and what ``vdiff
+#: eval`` / ``plan`` take instead (their command options).
+TRAINING_TIME_EVAL = {
+    "episodes": "vdiff {} runs episodes=N (--episodes)",
+    "final_episodes": "vdiff {} runs episodes=N (--episodes)",
+    "seed": "vdiff {} takes seed=N (--seed)",
+    "enabled": "vdiff {} always evaluates",
+    "figure": "vdiff {} draws with --video (eval) or --out (plan)",
+    "also": "evaluate each preset with its own planner=NAME",
+    "also_episodes": "evaluate each preset with its own planner=NAME",
+}
+
+#: What ``planner=NAME`` is when the command line names none.
+DEFAULT_PRESET = {"eval": "open_loop", "plan": "mppi"}
+
+
+def _eval_config(command: str, overrides: Sequence[str] = ()):
+    """EvalConfig from the command's default preset (conf/planner/), then the ``key=value``
+    overrides (``planner=NAME``, ``eval.planner.k=8``, ``eval.sampling_steps=32``), composed
+    and validated like a run's."""
     from vdiff.config import load_config
 
-    flags = [f"eval.planner.{name}={_yaml(getattr(args, name))}" for name in _planner_fields()
-             if getattr(args, name, None) is not None]
-    flags += [f"eval.{name}={getattr(args, name)}" for name in ("sampling_steps", "sampler")
-              if getattr(args, name) is not None]
-    return load_config([f"planner={args.planner}", *overrides, *flags]).eval
+    return load_config([f"planner={DEFAULT_PRESET[command]}", *overrides]).eval
 
 
-def _yaml(value: object) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, list):
-        return "[" + ",".join(map(str, value)) + "]"
-    return str(value)
-
-
-def _planner_fields() -> list[str]:
-    """The planner settings that are flags: every ``PlannerConfig`` field but its label."""
+def _planner_words() -> str:
+    """``vdiff eval / plan --help``'s list of the planner's words, from the schema's help."""
     from vdiff.config.schema import PlannerConfig
 
-    return [f.name for f in dataclasses.fields(PlannerConfig) if f.name != "name"]
-
-
-def _fractions(text: str) -> list[float]:
-    try:
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
-
-
-def _add_planner_flags(p: argparse.ArgumentParser, default_planner: str) -> None:
-    """One flag per ``PlannerConfig`` field (``--rollout-from``), its help, type and choices
-    from the schema; ``--planner`` picks the preset they override."""
-    from vdiff.config.schema import SAMPLERS, PlannerConfig
-
-    p.add_argument("--planner", default=default_planner,
-                   help="a preset of conf/planner/ (open_loop, mppi, paper); the flags below "
-                        f"override its fields (default: {default_planner})")
+    lines = ["planner settings (key=value words; planner=NAME picks a preset of conf/planner/):"]
     for f in dataclasses.fields(PlannerConfig):
         if f.name == "name":
             continue
-        kind = str(f.type)
-        options: dict[str, object] = {"dest": f.name, "default": None,  # argparse %-formats help
-                                      "help": (f.metadata.get("help") or "").replace("%", "%%")}
-        if f.metadata.get("choices"):
-            options["choices"] = f.metadata["choices"]
-        if kind.startswith("bool"):
-            options["action"] = argparse.BooleanOptionalAction
-        elif kind.startswith("list"):
-            options.update(type=_fractions, metavar="F,F,...")
-        else:
-            options["type"] = {"int": int, "float": float}.get(kind.split(" ")[0], str)
-        p.add_argument("--" + f.name.replace("_", "-"), **options)
-    p.add_argument("--sampling-steps", type=int, default=None,
-                   help="denoising steps (default: the model's T)")
-    p.add_argument("--sampler", choices=SAMPLERS, default=None,
-                   help="default ddpm (eval.sampler)")
+        choices = f" {{{','.join(f.metadata['choices'])}}}" if f.metadata.get("choices") else ""
+        lines.append(f"  eval.planner.{f.name}{choices}: {f.metadata.get('help', '')}".rstrip(": "))
+    lines += ["  eval.sampling_steps: denoising steps (default: the model's T)",
+              "  eval.sampler {ddpm,ddim}: default ddpm"]
+    return "\n".join(lines)
+
+
+def _retired_flag(word: str) -> str | None:
+    """The ``key=value`` word that replaces a planner setting given as a flag (``--scorer``:
+    ``eval.planner.scorer=...``), or None for a word that is no such flag."""
+    from vdiff.config.schema import PlannerConfig
+
+    name = word[2:].split("=", 1)[0].replace("-", "_") if word.startswith("--") else ""
+    if name.startswith("no_"):
+        name = name[3:]
+    if name == "planner":
+        return "planner=NAME"
+    if name in ("sampling_steps", "sampler"):
+        return f"eval.{name}=VALUE"
+    if name in {f.name for f in dataclasses.fields(PlannerConfig)} - {"name"}:
+        return f"eval.planner.{name}=VALUE"
+    return None
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -191,7 +190,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     paths, overrides = _split_overrides(args.checkpoint, "eval")
     if not paths:
         raise ValueError("vdiff eval: no checkpoint given")
-    eval_cfg = _eval_config(args, overrides)
+    eval_cfg = _eval_config("eval", overrides)
     # several checkpoints are pooled as training seeds: refused before evaluating any
     # unless they are seeds of one model (not a U-Maze and a Medium model, say)
     bundles = [(path, load_planner(path)) for path in paths]
@@ -243,7 +242,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     extra, overrides = _split_overrides(args.overrides, "plan")
     if extra:
         raise ValueError(f"vdiff plan: {extra[0]}: one checkpoint only, then key=value overrides")
-    eval_cfg = _eval_config(args, overrides)  # a bad override stops here, before any loading
+    eval_cfg = _eval_config("plan", overrides)  # a bad override stops here, before any loading
     writable_file(args.out, "--out")
     bundle = load_planner(args.checkpoint)
     import numpy as np
@@ -361,16 +360,17 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_cmd_data_generate)
 
-    p = sub.add_parser("eval", help="evaluate a checkpoint in the environment")
+    p = sub.add_parser("eval", help="evaluate a checkpoint in the environment",
+                       epilog=_planner_words(), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("checkpoint", nargs="+", metavar="CHECKPOINT|key=value",
                    help="one or more checkpoints or released models (training seeds: several "
                         "are summarized together, the standard error taken between seeds), "
-                        "and how to evaluate them: planner=NAME, eval.KEY=VALUE "
-                        "(e.g. eval.planner.k=8 eval.sampling_steps=32)")
+                        "and how to evaluate them: planner=NAME (a preset of conf/planner/, "
+                        "default open_loop), eval.KEY=VALUE (e.g. eval.planner.k=8 "
+                        "eval.planner.scorer=learned eval.sampling_steps=32)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0, help="seed of the episodes' starts and goals")
     p.add_argument("--task", choices=TASKS, default="single")
-    _add_planner_flags(p, default_planner="open_loop")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", default=None, help="also write the full JSON result here")
     p.add_argument("--num-envs", type=int, default=None, dest="num_envs",
@@ -382,16 +382,16 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
                    help="auto: MuJoCo's offscreen renderer (MUJOCO_GL=egl), else matplotlib")
     p.set_defaults(func=_cmd_eval)
 
-    p = sub.add_parser("plan", help="draw one MPPI decision (candidates and the followed plan)")
+    p = sub.add_parser("plan", help="draw one MPPI decision (candidates and the followed plan)",
+                       epilog=_planner_words(), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("checkpoint")
     p.add_argument("overrides", nargs="*", metavar="key=value",
-                   help="planner=NAME, eval.KEY=VALUE (as for vdiff eval)")
+                   help="planner=NAME (default mppi), eval.KEY=VALUE (as for vdiff eval)")
     p.add_argument("--start", required=True, help="x,y (at rest) or x,y,vx,vy in D4RL's frame")
     p.add_argument("--goal", required=True, help="x,y")
     p.add_argument("--out", default="plan.png")
     p.add_argument("--seed", type=int, default=0, help="seed of the sampler")
-    _add_planner_flags(p, default_planner="mppi")
-    p.set_defaults(func=_cmd_plan, k=None)
+    p.set_defaults(func=_cmd_plan)
 
     p = sub.add_parser("release", help="export a checkpoint's EMA weights as a released model")
     p.add_argument("checkpoint", nargs="?", help="a training or baseline checkpoint")
@@ -441,6 +441,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             and isinstance(getattr(args, words), list):
         getattr(args, words).extend(extra)
     elif extra:
+        retired = next((_retired_flag(w) for w in extra if _retired_flag(w)), None)
+        if retired and args.command in DEFAULT_PRESET:
+            flag = next(w for w in extra if _retired_flag(w)).split("=", 1)[0]
+            print(f"vdiff: error: {flag}: the planner's settings are key=value words: {retired}",
+                  file=sys.stderr)
+            return 2
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     handler = logging.StreamHandler()
     handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))

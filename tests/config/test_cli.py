@@ -18,29 +18,27 @@ def test_train_overrides_reach_the_config():
     assert args.overrides == ["maze=medium", "train.lr=1e-3"]
 
 
-def test_every_planner_setting_is_a_flag_that_means_its_override():
-    """vdiff eval / plan's flags are generated from PlannerConfig: each field (its label
-    aside) is one, and a flag is the eval.planner override it names."""
-    import dataclasses
-
+def test_eval_and_plan_compose_the_planner_from_key_value_words():
+    """vdiff eval / plan take the planner as the config's own words (planner=NAME,
+    eval.planner.*), each command with its default preset."""
     from vdiff.cli import _eval_config, build_parser
     from vdiff.config import load_config
-    from vdiff.config.schema import PlannerConfig
 
     parser = build_parser()
     for command in ("eval", "plan"):
         sub = next(a for a in parser._actions if hasattr(a, "choices") and a.choices
                    and command in a.choices).choices[command]
-        dests = {a.dest for a in sub._actions}
-        assert {f.name for f in dataclasses.fields(PlannerConfig)} - {"name"} <= dests
-        sub.format_help()  # every help string renders
-    args = parser.parse_args(["eval", "ckpt.pt", "--planner", "mppi", "--k", "8",
-                              "--arrival-fractions", "1,0.5", "--keep-previous",
-                              "--tie-break", "none", "--sampler", "ddim"])
-    got = _eval_config(args)
+        # the planner's settings are key=value words of the config, not flags of their own
+        assert not {a.dest for a in sub._actions} & {"k", "scorer", "planner", "sampler"}
+        # ... and listed in its help, with the schema's choices
+        assert "eval.planner.scorer {plan,model,sim,learned}:" in sub.format_help()
+    got = _eval_config("eval", ["planner=mppi", "eval.planner.k=8",
+                                "eval.planner.arrival_fractions=[1,0.5]", "eval.sampler=ddim"])
     want = load_config(["planner=mppi", "eval.planner.k=8", "eval.planner.arrival_fractions=[1,0.5]",
-                        "eval.planner.keep_previous=true", "eval.sampler=ddim"]).eval
+                        "eval.sampler=ddim"]).eval
     assert got == want and got.planner.k == 8 and got.planner.arrival_fractions == [1.0, 0.5]
+    assert _eval_config("eval").planner.name == "open_loop"
+    assert _eval_config("plan").planner.name == "mppi"  # a decision worth drawing
 
 
 def test_a_command_line_builds_only_its_own_package_command_with_the_same_help():

@@ -141,8 +141,12 @@ def test_schema_names_match_the_environment_and_the_command_line():
     sub = next(a for a in build_parser()._actions if hasattr(a, "choices") and a.choices
                and "eval" in a.choices).choices["eval"]
     choices = {a.dest: tuple(a.choices) for a in sub._actions if a.choices}
-    assert choices["task"] == TASKS and choices["scorer"] == SCORERS
-    assert choices["sampler"] == SAMPLERS
+    assert choices["task"] == TASKS
+    # the planner's names are checked by the config, which lists the schema's choices
+    for key, names in (("eval.planner.scorer", SCORERS), ("eval.sampler", SAMPLERS)):
+        with pytest.raises(ConfigError) as err:
+            load_config([f"{key}=nope"])
+        assert key in str(err.value) and all(n in str(err.value) for n in names)
 
 
 def test_later_settings_at_their_neutral_values_stay_out_of_a_configs_plain_form():

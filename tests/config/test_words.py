@@ -19,9 +19,9 @@ def test_options_as_key_value_become_the_flags_they_name(parser):
     assert as_flags(parser, ["reproduce-table", "dry-run=false", "seeds=2",
                              "eval.final_episodes=5"]) == \
         ["reproduce-table", "--seeds=2", "eval.final_episodes=5"]
-    # a switch with a --no- form, under a subcommand's options
-    assert as_flags(parser, ["-v", "eval", "ck.pt", "keep_previous=false", "planner=mppi"]) == \
-        ["-v", "eval", "ck.pt", "--no-keep-previous", "--planner=mppi"]
+    # a switch under a subcommand's options; a config group stays a word
+    assert as_flags(parser, ["-v", "eval", "ck.pt", "json=true", "planner=mppi"]) == \
+        ["-v", "eval", "ck.pt", "--json", "planner=mppi"]
     # nested subcommands: data generate's --steps
     assert as_flags(parser, ["data", "generate", "umaze", "steps=5000"]) == \
         ["data", "generate", "umaze", "--steps=5000"]

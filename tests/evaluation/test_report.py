@@ -83,10 +83,10 @@ def test_evaluation_repeats_with_its_seed_and_runs_episodes_one_at_a_time(checkp
 
 def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
     gif = tmp_path / "ep.gif"
-    rc = main(["eval", str(checkpoint), "--planner", "mppi", "--k", "2", "--scorer", "plan",
-               "--combine", "select", "--replan", "receding", "--replan-every", "150",
-               "--episodes", "2", "--json", "--video", str(gif), "--video-episodes", "1",
-               "--video-backend", "matplotlib"])
+    rc = main(["eval", str(checkpoint), "planner=mppi", "eval.planner.k=2", "eval.planner.scorer=plan",
+               "eval.planner.combine=select", "eval.planner.replan=receding",
+               "eval.planner.replan_every=150", "--episodes", "2", "--json", "--video", str(gif),
+               "--video-episodes", "1", "--video-backend", "matplotlib"])
     assert rc == 0
     data = json.loads(capsys.readouterr().out)
     assert data["planner"] == "mppi" and data["planner_settings"]["k"] == 2
@@ -94,8 +94,22 @@ def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
     assert data["knowledge"] == "dynamics+map"  # the plan scorer: walls and point-mass limits
     assert data["planner_settings"]["arrival_fractions"] == [1.0, 0.75, 0.5, 0.25]  # the preset's
     assert data["video"]["backend"] == "matplotlib" and gif.stat().st_size > 1000
-    assert main(["eval", str(checkpoint), "--k", "0", "--episodes", "1"]) == 2  # one-line error
-    assert main(["eval", str(checkpoint), "--arrival-fractions", "1,1.5", "--episodes", "1"]) == 2
+    capsys.readouterr()
+    for bad, says in ((["eval.planner.k=0"], "eval.planner.k"),
+                      (["eval.planner.arrival_fractions=[1,1.5]"], "eval.planner.arrival_fractions"),
+                      # a planner setting as a flag names the word that replaces it
+                      (["--scorer", "sim"], "--scorer: the planner's settings are key=value words: "
+                                            "eval.planner.scorer=VALUE"),
+                      (["--planner=mppi"], "planner=NAME"),
+                      (["--no-keep-previous"], "eval.planner.keep_previous=VALUE"),
+                      (["--sampling-steps", "4"], "eval.sampling_steps=VALUE"),
+                      # the evaluations during training's settings are refused, not ignored
+                      (["eval.episodes=3"], "eval.episodes: a setting of the evaluations during "
+                                            "training; vdiff eval runs episodes=N (--episodes)"),
+                      (["eval.seed=2"], "vdiff eval takes seed=N (--seed)")):
+        assert main(["eval", str(checkpoint), "--episodes", "1", *bad]) == 2, bad
+        err = capsys.readouterr().err.strip()
+        assert says in err and len(err.splitlines()) == 1, (bad, err)
     # several checkpoints (training seeds): one summary, the SE between seeds
     assert main(["eval", str(checkpoint), str(checkpoint), "--episodes", "2", "--json"]) == 0
     pooled = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -105,11 +119,12 @@ def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
 def test_cli_eval_takes_key_value_overrides_after_the_options(checkpoint, capsys):
     rc = main(["eval", str(checkpoint), "--episodes", "2", "--json", "planner=mppi",
                "eval.planner.k=3", "eval.planner.scorer=plan", "eval.sampling_steps=2",
-               "eval.planner.temperature=2", "--temperature", "0.5"])  # a flag beats an override
+               "eval.planner.temperature=0.5", "episodes=2"])  # an option as a word too
     assert rc == 0
     data = json.loads(capsys.readouterr().out)
     assert data["planner"] == "mppi" and data["planner_settings"]["k"] == 3
     assert data["planner_settings"]["temperature"] == 0.5 and data["sampling_steps"] == 2
+    assert data["episodes"] == 2
     assert data["knowledge"] == "dynamics+map"
     capsys.readouterr()
     assert main(["eval", str(checkpoint), "train.lr=1", "--episodes", "1"]) == 2  # the model's
@@ -121,7 +136,7 @@ def test_cli_eval_takes_key_value_overrides_after_the_options(checkpoint, capsys
 def test_cli_plan_draws_candidates(checkpoint, tmp_path, capsys):
     out = tmp_path / "plan.png"
     rc = main(["plan", str(checkpoint), "--start", "3,1", "--goal", "1,1", "--out", str(out),
-               "eval.planner.k=4", "--scorer", "sim"])
+               "eval.planner.k=4", "eval.planner.scorer=sim"])
     assert rc == 0 and out.stat().st_size > 1000
     data = json.loads(capsys.readouterr().out)
     assert len(data["weights"]) == 4 and data["privileged"] is True

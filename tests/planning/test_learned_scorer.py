@@ -162,16 +162,16 @@ def test_mppi_preset_plans_with_the_learned_scorer(dynamics_file, tmp_path, caps
     torch.save({"state_dict": system.state_dict(), "global_step": 0,
                 "vdiff": {"config": config_to_dict(cfg), "action_dim": 2, "obs_dim": 4,
                           "normalizer": "limits", "commit": "test"}}, ckpt)
-    common = ["eval", str(ckpt), "--planner", "mppi", "--episodes", "1", "--k", "2", "--json"]
-    assert main([*common, "--scorer", "learned", "--dynamics", str(dynamics_file)]) == 0
+    common = ["eval", str(ckpt), "planner=mppi", "--episodes", "1", "eval.planner.k=2", "--json"]
+    assert main([*common, "eval.planner.scorer=learned", f"eval.planner.dynamics={dynamics_file}"]) == 0
     import json
 
     out = json.loads(capsys.readouterr().out)
     assert out["privileged"] is False and out["planner_settings"]["scorer"] == "learned"
     assert out["planner_settings"]["dynamics"] == str(dynamics_file)
     assert out["plan_stats"]["episode_plans"] >= 2  # it replanned, so it scored
-    for extra, message in ((["--dynamics", str(tmp_path / "gone.safetensors")], "no such dynamics"),
+    for extra, message in (([f"eval.planner.dynamics={tmp_path / 'gone.safetensors'}"], "no such dynamics"),
                            ([], "eval.planner.dynamics: the learned scorer needs")):
-        assert main([*common, "--scorer", "learned", *extra]) == 2
+        assert main([*common, "eval.planner.scorer=learned", *extra]) == 2
         err = capsys.readouterr().err.strip()
         assert message in err and "\n" not in err

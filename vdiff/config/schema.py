@@ -151,7 +151,7 @@ class PlannerConfig:
     The defaults are Diffuser's open loop: one plan (k = 1) per episode, never replanned.
     """
 
-    # Each field's help and choices are its `vdiff eval` / `vdiff plan` flag (--rollout-from).
+    # Each field's help and choices describe its eval.planner.* word (vdiff eval / plan / train).
     name: str = setting("open_loop", role=LABEL, help="the preset's label, recorded with the results")
     k: int = setting(1, help="candidate plans per decision (MPPI); 1 = plain Diffuser")
     scorer: str = setting(

@@ -62,10 +62,7 @@ def _flag(name: str, action: argparse.Action, value: str) -> list[str]:
     if action.nargs == 0:  # a switch: key=true / key=false
         if value.strip().lower() not in _TRUE + _FALSE:
             raise ConfigError(f"{name.replace('-', '_')}: must be true or false, got {value!r}")
-        on = value.strip().lower() in _TRUE
-        if isinstance(action, argparse.BooleanOptionalAction):
-            return [f"--{name}" if on else f"--no-{name}"]
-        return [f"--{name}"] if on else []
+        return [f"--{name}"] if value.strip().lower() in _TRUE else []
     if action.nargs in ("+", "*"):  # lists: key=a,b
         return [f"--{name}", *[v for v in value.split(",") if v]]
     return [f"--{name}={value}"]
