@@ -51,15 +51,18 @@ def candidates(n: int = 3, k: int = 6, horizon: int = 64, seed: int = 0):
     return np.concatenate([xy, vel], -1), obs, goals
 
 
-@pytest.mark.parametrize("steps_left", [None, 60])
-def test_with_the_model_scorers_step_it_scores_what_the_model_scorer_scores(steps_left):
+@pytest.mark.parametrize("steps_left,rollout_steps", [(None, None), (60, None), (60, 30)])
+def test_with_the_model_scorers_step_it_scores_what_the_model_scorer_scores(steps_left, rollout_steps):
     plans, obs, goals = candidates()
     ctx = ScoreContext(obs=obs, goal=goals, rows=np.array([0, 3, 0]),
                        steps_left=None if steps_left is None else np.full(3, steps_left))
-    model = ModelScorer("umaze")
+    model = ModelScorer("umaze", rollout_steps=rollout_steps)
     expected = model(plans, ctx)
-    got = LearnedScorer(exact_step(model), dtype=torch.float64)(plans, ctx)
+    got = LearnedScorer(exact_step(model), dtype=torch.float64, rollout_steps=rollout_steps)(plans, ctx)
     np.testing.assert_array_equal(got, expected)
+    if rollout_steps is not None:  # the rollout stops early, so fewer steps at the goal count
+        assert (expected <= ModelScorer("umaze")(plans, ctx)).all()
+        assert (expected < ModelScorer("umaze")(plans, ctx)).any()
     assert expected.max() > 5 and len(np.unique(expected)) > 3  # the scores tell plans apart
     # walls matter on these plans: free-space dynamics (no map) scores them otherwise
     free = ModelScorer(get_maze("umaze"), particle_radius=0.0)
@@ -122,6 +125,12 @@ def test_registered_unprivileged_knowing_nothing_and_refusing_another_maze(dynam
     plans, obs, goals = candidates()
     scores = scorer(plans.astype(np.float32), ScoreContext(obs=obs, goal=goals, rows=np.zeros(3, int)))
     assert scores.shape == (3, 6) and np.isfinite(scores).all()
+    from vdiff.planning.build import _scorer
+
+    limited = PlannerConfig(scorer="learned", dynamics=str(dynamics_file), rollout="horizon")
+    assert _scorer(limited, "umaze", horizon=32).rollout_steps == 31
+    assert _scorer(PlannerConfig(scorer="learned", dynamics=str(dynamics_file)), "umaze",
+                   horizon=32).rollout_steps is None
     smooth = build_scorer("learned", "umaze", dynamics=str(dynamics_file), contact="smooth",
                           contact_sigma=1.0)
     assert smooth.step.keywords == {"contact": "smooth", "contact_sigma": 1.0}
@@ -143,6 +152,12 @@ def test_config_needs_the_model_file_and_a_non_negative_weight():
     assert PlannerConfig(scorer="learned", dynamics="m.safetensors").validate().dynamics
     with pytest.raises(ConfigError, match="^eval.planner.contact: applies to the learned scorer"):
         PlannerConfig(scorer="model", contact="smooth").validate()
+    # it rolls out like the model scorer, so it may stop after H - 1 steps (rollout=horizon);
+    # from row 0 of every plan (the seed's defect) is the model / sim scorers' only
+    horizon = PlannerConfig(scorer="learned", dynamics="m.safetensors", rollout="horizon")
+    assert horizon.validate().rollout == "horizon"
+    with pytest.raises(ConfigError, match="^eval.planner.rollout_from: applies to the scorers"):
+        PlannerConfig(scorer="learned", dynamics="m.safetensors", rollout_from="start").validate()
     with pytest.raises(ConfigError, match="^eval.planner.contact_sigma: must be > 0"):
         PlannerConfig(scorer="learned", dynamics="m.safetensors", contact="smooth",
                       contact_sigma=0).validate()

@@ -9,6 +9,7 @@ picks a group file, ``train.lr=1e-3`` sets a value. No Hydra: plain OmegaConf.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import os
@@ -239,7 +240,16 @@ def to_run_config(cfg: DictConfig | Mapping[str, Any]) -> RunConfig:
 
 
 def load_config(overrides: Iterable[str] = (), root: Path | None = None) -> RunConfig:
-    """The validated config of a run: ``load_config(["maze=medium", "train.lr=1e-3"])``."""
+    """The validated config of a run: ``load_config(["maze=medium", "train.lr=1e-3"])``.
+    A new object each call, composed once per (overrides, conf/ files' content stamps): the
+    table resolves the same cells many times, and composing is ~0.1-0.3 s each."""
+    root = Path(root) if root is not None else conf_dir()
+    stamps = tuple((str(p), *_stamp(p)) for p in sorted(root.rglob("*.yaml")))
+    return copy.deepcopy(_load_config(tuple(overrides), root, stamps))
+
+
+@functools.lru_cache(maxsize=256)
+def _load_config(overrides: tuple[str, ...], root: Path, stamps: tuple) -> RunConfig:
     cfg = to_run_config(compose(overrides, root))
     presets = group_options("planner", root)
     for name in cfg.eval.also:

@@ -168,8 +168,8 @@ class PlannerConfig:
                               "normalized score of it, (R - ref_min) / (ref_max - ref_min), "
                               "the seed paper's scale")
     rollout: str = setting("episode", neutral="episode", choices=ROLLOUTS,
-                           help="model / sim rollouts: to the episode's end, or H - 1 steps "
-                                "(the seed's)")
+                           help="model / sim / learned rollouts: to the episode's end, or H - 1 "
+                                "steps (the seed's)")
     rollout_from: str = setting("current", neutral="current", choices=ROLLOUT_FROM,
                                 help="model / sim rollouts track from the row holding the "
                                      "current state, or from row 0 of every plan, also when "
@@ -228,14 +228,14 @@ class PlannerConfig:
                self.combine)
         _check(self.temperature >= 0, "eval.planner.temperature", "must be >= 0 (0: argmax)",
                self.temperature)
-        for key, value, allowed, neutral in (
-                ("score", self.score, SCORE_SCALES, "steps"),
-                ("rollout", self.rollout, ROLLOUTS, "episode"),
-                ("rollout_from", self.rollout_from, ROLLOUT_FROM, "current")):
+        for key, value, allowed, neutral, scorers in (
+                ("score", self.score, SCORE_SCALES, "steps", ROLLOUT_SCORERS),
+                ("rollout", self.rollout, ROLLOUTS, "episode", (*ROLLOUT_SCORERS, "learned")),
+                ("rollout_from", self.rollout_from, ROLLOUT_FROM, "current", ROLLOUT_SCORERS)):
             _check(value in allowed, f"eval.planner.{key}", f"must be one of {allowed}", value)
             # the plan scorer neither rolls out nor returns a return
-            _check(value == neutral or self.scorer in ROLLOUT_SCORERS, f"eval.planner.{key}",
-                   f"applies to the scorers {ROLLOUT_SCORERS}, not {self.scorer!r}", value)
+            _check(value == neutral or self.scorer in scorers, f"eval.planner.{key}",
+                   f"applies to the scorers {scorers}, not {self.scorer!r}", value)
         _check(self.replan in REPLANNING, "eval.planner.replan", f"must be one of {REPLANNING}",
                self.replan)
         _check(self.replan_every is None or self.replan_every >= 1, "eval.planner.replan_every",
