@@ -4,13 +4,15 @@ import pytest
 
 from vdiff.baselines.config import (
     BASELINE_NAMES,
-    BUDGET_NAMES,
     baseline_config_to_dict,
     config_from_dict,
     load_baseline_config,
     training_identity,
 )
+from vdiff.config.loading import group_options
 from vdiff.config.schema import ConfigError
+
+BUDGET_NAMES = group_options("budget")  # the runs' budgets: every baseline has each
 
 
 @pytest.mark.parametrize("name", BASELINE_NAMES)
@@ -21,6 +23,16 @@ def test_every_baseline_and_budget_loads(name, budget):
     assert cfg.run_name == f"medium/{name}-{budget}/seed0"
     assert cfg.privileged == (name == "mppi")
     assert config_from_dict(baseline_config_to_dict(cfg)) == cfg
+
+
+def test_every_baseline_has_exactly_the_runs_budgets():
+    import yaml
+
+    from vdiff.config.loading import conf_dir
+
+    for name in BASELINE_NAMES:
+        table = yaml.safe_load((conf_dir() / "baseline" / f"{name}.yaml").read_text())["budgets"]
+        assert sorted(table) == sorted(BUDGET_NAMES), name
 
 
 def test_paper_hyperparameters_and_budgets():

@@ -17,12 +17,18 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from vdiff.config.identity import folder_config
-from vdiff.config.loading import compose_layers, conf_dir, one_line, plain, to_validated
+from vdiff.config.loading import (
+    compose_layers,
+    conf_dir,
+    group_options,
+    one_line,
+    plain,
+    to_validated,
+)
 from vdiff.config.registry import BASELINE_NAMES, BASELINES, OFFLINE_NAMES
 from vdiff.config.roles import EVALUATION, LABEL, MACHINE, setting
 from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, TASKS, ConfigError
 
-BUDGET_NAMES = ("smoke", "cpu", "paper", "gpu")
 MPPI_COSTS = ("sparse", "dense")
 
 
@@ -154,7 +160,8 @@ class BaselineConfig:
     def validate(self) -> BaselineConfig:
         _check(self.name in BASELINE_NAMES, "name", f"must be one of {BASELINE_NAMES}", self.name)
         _check(self.maze in MAZE_NAMES, "maze", f"must be one of {MAZE_NAMES}", self.maze)
-        _check(self.budget in BUDGET_NAMES, "budget", f"must be one of {BUDGET_NAMES}", self.budget)
+        budgets = group_options("budget")  # a table runs every column at one budget of conf/budget/
+        _check(self.budget in budgets, "budget", f"must be one of {budgets}", self.budget)
         _validate_eval(self)
         _validate_data(self.data)
         _validate_train(self.train)
