@@ -134,9 +134,10 @@ def test_training_lowers_the_loss(tmp_path, data_dir):
     assert last < 0.8 * first, (first, last)
 
 
-def test_accumulated_batches_make_one_step_and_schedules_count_steps(tmp_path, data_dir):
+def test_accumulated_batches_make_one_step_and_schedules_count_steps(tmp_path, data_dir, capsys):
     """train.accumulate_grad_batches=2 (Diffuser's maze2d recipe): each optimizer step adds
-    up two batches, and the validation and checkpoint counts stay in optimizer steps."""
+    up two batches, and the validation, checkpoint and progress bar counts stay in optimizer
+    steps."""
 
     class Count(L.Callback):
         def __init__(self) -> None:
@@ -150,9 +151,14 @@ def test_accumulated_batches_make_one_step_and_schedules_count_steps(tmp_path, d
 
     cfg = _smoke(tmp_path, "train.accumulate_grad_batches=2", "train.max_steps=20",
                  "train.val_every=10", "train.ckpt_every=10", "eval.episodes=2",
-                 "eval.final_episodes=0")
+                 "eval.final_episodes=0", "train.progress=true")
     count = Count()
+    capsys.readouterr()
     metrics = train(cfg, extra_callbacks=[count])
+    printed = capsys.readouterr()  # Lightning's bars write to stdout
+    bar = (printed.out + printed.err).replace("\r", "\n").splitlines()
+    assert any(line.startswith("train steps: 100%") and "20/20" in line for line in bar), bar[-5:]
+    assert not any("40/" in line or "/-2" in line for line in bar)  # not batches, no epochs
     run = Path(metrics["run_dir"])
     assert metrics["global_step"] == 20
     assert count.batches == 40

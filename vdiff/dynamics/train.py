@@ -25,6 +25,7 @@ from vdiff.dynamics.config import DynamicsConfig, dynamics_config_to_dict
 from vdiff.dynamics.data import TransitionDataModule, TransitionDataset, load_transitions
 from vdiff.dynamics.io import save_dynamics
 from vdiff.models.dynamics import DynamicsEnsemble
+from vdiff.progress import StepProgressBar
 
 log = logging.getLogger("vdiff.dynamics")
 MODEL_FILE = "dynamics.safetensors"
@@ -123,7 +124,8 @@ def train_dynamics(cfg: DynamicsConfig) -> dict[str, Any]:
         gradient_clip_val=t.grad_clip, log_every_n_steps=t.log_every,
         logger=TensorBoardLogger(save_dir=str(out), name="tensorboard", version="",
                                  default_hp_metric=False),
-        callbacks=[timer], enable_checkpointing=False, enable_progress_bar=t.progress,
+        callbacks=[timer, *([StepProgressBar()] if t.progress else [])],
+        enable_checkpointing=False, enable_progress_bar=t.progress,
         enable_model_summary=False, default_root_dir=str(out))
     start = time.perf_counter()
     trainer.fit(system, datamodule=data)

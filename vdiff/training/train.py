@@ -29,6 +29,7 @@ from vdiff.data.datamodule import Maze2DDataModule
 from vdiff.data.io import ensure_dataset
 from vdiff.errors import RunExistsError
 from vdiff.locks import writer_lock
+from vdiff.progress import StepProgressBar
 from vdiff.provenance import git_commit
 from vdiff.training.callbacks import PlanningEvalCallback
 from vdiff.training.checkpoint import AtomicCheckpointIO
@@ -198,6 +199,7 @@ def _train(cfg: RunConfig, out: Path, extra_callbacks: Sequence[L.Callback]) -> 
         checkpointing,
         LearningRateMonitor(logging_interval="step"),
         _timer(t.max_minutes),
+        *([StepProgressBar()] if t.progress else []),
         *extra_callbacks,
     ]
     trainer = L.Trainer(
