@@ -91,6 +91,10 @@ def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch, c
     releases = tmp_path / "releases" / "smoke" / "umaze"
     assert sorted(p.parent.name for p in releases.rglob("seed0.safetensors")) == [
         "arrive", "cql", "diffuser", "dynamics", "iql", "vd"]  # every trained model, MPPI has none
+    index = (tmp_path / "releases" / "README.md").read_text()  # rewritten as each one lands
+    assert all(f"smoke / umaze / {c} / seed0" in index
+               for c in ("arrive", "cql", "diffuser", "dynamics", "iql", "vd"))
+    assert sha256(releases / "vd" / "seed0.safetensors") in index
     record = json.loads((tmp_path / "records" / "smoke" / "umaze" / "vd_mppi" /
                          "seed0.json").read_text())
     assert record["model"] == str(releases / "vd" / "seed0.safetensors")
@@ -334,3 +338,11 @@ def test_dry_run_estimates_a_new_cell_from_the_same_planner_on_its_maze(tmp_path
     assert cost.eval_minutes(resolve_cell(_column("vdiff"), "umaze", 1, opts)) == 12.0
     # nothing alike on Medium: the column's own records elsewhere
     assert cost.eval_minutes(resolve_cell(_column("vdiff"), "medium", 0, opts)) == 12.0
+
+
+def test_the_committed_release_index_lists_every_committed_release():
+    """releases/README.md is what ``vdiff release --index`` writes for the files there now:
+    every release, its cell and its sha256."""
+    from vdiff.release import index_text
+
+    assert (ROOT / "releases" / "README.md").read_text() == index_text(ROOT / "releases")

@@ -102,6 +102,13 @@ def release_path(budget: str, maze: str, column: str, seed: int,
 
 def write_index(root: str | Path = RELEASES) -> Path:
     """``<root>/README.md``: every release under ``root``, its cell, step, size and sha256."""
+    out = Path(root) / "README.md"
+    write_text_atomic(out, index_text(root))
+    return out
+
+
+def index_text(root: str | Path = RELEASES) -> str:
+    """The text of ``write_index``'s README for the releases under ``root`` now."""
     root = Path(root)
     rows = []
     total = 0
@@ -135,9 +142,7 @@ def write_index(root: str | Path = RELEASES) -> Path:
         f"{len(rows)} files, {total / 1e6:.1f} MB in all.",
         "",
     ])
-    out = root / "README.md"
-    write_text_atomic(out, text)
-    return out
+    return text
 
 
 def read_meta(path: str | Path) -> dict[str, Any]:

@@ -190,6 +190,9 @@ def ensure_dynamics(opts: Options, maze: str) -> Path:
                      (Path(metrics["model"]), path)):
         with atomic_path(dst) as tmp:
             shutil.copyfile(src, tmp)
+    from vdiff.release import write_index
+
+    write_index(opts.releases_dir)
     return path
 
 

@@ -171,7 +171,7 @@ def _release(cell: Cell) -> None:
     if cell.column.depends or ckpt is None or cell.release is None or not ckpt.is_file():
         return
     from vdiff.checkpoints import load_checkpoint_dict
-    from vdiff.release import read_meta, release_checkpoint
+    from vdiff.release import read_meta, release_checkpoint, write_index
 
     if cell.release.is_file():
         meta = read_meta(cell.release)
@@ -182,6 +182,7 @@ def _release(cell: Cell) -> None:
     meta = release_checkpoint(ckpt, cell.release)
     log.info("%s: released %s (%.1f MB, sha256 %s)", cell.name, cell.release,
              meta["bytes"] / 1e6, meta["sha256"][:12])
+    write_index(cell.release.parents[3])  # <releases>/<budget>/<maze>/<column>/seedK
 
 
 def _baseline_cell(cell: Cell, force: bool) -> dict[str, Any]:
