@@ -239,6 +239,39 @@ def test_a_cell_enqueued_twice_runs_once():
         horizon.check_cross_cell(study, 99, {**values, "T": 8}, cells)
 
 
+def test_a_dropped_trial_is_one_info_line_not_optunas_traceback(caplog):
+    """A trial without a cell fails as NoCellLeft; Optuna's warning with its traceback is
+    replaced by one info line of ours, and any other failure still reaches Optuna's log."""
+    import logging
+
+    shown: list[logging.LogRecord] = []
+
+    class Shown(logging.Handler):  # stands for Optuna's default handler (stderr)
+        def emit(self, record: logging.LogRecord) -> None:
+            shown.append(record)
+
+    def objective(trial):
+        trial.suggest_int("T", 1, 2)
+        if trial.number == 0:
+            raise horizon.NoCellLeft("every cross cell is taken")
+        raise ValueError("a real failure")
+
+    library = logging.getLogger("optuna")
+    handler = Shown()
+    library.addHandler(handler)
+    try:
+        study = optuna.create_study(direction="maximize")
+        with caplog.at_level(logging.INFO, logger="vdiff"), horizon.quiet_no_cell_left():
+            study.optimize(objective, n_trials=2, catch=(horizon.NoCellLeft, ValueError))
+    finally:
+        library.removeHandler(handler)
+    failures = [r.getMessage() for r in shown if r.levelno >= logging.WARNING]
+    assert not any("NoCellLeft" in m or "every cross cell" in m for m in failures), failures
+    assert any("a real failure" in m for m in failures)  # Optuna still reports other failures
+    assert "a trial without a cell of its own was dropped: every cross cell is taken" in caplog.text
+    assert not handler.filters  # removed after
+
+
 def test_a_cross_worker_stops_when_no_cell_waits():
     study = optuna.create_study(direction="maximize")
     study.enqueue_trial({"T": 4})

@@ -306,6 +306,23 @@ class _QuietNoCellLeft(logging.Filter):
         return True
 
 
+@contextlib.contextmanager
+def quiet_no_cell_left():
+    """Optuna's report of a dropped NoCellLeft trial as one info line of ours, not its
+    warning with a traceback: a filter on the handlers of Optuna's library logger
+    ("optuna", where ``optuna.logging`` puts its default handler), which see the records of
+    all its modules."""
+    quiet = _QuietNoCellLeft()
+    handlers = list(logging.getLogger("optuna").handlers)
+    for handler in handlers:
+        handler.addFilter(quiet)
+    try:
+        yield
+    finally:
+        for handler in handlers:
+            handler.removeFilter(quiet)
+
+
 def stop_when_no_cell_waits(study: optuna.Study, _trial) -> None:
     """A cross-design worker stops once no cell waits (the others are running elsewhere),
     instead of starting trials that could only fail. A dead worker's trial is retried by
@@ -519,17 +536,13 @@ def run_study(args: argparse.Namespace) -> Path:
     try:
         if todo > 0:
             log.info("study %s: %d finished trials, running up to %d more", args.study, done, todo)
-            quiet = _QuietNoCellLeft()
-            logging.getLogger("optuna.study._optimize").addFilter(quiet)  # where it logs
-            try:
+            with quiet_no_cell_left():
                 study.optimize(make_objective(args, space), n_trials=todo,
                                catch=(NonFiniteLossError, NoCellLeft),
                                callbacks=[optuna.study.MaxTrialsCallback(args.trials,
                                                                          states=FINISHED),
                                           *([stop_when_no_cell_waits]
                                             if args.sampler == "cross" else [])])
-            finally:
-                logging.getLogger("optuna.study._optimize").removeFilter(quiet)
         else:
             grid = " or a finished grid" if args.sampler in ("grid", "cross") else ""
             log.info("study %s: nothing to run, %d finished trials (--trials %d%s)", args.study,
