@@ -142,6 +142,26 @@ def test_the_smooth_contact_slides_along_a_ragged_learned_wall_where_the_axis_on
     assert smooth[1] < 1.1 + 0.05
 
 
+def test_a_lower_contact_level_moves_the_learned_wall_out_to_that_level_of_the_field():
+    model = _staircase_map().double()
+    field = model.support_field(2.0)
+    ends = {}
+    for level in (0.5, 0.1):
+        state = torch.tensor([[1.5, 0.9, 0.0, 0.0]], dtype=torch.float64)
+        for _ in range(100):  # pushed straight into the edge (+y)
+            v = state[:, 2:] * 0.9 + torch.tensor([[0.0, 0.5]], dtype=torch.float64)
+            state = model.slide_in_support(state, torch.cat([state[:, :2] + 0.01 * v, v], -1),
+                                           sigma=2.0, level=level)
+        ends[level] = state[0]
+        assert model.field_at(field, state[:, :2])[0].item() >= level - 1e-6  # held at its level
+    assert ends[0.1][1] > ends[0.5][1] + 0.05  # further out, toward the unvisited free space
+    at, u = ends[0.5][None], torch.full((1, 2), 0.3, dtype=torch.float64)
+    free = model.step(at, u, use_support=False)[0]
+    torch.testing.assert_close(  # step passes the level on
+        model.step(at, u, contact="smooth", contact_sigma=2.0, contact_level=0.1)[0],
+        model.slide_in_support(at, free, sigma=2.0, level=0.1))
+
+
 def test_the_smooth_contact_leaves_inside_moves_alone_and_takes_only_the_outward_velocity():
     model = _staircase_map().double()
     # the second ends one step (0.04) beyond the edge (at y = 1.1 for 1.0 <= x < 1.2)

@@ -133,7 +133,13 @@ def test_registered_unprivileged_knowing_nothing_and_refusing_another_maze(dynam
                    horizon=32).rollout_steps is None
     smooth = build_scorer("learned", "umaze", dynamics=str(dynamics_file), contact="smooth",
                           contact_sigma=1.0)
-    assert smooth.step.keywords == {"contact": "smooth", "contact_sigma": 1.0}
+    assert smooth.step.keywords == {"contact": "smooth", "contact_sigma": 1.0, "contact_level": 0.5}
+    wider = build_scorer("learned", "umaze", dynamics=str(dynamics_file), contact="smooth",
+                         contact_level=0.1)
+    assert wider.step.keywords["contact_level"] == 0.1
+    with pytest.raises(ValueError, match=r"contact_level must be in \(0, 1\)"):
+        build_scorer("learned", "umaze", dynamics=str(dynamics_file), contact="smooth",
+                     contact_level=1.0)
     with pytest.raises(ValueError, match="contact must be one of"):
         build_scorer("learned", "umaze", dynamics=str(dynamics_file), contact="bounce")
     with pytest.raises(ValueError, match="learned on 'umaze', planning in 'medium'"):
@@ -158,6 +164,11 @@ def test_config_needs_the_model_file_and_a_non_negative_weight():
     assert horizon.validate().rollout == "horizon"
     with pytest.raises(ConfigError, match="^eval.planner.rollout_from: applies to the scorers"):
         PlannerConfig(scorer="learned", dynamics="m.safetensors", rollout_from="start").validate()
+    with pytest.raises(ConfigError, match="^eval.planner.contact_level: applies to contact=smooth"):
+        PlannerConfig(scorer="learned", dynamics="m.safetensors", contact_level=0.1).validate()
+    with pytest.raises(ConfigError, match=r"^eval.planner.contact_level: must be in \(0, 1\)"):
+        PlannerConfig(scorer="learned", dynamics="m.safetensors", contact="smooth",
+                      contact_level=0).validate()
     with pytest.raises(ConfigError, match="^eval.planner.contact_sigma: must be > 0"):
         PlannerConfig(scorer="learned", dynamics="m.safetensors", contact="smooth",
                       contact_sigma=0).validate()

@@ -204,6 +204,10 @@ class PlannerConfig:
     contact_sigma: float = setting(
         1.5, neutral=1.5, help="learned scorer, smooth contact: the blur of the map's grid, "
                                "in grid cells")
+    contact_level: float = setting(
+        0.5, neutral=0.5, help="learned scorer, smooth contact: the blurred grid's level that "
+                               "is the learned wall (0.5: a straight edge of the visited grid; "
+                               "lower: wider, toward the free space the dataset rarely visits)")
 
     def validate(self) -> PlannerConfig:
         _check(self.k >= 1, "eval.planner.k", "must be >= 1", self.k)
@@ -224,6 +228,10 @@ class PlannerConfig:
                "applies to the learned scorer only", self.contact)
         _check(self.contact_sigma > 0, "eval.planner.contact_sigma", "must be > 0",
                self.contact_sigma)
+        _check(0 < self.contact_level < 1, "eval.planner.contact_level", "must be in (0, 1)",
+               self.contact_level)
+        _check(self.contact_level == 0.5 or self.contact == "smooth", "eval.planner.contact_level",
+               "applies to contact=smooth only", self.contact_level)
         _check(self.combine in COMBINERS, "eval.planner.combine", f"must be one of {COMBINERS}",
                self.combine)
         _check(self.temperature >= 0, "eval.planner.temperature", "must be >= 0 (0: argmax)",

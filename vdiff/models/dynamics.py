@@ -38,6 +38,7 @@ from torch import Tensor, nn
 #: and Large: docs/usage.md).
 CONTACTS = ("axis", "smooth")
 CONTACT_SIGMA = 1.5
+CONTACT_LEVEL = 0.5  # the blurred grid's level that is the learned wall (a straight edge's)
 
 
 class EnsembleLinear(nn.Module):
@@ -193,7 +194,7 @@ class DynamicsEnsemble(nn.Module):
         # beyond the padded grid no data was seen: value 0, no gradient
         return torch.where(inside, value, 0.0), torch.where(inside[:, None], grad, 0.0)
 
-    def slide_in_support(self, state: Tensor, nxt: Tensor, sigma: float, level: float = 0.5,
+    def slide_in_support(self, state: Tensor, nxt: Tensor, sigma: float, level: float = CONTACT_LEVEL,
                          iterations: int = 4) -> Tensor:
         """``nxt`` kept inside the blurred map's ``level`` set: a position that ends outside
         is moved back along the field's gradient (Newton steps of at most one cell), and the
@@ -246,8 +247,8 @@ class DynamicsEnsemble(nn.Module):
         return self.prior(state) + z * self.out_std.to(z.dtype) + self.out_mean.to(z.dtype)
 
     def step(self, state: Tensor, action: Tensor, use_support: bool = True,
-             contact: str = "axis", contact_sigma: float = CONTACT_SIGMA
-             ) -> tuple[Tensor, Tensor]:
+             contact: str = "axis", contact_sigma: float = CONTACT_SIGMA,
+             contact_level: float = CONTACT_LEVEL) -> tuple[Tensor, Tensor]:
         """(the members' mean next state ``[B, S]``, kept in the support when fitted and
         ``use_support`` by the ``contact`` model, ``axis`` (``stay_in_support``) or ``smooth``
         (``slide_in_support``); their disagreement ``[B]``: the standard deviation over
@@ -260,6 +261,6 @@ class DynamicsEnsemble(nn.Module):
         if use_support and contact == "axis":
             nxt = self.stay_in_support(state, nxt)
         elif use_support:
-            nxt = self.slide_in_support(state, nxt, contact_sigma)
+            nxt = self.slide_in_support(state, nxt, contact_sigma, contact_level)
         spread = z.std(0, correction=0).mean(-1) if self.members > 1 else z.new_zeros(z.shape[1])
         return nxt, spread

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vdiff.models.dynamics import CONTACT_SIGMA, CONTACTS
+from vdiff.models.dynamics import CONTACT_LEVEL, CONTACT_SIGMA, CONTACTS
 from vdiff.planning.controller import track
 from vdiff.planning.scorers import GOAL_RADIUS, ScoreContext
 
@@ -45,7 +45,8 @@ class LearnedScorer:
     def __init__(self, step, goal_radius: float = GOAL_RADIUS, clip: float = 1.0,
                  rollout_steps: int | None = None, uncertainty_weight: float = 0.0,
                  dtype: torch.dtype | None = None, tie_break: str = "none",
-                 contact: str = "axis", contact_sigma: float = CONTACT_SIGMA) -> None:
+                 contact: str = "axis", contact_sigma: float = CONTACT_SIGMA,
+                 contact_level: float = CONTACT_LEVEL) -> None:
         if uncertainty_weight < 0:
             raise ValueError(f"uncertainty_weight must be >= 0, got {uncertainty_weight}")
         if tie_break not in ("none", "closest"):
@@ -56,7 +57,10 @@ class LearnedScorer:
             raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
         if contact_sigma <= 0:
             raise ValueError(f"contact_sigma must be > 0, got {contact_sigma}")
-        self.step: StepFn = (partial(step.step, contact=contact, contact_sigma=contact_sigma)
+        if not 0 < contact_level < 1:
+            raise ValueError(f"contact_level must be in (0, 1), got {contact_level}")
+        self.step: StepFn = (partial(step.step, contact=contact, contact_sigma=contact_sigma,
+                                     contact_level=contact_level)
                              if self.model is not None else step)
         if dtype is None:
             dtype = next(self.model.parameters()).dtype if self.model is not None else torch.float64
