@@ -16,7 +16,10 @@ parts: the learned dynamics with the true wall map, and the true dynamics (the p
 mass's equations) with the learned map (axis contact). ``--dilations`` also scores the
 smooth contact (its default blur) on the visited grid grown by discs of those radii (grid
 cells): is the map's wall too close, since the expert keeps off the real walls? No episode
-is played.
+is played. ``--levels`` scores the smooth contact with the learned wall at other levels of
+the blurred grid (``eval.planner.contact_level``; lower is wider), with how often a candidate
+the reference sees reach the goal does not under the learned scorer (``false_stuck``) and
+the reverse (``false_reach``).
 """
 
 from __future__ import annotations
@@ -133,6 +136,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="the smooth contact's blurs (grid cells), comma-separated")
     p.add_argument("--dilations", default="",
                    help="grow the visited grid by discs of these radii (cells), comma-separated")
+    p.add_argument("--levels", default="",
+                   help="the smooth contact (its default blur) with the learned wall at these "
+                        "levels of the blurred grid (default 0.5), comma-separated")
     p.add_argument("--json", type=Path, default=None)
     p.add_argument("-v", "--verbose", action="store_true")
     args = p.parse_args(argv)
@@ -162,6 +168,20 @@ def main(argv: list[str] | None = None) -> int:
                 if tie_break == "none":
                     result["reaches_goal"][name] = float((scores >= 1).mean())
                     result["all_zero_decisions"][name] = float((scores.max(1) < 1).mean())
+        for level in (float(v) for v in args.levels.split(",") if v):
+            for tie_break in ("none", "closest"):
+                scores = build_scorer("learned", maze, dynamics=args.dynamics, tie_break=tie_break,
+                                      contact="smooth", contact_level=level)(states, ctx)
+                name = f"learned_smooth_level{level:g}"
+                result[name + ("_closest" if tie_break == "closest" else "")] = picks(reference, scores)
+                if tie_break == "none":
+                    result["reaches_goal"][name] = float((scores >= 1).mean())
+                    # candidates the reference sees reach the goal and the learned one not, and
+                    # the reverse
+                    result.setdefault("false_stuck", {})[name] = float(
+                        ((reference > 0) & (scores < 1)).mean())
+                    result.setdefault("false_reach", {})[name] = float(
+                        ((reference == 0) & (scores >= 1)).mean())
         with tempfile.TemporaryDirectory() as folder:
             for radius in (int(v) for v in args.dilations.split(",") if v):
                 grown = dilated(args.dynamics, radius, Path(folder))
