@@ -222,6 +222,28 @@ def test_a_learned_cell_is_keyed_by_its_dynamics_release_content(tmp_path):
     assert second.config_hash != first.config_hash and cached_record(second) is None
 
 
+def test_a_record_newer_than_the_checkout_is_neither_served_nor_replaced(tmp_path, monkeypatch):
+    """An older checkout cannot compute a newer record's key: it would find no cached record
+    and adopt or redo the cell over the committed one. It reports the cell failed instead."""
+    from vdiff.reproduce.cells import RECORD_VERSION
+    from vdiff.reproduce.run import obtain
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a newer record must not be replaced")
+
+    monkeypatch.setattr("vdiff.reproduce.run.adoptable", refuse)
+    monkeypatch.setattr("vdiff.reproduce.run._train_cell", refuse)
+    cell = resolve_cell(_column("vd"), "umaze", 0, _opts(tmp_path))
+    cell.cache.parent.mkdir(parents=True)
+    newer = json.dumps({"record_version": RECORD_VERSION + 1, "column": "vd", "returns": [1.0]})
+    cell.cache.write_text(newer)
+    for run in (True, False):
+        got = obtain(cell, opts=_opts(tmp_path), run=run)
+        assert got.record is None and got.status.startswith(
+            f"failed: its record is version {RECORD_VERSION + 1}, newer than this checkout's")
+    assert cell.cache.read_text() == newer  # untouched
+
+
 def test_eta_05_samples_the_eta_0_model_unless_eta_weighs_the_loss(tmp_path):
     """eta only sets the sampler's posterior variance, so VD eta=0.5 evaluates VD eta=0's
     checkpoint; with the VLB term on, eta weighs the loss and the column trains its own."""

@@ -40,6 +40,15 @@ def migrate_record(record: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def newer_record(cell: Cell) -> int | None:
+    """The version of the cell's committed record when it is newer than this code's
+    ``RECORD_VERSION`` (keyed in a way this checkout cannot compute: never served, adopted
+    over or replaced), else None."""
+    record = _read_json(cell.cache) if cell.cache.is_file() else None
+    version = record.get("record_version", 1) if isinstance(record, dict) else None
+    return version if isinstance(version, int) and version > RECORD_VERSION else None
+
+
 def cached_record(cell: Cell) -> dict[str, Any] | None:
     """The cell's cached result when it was made with the same resolved config (records of
     an older version are migrated first)."""

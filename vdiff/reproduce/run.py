@@ -18,6 +18,7 @@ from vdiff.locks import exclusive
 from vdiff.reproduce.cells import (
     BY_KEY,
     COLUMN_KEYS,
+    RECORD_VERSION,
     Cell,
     Options,
     _differences,
@@ -28,7 +29,7 @@ from vdiff.reproduce.cells import (
     resolve_cells,
 )
 from vdiff.reproduce.format import build_table, default_out_dir, write_table
-from vdiff.reproduce.records import adoptable, cached_record, make_record
+from vdiff.reproduce.records import adoptable, cached_record, make_record, newer_record
 
 log = logging.getLogger("vdiff.reproduce")
 
@@ -205,6 +206,10 @@ def obtain(cell: Cell, force: bool = False, opts: Options | None = None,
     """Fill ``cell.record`` (and ``cell.status``): from the cache, an adoptable eval.json,
     or (``run``) by training / evaluating under the cell's lock (another process making
     the same cell is waited for). Errors of one cell are kept in its status."""
+    if (newer := newer_record(cell)) is not None:  # an older checkout must not overwrite it
+        cell.status = (f"failed: its record is version {newer}, newer than this checkout's "
+                       f"{RECORD_VERSION}: update vdiff")
+        return cell
     if not force and (record := cached_record(cell)) is not None:
         cell.record, cell.status = record, "cached"
         if run and record.get("model") is None and cell.checkpoint and cell.checkpoint.is_file():
