@@ -441,10 +441,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             and isinstance(getattr(args, words), list):
         getattr(args, words).extend(extra)
     elif extra:
-        retired = next((_retired_flag(w) for w in extra if _retired_flag(w)), None)
+        retired = next(((w, r) for w in extra if (r := _retired_flag(w))), None)
         if retired and args.command in DEFAULT_PRESET:
-            flag = next(w for w in extra if _retired_flag(w)).split("=", 1)[0]
-            print(f"vdiff: error: {flag}: the planner's settings are key=value words: {retired}",
+            flag, word = retired[0].split("=", 1)[0], retired[1]
+            print(f"vdiff: error: {flag}: the planner's settings are key=value words: {word}",
                   file=sys.stderr)
             return 2
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
