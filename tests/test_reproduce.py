@@ -362,6 +362,28 @@ def test_dry_run_estimates_a_new_cell_from_the_same_planner_on_its_maze(tmp_path
     assert cost.eval_minutes(resolve_cell(_column("vdiff"), "medium", 0, opts)) == 12.0
 
 
+def test_dry_run_estimates_training_from_the_records_of_its_column_on_its_maze(tmp_path):
+    """A diffusion run costs what its column's earlier seeds on the maze cost, in-training
+    evaluations and all, not the bare optimizer steps timed now (3x less on Medium)."""
+    from vdiff.reproduce.dryrun import Costs
+
+    opts = _opts(tmp_path)
+    for column, maze, seconds, steps in (("vd", "umaze", 900.0, 60), ("iql", "medium", 300.0, 200)):
+        cell = resolve_cell(_column(column), maze, 0, opts)
+        cell.cache.parent.mkdir(parents=True, exist_ok=True)
+        cell.cache.write_text(json.dumps({"column": column, "maze": maze, "seed": 0,
+                                          "train_seconds": seconds, "train_steps": steps,
+                                          "config": cell.config}))
+    cost = Costs(opts)
+    vd = resolve_cell(_column("vd"), "umaze", 1, opts)
+    assert cost.train_minutes(vd) == vd.cfg.train.max_steps * 15.0 / 60 and not cost.measured
+    # a baseline's step costs the same on another maze; a diffusion model's is timed there
+    iql = resolve_cell(_column("iql"), "large", 1, opts)
+    assert cost.train_minutes(iql) == iql.cfg.train.steps * 1.5 / 60 and not cost.measured
+    medium = resolve_cell(_column("vd"), "medium", 0, opts)
+    assert 0 < cost.train_minutes(medium) < vd.cfg.train.max_steps * 15.0 / 60 and cost.measured
+
+
 def test_the_committed_release_index_lists_every_committed_release():
     """releases/README.md is what ``vdiff release --index`` writes for the files there now:
     every release, its cell and its sha256."""

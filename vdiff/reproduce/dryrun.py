@@ -54,10 +54,11 @@ def _plan(cell: Cell, opts: Options, force: bool, cost: Costs) -> tuple[str, Est
 
 
 class Costs:
-    """Estimated minutes per cell: training from the measured step cost of the cell's model
-    on this machine (diffusion columns; a few timed steps, once per model) or from the
-    records of the same column and budget (CQL / IQL: seconds per step), evaluation from
-    those records' wall times."""
+    """Estimated minutes per cell. Training: seconds per step of the records of the same
+    column and budget on the cell's maze (the wall time as those runs went: their threads,
+    their in-training evaluations, a shared machine), else, for a diffusion model never
+    trained on that maze, its step cost measured now (a few timed steps, once per model:
+    optimizer steps only, so a lower bound). Evaluation: those records' wall times."""
 
     def __init__(self, opts: Options) -> None:
         self.opts = opts
@@ -65,6 +66,7 @@ class Costs:
         self._records: list[dict[str, Any]] = [
             r for path in sorted(Path(opts.records_dir, opts.budget).rglob("seed*.json"))
             if (r := _read_json(path)) is not None]
+        self.measured = False  # whether any estimate came from timed steps, not records
 
     def _similar(self, cell: Cell) -> list[dict[str, Any]]:
         """The records whose cost is the cell's: its column's on its maze; else, for a
@@ -87,16 +89,25 @@ class Costs:
     def train_minutes(self, cell: Cell) -> float | None:
         if not cell.column.has_model:
             return 0.0
+        steps = cell.cfg.train.steps if cell.column.is_baseline else cell.cfg.train.max_steps
+        timed = [r for r in self._records if r.get("column") == cell.column.key
+                 and r.get("train_seconds") and r.get("train_steps")]
+        # a baseline's step costs the same on every maze (the same networks and batch); a
+        # diffusion model's does not (its horizon is the maze's)
+        timed = [r for r in timed if r.get("maze") == cell.maze] or (
+            timed if cell.column.is_baseline else [])
+        if timed:
+            rate = sum(r["train_seconds"] / r["train_steps"] for r in timed) / len(timed)
+            return steps * rate / 60
         if cell.column.is_baseline:
-            rates = [r["train_seconds"] / r["train_steps"] for r in self._similar(cell)
-                     if r.get("train_seconds") and r.get("train_steps")]
-            return cell.cfg.train.steps * sum(rates) / len(rates) / 60 if rates else None
+            return None
         from vdiff.training.steptime import measure_step_seconds
 
         key = config_hash({k: v for k, v in cell.config.items() if k in ("model", "maze", "train")})
         if key not in self._steps:
             self._steps[key] = measure_step_seconds(cell.cfg)
-        return cell.cfg.train.max_steps * self._steps[key] / 60
+        self.measured = True
+        return steps * self._steps[key] / 60
 
 
 def _planner(config: dict[str, Any]) -> tuple[Any, Any]:
@@ -123,8 +134,10 @@ def _dry_run(mazes: Sequence[str], columns: Sequence[str], opts: Options, force:
         total += (training or 0.0) + (evaluation or 0.0)
         print(f"{cell.name}: {text}  [train {minutes(training)} min, eval "
               f"{minutes(evaluation)} min; config {cell.config_hash[:12]}]")
-    print(f"total: ~{total:.0f} min on this machine (training from the step cost measured now"
-          f"{', on a busy machine' if os.getloadavg()[0] > 1.0 else ''}; evaluation from the "
-          f"records)" + (f", plus {unknown} estimates unknown (no record of their column yet)"
+    measured = (" and, for a model not trained on its maze yet, its optimizer steps timed now"
+                f"{' on a busy machine' if os.getloadavg()[0] > 1.0 else ''}"
+                if cost.measured else "")
+    print(f"total: ~{total:.0f} min (training from the seconds per step of the committed "
+          f"records of its column{measured}; evaluation from the records' wall times)" + (f", plus {unknown} estimates unknown (no record of their column yet)"
                          if unknown else ""))
     return 0
