@@ -103,14 +103,14 @@ def test_the_gpu_budget_is_the_cpu_budget_on_the_gpu():
 def test_an_option_extending_a_missing_one_is_one_line():
     from omegaconf import OmegaConf
 
-    from vdiff.baselines.config import BaselineConfig
+    from vdiff.baselines.config import IQLConfig
     from vdiff.config import ConfigError
     from vdiff.config.loading import compose_layers
 
     table = {"cpu": {"train": {"steps": 7}}, "gpu": {"extends": "tpu"}}
     with pytest.raises(ConfigError, match=r"budget.gpu.extends: no option 'tpu'"):
-        compose_layers(BaselineConfig, OmegaConf.create({}), {"budget": table}, ["budget=gpu"],
+        compose_layers(IQLConfig, OmegaConf.create({}), {"budget": table}, ["budget=gpu"],
                        maze_key="maze")
-    ok = compose_layers(BaselineConfig, OmegaConf.create({}), {"budget": table}, ["budget=cpu"],
+    ok = compose_layers(IQLConfig, OmegaConf.create({}), {"budget": table}, ["budget=cpu"],
                         record=("budget",), maze_key="maze")
     assert ok.train.steps == 7 and ok.budget == "cpu"

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from vdiff.config import config_to_dict, load_config
+from vdiff.config import ConfigError, config_to_dict, load_config
 from vdiff.config.identity import (
     RESUMABLE,
     folder_config,
@@ -35,9 +35,9 @@ def _leaves(cls: type, prefix: str = "") -> list[tuple[str, dataclasses.Field]]:
 
 
 def test_every_declared_role_is_a_known_one():
-    from vdiff.baselines.config import BaselineConfig
+    from vdiff.baselines.config import SCHEMAS
 
-    for schema in (RunConfig, BaselineConfig):
+    for schema in (RunConfig, *SCHEMAS.values()):
         for dotted, f in _leaves(schema):
             assert f.metadata.get("role", MODEL) in ROLES, dotted
     with pytest.raises(ValueError, match="role must be one of"):
@@ -112,20 +112,28 @@ def test_unknown_keys_take_their_sections_role():
 
 
 def test_a_baseline_cell_is_keyed_by_its_own_algorithm_only():
-    """IQL's defaults are no part of a CQL cell's key (each algorithm reads its section)."""
+    """Each baseline has its own schema: IQL's defaults are no part of a CQL config or key,
+    and a CQL config stored while one schema held every algorithm keys the same."""
     from vdiff.baselines.config import (
-        BaselineConfig,
+        CQLConfig,
+        IQLParams,
         baseline_config_to_dict,
+        comparable,
+        config_from_dict,
         load_baseline_config,
         training_identity,
     )
 
-    cql = baseline_config_to_dict(load_baseline_config("cql", "umaze", ["budget=smoke"]))
-    key = result_config(cql, BaselineConfig)
-    assert "cql" in key and "iql" not in key and "mppi" not in key and "budget" not in key
-    changed = json.loads(json.dumps(cql))
-    changed["iql"]["expectile"] = 0.9
-    assert result_config(changed, BaselineConfig) == key
+    loaded = load_baseline_config("cql", "umaze", ["budget=smoke"])
+    cql = baseline_config_to_dict(loaded)
+    assert type(loaded) is CQLConfig and not {"iql", "mppi"} & set(cql)
+    key = comparable(cql)
+    assert "cql" in key and "budget" not in key and key == result_config(cql, CQLConfig)
+    old = {**json.loads(json.dumps(cql)), "iql": {"expectile": 0.9}, "mppi": {"samples": 3}}
+    assert comparable(old) == key and config_from_dict(old) == loaded
+    with pytest.raises(ConfigError, match="^name: must be one of"):
+        config_from_dict({**cql, "name": "bc"})
+    assert not hasattr(config_from_dict(old), "iql") and IQLParams().expectile == 0.7
     identity = training_identity(load_baseline_config("cql", "umaze", ["budget=smoke"]))
     assert set(identity) == {"name", "maze", "seed", "data", "train", "cql"}
     assert not {"progress", "max_minutes", "num_threads", "device", "log_every"} & \

@@ -16,7 +16,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from vdiff.config.identity import folder_config
+from vdiff.config.identity import folder_config, result_config
 from vdiff.config.loading import (
     compose_layers,
     conf_dir,
@@ -25,7 +25,7 @@ from vdiff.config.loading import (
     plain,
     to_validated,
 )
-from vdiff.config.registry import BASELINE_NAMES, BASELINES, OFFLINE_NAMES
+from vdiff.config.registry import BASELINE_NAMES, BASELINES
 from vdiff.config.roles import EVALUATION, LABEL, MACHINE, setting
 from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, TASKS, ConfigError
 
@@ -128,9 +128,11 @@ class BaselineEvalConfig:
 
 @dataclass
 class BaselineConfig:
-    # roles as the planners' (vdiff.config.roles); each algorithm's section is read by that
-    # algorithm only, so IQL's defaults are no part of a CQL cell's key
-    name: str = "iql"
+    """What every baseline's config holds; each baseline's schema (``SCHEMAS``) adds its own
+    algorithm's section, so one baseline's defaults are no part of another's config or key.
+    Roles as the planners' (vdiff.config.roles)."""
+
+    name: str  # each schema's own
     maze: str = "umaze"
     budget: str = setting("cpu", role=LABEL)
     seed: int = 0  # training seed (CQL / IQL) or MPPI's sampling seed
@@ -138,9 +140,6 @@ class BaselineConfig:
     data: BaselineDataConfig = field(default_factory=BaselineDataConfig)
     train: BaselineTrainConfig = field(default_factory=BaselineTrainConfig)
     eval: BaselineEvalConfig = setting(factory=BaselineEvalConfig, role=EVALUATION)
-    mppi: MPPIParams = setting(factory=MPPIParams, only_for=True)
-    cql: CQLParams = setting(factory=CQLParams, only_for=True)
-    iql: IQLParams = setting(factory=IQLParams, only_for=True)
 
     @property
     def privileged(self) -> bool:
@@ -149,9 +148,8 @@ class BaselineConfig:
 
     @property
     def tag(self) -> str:
-        """The run's folder name: ``<name>-<budget>``, ``mppi-dense-<budget>`` for dense cost."""
-        cost = f"-{self.mppi.cost}" if self.name == "mppi" and self.mppi.cost != "sparse" else ""
-        return f"{self.name}{cost}-{self.budget}"
+        """The run's folder name: ``<name>-<budget>``."""
+        return f"{self.name}-{self.budget}"
 
     @property
     def run_name(self) -> str:
@@ -159,23 +157,81 @@ class BaselineConfig:
 
     def validate(self) -> BaselineConfig:
         _check(self.name in BASELINE_NAMES, "name", f"must be one of {BASELINE_NAMES}", self.name)
+        _check(type(self) is SCHEMAS[self.name], "name",
+               f"is not the name of a {type(self).__name__}", self.name)
         _check(self.maze in MAZE_NAMES, "maze", f"must be one of {MAZE_NAMES}", self.maze)
         budgets = group_options("budget")  # a table runs every column at one budget of conf/budget/
         _check(self.budget in budgets, "budget", f"must be one of {budgets}", self.budget)
         _validate_eval(self)
         _validate_data(self.data)
         _validate_train(self.train)
+        self._validate_params()
+        return self
+
+    def _validate_params(self) -> None:
+        raise NotImplementedError
+
+
+@dataclass
+class MPPIConfig(BaselineConfig):
+    name: str = "mppi"
+    mppi: MPPIParams = field(default_factory=MPPIParams)
+
+    @property
+    def tag(self) -> str:
+        """``mppi-dense-<budget>`` for the dense cost (a separate row)."""
+        cost = f"-{self.mppi.cost}" if self.mppi.cost != "sparse" else ""
+        return f"mppi{cost}-{self.budget}"
+
+    def _validate_params(self) -> None:
         _validate_mppi(self.mppi)
-        for key in OFFLINE_NAMES:
-            params = getattr(self, key)
-            _check(len(params.hidden) >= 1 and all(h >= 1 for h in params.hidden),
-                   f"{key}.hidden", "must be a non-empty list of positive sizes", params.hidden)
-            _check(params.n_critics >= 1, f"{key}.n_critics", "must be >= 1", params.n_critics)
-            _check(0 < params.tau <= 1, f"{key}.tau", "must be in (0, 1]", params.tau)
-        _check(0 < self.iql.expectile < 1, "iql.expectile", "must be in (0, 1)", self.iql.expectile)
+
+
+@dataclass
+class CQLConfig(BaselineConfig):
+    name: str = "cql"
+    cql: CQLParams = field(default_factory=CQLParams)
+
+    def _validate_params(self) -> None:
+        _validate_network("cql", self.cql)
         _check(self.cql.n_action_samples >= 1, "cql.n_action_samples", "must be >= 1",
                self.cql.n_action_samples)
-        return self
+
+
+@dataclass
+class IQLConfig(BaselineConfig):
+    name: str = "iql"
+    iql: IQLParams = field(default_factory=IQLParams)
+
+    def _validate_params(self) -> None:
+        _validate_network("iql", self.iql)
+        _check(0 < self.iql.expectile < 1, "iql.expectile", "must be in (0, 1)", self.iql.expectile)
+
+
+#: Each baseline's schema: the common settings and its own algorithm's section (named as the
+#: baseline). One entry per name of the registry.
+SCHEMAS: dict[str, type[BaselineConfig]] = {"mppi": MPPIConfig, "cql": CQLConfig, "iql": IQLConfig}
+assert tuple(SCHEMAS) == BASELINE_NAMES
+
+
+def schema_of(name: str) -> type[BaselineConfig]:
+    """The schema of the baseline ``name``; ConfigError (one line) for an unknown one."""
+    _check(name in SCHEMAS, "name", f"must be one of {BASELINE_NAMES}", name)
+    return SCHEMAS[name]
+
+
+def own_sections(config: dict[str, Any]) -> dict[str, Any]:
+    """A stored baseline config without the other baselines' sections (a shallow copy):
+    checkpoints and results written while one schema held all three carry them."""
+    others = set(SCHEMAS) - {config.get("name")}
+    return {k: v for k, v in config.items() if k not in others}
+
+
+def _validate_network(key: str, params: CQLParams | IQLParams) -> None:
+    _check(len(params.hidden) >= 1 and all(h >= 1 for h in params.hidden),
+           f"{key}.hidden", "must be a non-empty list of positive sizes", params.hidden)
+    _check(params.n_critics >= 1, f"{key}.n_critics", "must be >= 1", params.n_critics)
+    _check(0 < params.tau <= 1, f"{key}.tau", "must be in (0, 1]", params.tau)
 
 
 def _validate_eval(cfg: BaselineConfig) -> None:
@@ -221,7 +277,7 @@ def compose_baseline(name: str, maze: str, overrides: Iterable[str] = (),
     """Merge schema, ``conf/baseline/<name>.yaml``, its budget entry and the overrides
     (``compose_layers``: the runs' composition, its ``budgets:`` table as the group)."""
     root = root or conf_dir()
-    _check(name in BASELINE_NAMES, "name", f"must be one of {BASELINE_NAMES}", name)
+    schema = schema_of(name)
     path = root / "baseline" / f"{name}.yaml"
     if not path.is_file():
         raise ConfigError(f"name: no config {path}")
@@ -231,7 +287,7 @@ def compose_baseline(name: str, maze: str, overrides: Iterable[str] = (),
     except OmegaConfBaseException as err:
         raise ConfigError(one_line(err)) from None
     given = "given on the command line (vdiff baseline NAME MAZE)"
-    return compose_layers(BaselineConfig, base, {"budget": budgets}, overrides,
+    return compose_layers(schema, base, {"budget": budgets}, overrides,
                           record=("budget",), fixed={"name": name, "maze": maze},
                           refuse={"name": given, "maze": given}, maze_key="maze",
                           what=f" for {name}")
@@ -252,12 +308,19 @@ def load_baseline_config(name: str, maze: str, overrides: Iterable[str] = (),
 
 def _to_baseline(cfg: DictConfig) -> BaselineConfig:
     """The dataclass of a merged config, range-checked; ConfigError (one line) otherwise."""
-    return to_validated(cfg, BaselineConfig)
+    return to_validated(cfg, schema_of(cfg.name))
 
 
 def config_from_dict(data: dict[str, Any]) -> BaselineConfig:
-    """The config stored in a checkpoint or a result, back as a validated dataclass."""
-    return to_validated(data, BaselineConfig)
+    """The config stored in a checkpoint or a result, back as its baseline's validated
+    dataclass."""
+    return to_validated(own_sections(data), schema_of(data.get("name", "")))
+
+
+def comparable(config: dict[str, Any]) -> dict[str, Any]:
+    """What a baseline's result depends on (``identity.result_config`` by its schema's
+    roles), from its stored config."""
+    return result_config(own_sections(config), schema_of(config.get("name", "")))
 
 
 def baseline_config_to_dict(cfg: BaselineConfig) -> dict[str, Any]:
@@ -272,4 +335,4 @@ def baseline_config_to_yaml(cfg: BaselineConfig) -> str:
 def training_identity(cfg: BaselineConfig) -> dict[str, Any]:
     """What a trained checkpoint depends on (its ``folder_config``): a rerun may change the
     evaluation, the machine and the time cap, not this."""
-    return folder_config(baseline_config_to_dict(cfg), BaselineConfig)
+    return folder_config(baseline_config_to_dict(cfg), type(cfg))

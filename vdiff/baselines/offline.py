@@ -30,6 +30,8 @@ from tqdm.auto import tqdm
 from vdiff.atomic import atomic_path
 from vdiff.baselines.config import (
     BaselineConfig,
+    CQLConfig,
+    IQLConfig,
     baseline_config_to_dict,
     training_identity,
 )
@@ -115,11 +117,11 @@ def _encoder(hidden: list[int]):
     return VectorEncoderFactory(hidden_units=list(hidden))
 
 
-def cql_config(cfg: BaselineConfig):
-    from d3rlpy.algos import CQLConfig
+def cql_config(cfg: CQLConfig):
+    from d3rlpy import algos
 
     p, t = cfg.cql, cfg.train
-    return CQLConfig(
+    return algos.CQLConfig(
         actor_learning_rate=p.actor_lr, critic_learning_rate=p.critic_lr,
         temp_learning_rate=p.temp_lr, alpha_learning_rate=p.alpha_lr,
         initial_alpha=p.initial_alpha, initial_temperature=p.initial_temperature,
@@ -130,15 +132,15 @@ def cql_config(cfg: BaselineConfig):
     )
 
 
-def iql_config(cfg: BaselineConfig):
-    from d3rlpy.algos import IQLConfig
+def iql_config(cfg: IQLConfig):
+    from d3rlpy import algos
     from d3rlpy.optimizers import AdamFactory, CosineAnnealingLRFactory
 
     p, t = cfg.iql, cfg.train
     # IQL decays the actor's learning rate with a cosine over the whole run (its paper and
     # d3rlpy's reproduction); T_max follows the budget's length.
     schedule = CosineAnnealingLRFactory(T_max=t.steps) if p.actor_cosine else None
-    return IQLConfig(
+    return algos.IQLConfig(
         actor_learning_rate=p.actor_lr, critic_learning_rate=p.critic_lr,
         actor_optim_factory=AdamFactory(lr_scheduler_factory=schedule),
         expectile=p.expectile, weight_temp=p.weight_temp, max_weight=p.max_weight,

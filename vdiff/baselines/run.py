@@ -20,8 +20,13 @@ from pathlib import Path
 from typing import Any
 
 from vdiff.atomic import write_text_atomic
-from vdiff.baselines.config import BaselineConfig, baseline_config_to_dict, baseline_config_to_yaml
-from vdiff.config.identity import result_config
+from vdiff.baselines.config import (
+    BaselineConfig,
+    MPPIConfig,
+    baseline_config_to_dict,
+    baseline_config_to_yaml,
+    comparable,
+)
 from vdiff.envs.policies import Policy
 from vdiff.locks import writer_lock
 
@@ -32,7 +37,7 @@ EVAL_FILE = "eval.json"
 def paper_score(cfg: BaselineConfig) -> float | None:
     """The paper's score for this row (its Table I, conf/table/paper.yaml), written beside
     ours; None for rows it does not have (dense MPPI, multi task)."""
-    if cfg.eval.task != "single" or (cfg.name == "mppi" and cfg.mppi.cost != "sparse"):
+    if cfg.eval.task != "single" or (isinstance(cfg, MPPIConfig) and cfg.mppi.cost != "sparse"):
         return None
     from vdiff.config.table import load_table
 
@@ -51,7 +56,7 @@ def run_dir(cfg: BaselineConfig) -> Path:
     return Path(cfg.run_dir) / cfg.run_name
 
 
-def prepare_mppi(cfg: BaselineConfig, out: Path) -> Prepared:
+def prepare_mppi(cfg: MPPIConfig, out: Path) -> Prepared:
     from vdiff.baselines.mppi import MPPIPolicy
 
     return Prepared(MPPIPolicy(cfg.mppi, seed=cfg.seed), {"mppi_cost": cfg.mppi.cost})
@@ -78,11 +83,6 @@ BASELINES: dict[str, Callable[[BaselineConfig, Path], Prepared]] = {
 }
 
 
-def _comparable(config: dict[str, Any]) -> dict[str, Any]:
-    """What a baseline's result depends on (``identity.result_config``)."""
-    return result_config(config, BaselineConfig)
-
-
 def _reusable(path: Path, config: dict[str, Any], meta: dict[str, Any]) -> dict[str, Any] | None:
     """The stored result when it was made with these settings from the same checkpoint."""
     if not path.is_file():
@@ -91,7 +91,7 @@ def _reusable(path: Path, config: dict[str, Any], meta: dict[str, Any]) -> dict[
         old = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    same_config = _comparable(old.get("config", {})) == _comparable(config)
+    same_config = comparable(old.get("config", {})) == comparable(config)
     same_ckpt = old.get("checkpoint_step") == meta.get("checkpoint_step")
     return old if same_config and same_ckpt else None
 

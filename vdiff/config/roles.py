@@ -12,7 +12,7 @@ their own:
 - ``LABEL``: a name whose meaning is already resolved into other settings (``budget=cpu``
   is its ``train.*`` values): two configs that differ only here compute the same thing.
 
-and four refinements:
+and three refinements:
 
 - ``neutral``: a setting added after results were recorded, with the value that computes
   what was computed before it existed. Left out of every plain form while it holds that
@@ -20,8 +20,6 @@ and four refinements:
 - ``resumable``: a model setting a resumed run may change (how long it trains).
 - ``model_if``: an evaluation setting that becomes a model setting when the boolean setting
   it names (a dotted key from the config's root) is on.
-- ``only_for``: a section read only by the config whose ``name`` is this section's name
-  (the baselines' ``cql:`` / ``iql:`` / ``mppi:``); the others leave it out.
 """
 
 from __future__ import annotations
@@ -45,7 +43,7 @@ _UNSET = object()
 
 def setting(default: Any = dataclasses.MISSING, *, factory: Any = dataclasses.MISSING,
             role: str | None = None, neutral: Any = _UNSET, resumable: bool = False,
-            model_if: str | None = None, only_for: bool = False, help: str | None = None,
+            model_if: str | None = None, help: str | None = None,
             choices: tuple[str, ...] | None = None) -> Any:
     """A dataclass field with its declaration (see the module's doc), and for the command
     line, its ``help`` and ``choices``."""
@@ -60,8 +58,6 @@ def setting(default: Any = dataclasses.MISSING, *, factory: Any = dataclasses.MI
         meta["resumable"] = True
     if model_if:
         meta["model_if"] = model_if
-    if only_for:
-        meta["only_for"] = True
     if help:
         meta["help"] = help
     if choices:
@@ -101,8 +97,6 @@ def _select(node: dict[str, Any], cls: type | None, roles: frozenset[str], resum
         meta = f.metadata if f is not None else {}
         if "neutral" in meta and value == meta["neutral"]:
             continue
-        if meta.get("only_for") and root.get("name") != key:
-            continue
         role = meta.get("role", inherited)
         if meta.get("model_if") and _lookup(root, meta["model_if"]):
             role = MODEL
@@ -125,7 +119,7 @@ def not_kept(schema: type, roles: set[str] | frozenset[str], *, resumable: bool 
              prefix: str = "", inherited: str = MODEL) -> tuple[str, ...]:
     """The dotted keys that ``select(..., roles, resumable=resumable)`` may leave out (whole
     sections by their name when nothing of them is kept), for messages that say what may
-    differ. Conditional ones (``model_if``, ``only_for``) are listed."""
+    differ. Conditional ones (``model_if``) are listed."""
     out: list[str] = []
     for f in dataclasses.fields(schema):
         role = f.metadata.get("role", inherited)
@@ -133,11 +127,10 @@ def not_kept(schema: type, roles: set[str] | frozenset[str], *, resumable: bool 
         dotted = f"{prefix}{f.name}"
         if sub is not None:
             inner = not_kept(sub, roles, resumable=resumable, prefix=dotted + ".", inherited=role)
-            whole = role not in roles and not f.metadata.get("only_for") and \
-                not _keeps_any(sub, roles, resumable, role)
+            whole = role not in roles and not _keeps_any(sub, roles, resumable, role)
             out += [dotted] if whole else inner
         elif role not in roles or (not resumable and f.metadata.get("resumable")) \
-                or f.metadata.get("model_if") or f.metadata.get("only_for"):
+                or f.metadata.get("model_if"):
             out.append(dotted)
     return tuple(out)
 

@@ -87,9 +87,9 @@ def comparable(config: Mapping[str, Any], kind: str) -> dict[str, Any]:
     from vdiff.config.identity import result_config
 
     if kind == "baseline":
-        from vdiff.baselines.config import BaselineConfig
+        from vdiff.baselines.config import comparable as baseline_comparable
 
-        return result_config(json.loads(json.dumps(config)), BaselineConfig)
+        return baseline_comparable(json.loads(json.dumps(config)))
     out = result_config(json.loads(json.dumps(config)))
     planner = out.get("eval", {}).get("planner", {})
     if planner.get("dynamics"):
