@@ -188,23 +188,40 @@ class MPPIConfig(BaselineConfig):
 
 
 @dataclass
-class CQLConfig(BaselineConfig):
+class OfflineConfig(BaselineConfig):
+    """An offline learner's (CQL, IQL): its section, named as it, holds ``hidden``,
+    ``n_critics`` and ``tau``."""
+
+    def _validate_params(self) -> None:
+        params = getattr(self, self.name)
+        _check(len(params.hidden) >= 1 and all(h >= 1 for h in params.hidden),
+               f"{self.name}.hidden", "must be a non-empty list of positive sizes", params.hidden)
+        _check(params.n_critics >= 1, f"{self.name}.n_critics", "must be >= 1", params.n_critics)
+        _check(0 < params.tau <= 1, f"{self.name}.tau", "must be in (0, 1]", params.tau)
+        # it learns the relabelled reward of the maze's fixed goal: not goal-conditioned, so
+        # a random goal per episode would score a different task
+        _check(self.eval.task == "single", "eval.task",
+               f"{self.name} is trained for the maze's fixed goal: only 'single'", self.eval.task)
+
+
+@dataclass
+class CQLConfig(OfflineConfig):
     name: str = "cql"
     cql: CQLParams = field(default_factory=CQLParams)
 
     def _validate_params(self) -> None:
-        _validate_network("cql", self.cql)
+        super()._validate_params()
         _check(self.cql.n_action_samples >= 1, "cql.n_action_samples", "must be >= 1",
                self.cql.n_action_samples)
 
 
 @dataclass
-class IQLConfig(BaselineConfig):
+class IQLConfig(OfflineConfig):
     name: str = "iql"
     iql: IQLParams = field(default_factory=IQLParams)
 
     def _validate_params(self) -> None:
-        _validate_network("iql", self.iql)
+        super()._validate_params()
         _check(0 < self.iql.expectile < 1, "iql.expectile", "must be in (0, 1)", self.iql.expectile)
 
 
@@ -227,22 +244,11 @@ def own_sections(config: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in config.items() if k not in others}
 
 
-def _validate_network(key: str, params: CQLParams | IQLParams) -> None:
-    _check(len(params.hidden) >= 1 and all(h >= 1 for h in params.hidden),
-           f"{key}.hidden", "must be a non-empty list of positive sizes", params.hidden)
-    _check(params.n_critics >= 1, f"{key}.n_critics", "must be >= 1", params.n_critics)
-    _check(0 < params.tau <= 1, f"{key}.tau", "must be in (0, 1]", params.tau)
-
-
 def _validate_eval(cfg: BaselineConfig) -> None:
     e = cfg.eval
     _check(e.episodes >= 1, "eval.episodes", "must be >= 1", e.episodes)
     _check(e.num_envs is None or e.num_envs >= 1, "eval.num_envs", "must be >= 1 or null", e.num_envs)
     _check(e.task in TASKS, "eval.task", f"must be one of {TASKS}", e.task)
-    # CQL and IQL learn the relabelled reward of the maze's fixed goal: they are not
-    # goal-conditioned, so a random goal per episode would score a different task.
-    _check(cfg.name == "mppi" or e.task == "single", "eval.task",
-           f"{cfg.name} is trained for the maze's fixed goal: only 'single'", e.task)
 
 
 def _validate_data(d: BaselineDataConfig) -> None:
