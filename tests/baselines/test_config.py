@@ -57,6 +57,9 @@ def test_overrides_tag_and_identity():
     (["iql", "umaze", ["iql.expectle=0.5"]], "expectle"),
     (["iql", "umaze", ["iql.expectile=1.5"]], "iql.expectile"),
     (["cql", "umaze", ["eval.task=multi"]], "eval.task"),
+    (["iql", "umaze", ["eval.task=multi"]], "eval.task"),
+    (["cql", "umaze", ["iql.expectile=0.8"]], "iql"),  # another baseline's section
+    (["mppi", "umaze", ["cql.hidden=[8]"]], "cql"),
     (["mppi", "umaze", ["mppi.cost=banana"]], "mppi.cost"),
     (["iql", "umaze", ["budget=huge"]], "budget"),
     (["iql", "nowhere", []], "maze"),
