@@ -37,6 +37,21 @@ def test_run_dir_under_a_file_is_refused_before_training(capsys, a_file):
     assert "run_dir" in err and "a file stands where a folder is needed" in err
 
 
+@pytest.mark.parametrize("argv, key", [
+    (["train", "budget=gpu"], "train.accelerator"),
+    (["baseline", "cql", "umaze", "budget=gpu"], "train.device"),
+    (["train", "budget=smoke", "train.accelerator=cuda"], "train.accelerator"),
+])
+def test_a_cuda_run_without_a_gpu_is_one_line_before_any_work(capsys, tmp_path, argv, key):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("a GPU is there")
+    err = _one_line_error(capsys, [*argv, f"run_dir={tmp_path / 'runs'}"])
+    assert f"{key}: " in err and "needs a CUDA GPU" in err
+    assert not (tmp_path / "runs").exists()
+
+
 def test_a_run_that_exists_is_a_refusal_not_a_crash(capsys, tmp_path, monkeypatch):
     monkeypatch.setenv("VDIFF_DATA_DIR", str(tmp_path / "data"))
     ckpt = tmp_path / "runs" / load_config(["budget=smoke"]).run_name / "checkpoints"

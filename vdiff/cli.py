@@ -33,6 +33,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from vdiff.config import load_config
 
     cfg = load_config(args.overrides)  # fails here, in one line, before any work
+    from vdiff.devices import require_device
+
+    require_device(cfg.train.accelerator, "train.accelerator")
     writable_dir(cfg.run_dir, "run_dir")
     from vdiff.training.train import train
 

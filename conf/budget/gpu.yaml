@@ -7,6 +7,7 @@
 budget: {name: gpu}
 model: {dim: 32, dim_mults: [1, 4, 8]}
 train:
+  accelerator: gpu  # refused before any work where torch sees no CUDA device
   batch_size: 64
   lr: 5.0e-4
   warmup_steps: 500

@@ -26,6 +26,9 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
         print(f"# run folder: {cfg.run_dir}/{cfg.run_name}")
         print(baseline_config_to_yaml(cfg), end="")
         return 0
+    from vdiff.devices import require_device
+
+    require_device(cfg.train.device, "train.device")
     from vdiff.baselines.run import format_result, run_baseline
 
     data = run_baseline(cfg)

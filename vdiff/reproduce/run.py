@@ -287,14 +287,17 @@ def _ensure_datasets(cells: Sequence[Cell]) -> None:
 
 
 def require_gpu(budget: str) -> None:
-    """The `gpu` budget stops here, before any work, when torch sees no CUDA device."""
-    if budget != "gpu":
-        return
-    import torch
+    """A budget whose runs ask for a CUDA device (the planners' ``train.accelerator``, the
+    baselines' ``train.device``) stops here, before any work, when torch sees none."""
+    from vdiff.baselines.config import SCHEMAS, load_baseline_config
+    from vdiff.config import load_config
+    from vdiff.devices import require_device
 
-    if not torch.cuda.is_available():
-        raise ConfigError(f"budget=gpu needs a CUDA GPU, and torch {torch.__version__} sees none "
-                          f"(CUDA build: {torch.version.cuda}); use --budget cpu or smoke here")
+    require_device(load_config([f"budget={budget}"]).train.accelerator,
+                   f"budget={budget}: train.accelerator")
+    for name in SCHEMAS:
+        require_device(load_baseline_config(name, "umaze", [f"budget={budget}"]).train.device,
+                       f"budget={budget}: {name}'s train.device")
 
 
 def reproduce_table(mazes: Sequence[str] = MAZE_NAMES, columns: Sequence[str] = COLUMN_KEYS,
