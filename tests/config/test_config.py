@@ -149,6 +149,27 @@ def test_schema_names_match_the_environment_and_the_command_line():
         assert key in str(err.value) and all(n in str(err.value) for n in names)
 
 
+def test_choices_are_enums_in_the_schema_and_plain_strings_in_a_config():
+    """A choice's names are written once (vdiff.config.choices): the schema types the field
+    with the enum, the help lists its names, a composed config and a dataclass built in
+    Python are checked against it, and the values the code and the checkpoints get are plain
+    strings (torch's weights-only loader reads no enum)."""
+    from vdiff.cli import _planner_words
+    from vdiff.config.choices import Contact, Parameterization, names
+    from vdiff.config.schema import PlannerConfig, check_choices
+
+    cfg = load_config(["diffusion.parameterization=x0", "eval.planner.contact=axis"])
+    assert type(cfg.diffusion.parameterization) is str and cfg.diffusion.parameterization == "x0"
+    assert type(cfg.eval.planner.contact) is str and type(cfg.maze.name) is str
+    assert "eval.planner.contact {axis,smooth}" in _planner_words()
+    assert names(Parameterization) == ("eps", "x0", "v") and names(Contact) == ("axis", "smooth")
+    with pytest.raises(ConfigError, match=r"^eval.planner.contact: must be one of \('axis', "
+                                          r"'smooth'\), got 'wall'"):
+        check_choices(PlannerConfig(contact="wall"), "eval.planner.")
+    check_choices(PlannerConfig(contact="smooth"), "eval.planner.")  # names or members alike
+    check_choices(PlannerConfig(contact=Contact.smooth), "eval.planner.")
+
+
 def test_later_settings_at_their_neutral_values_stay_out_of_a_configs_plain_form():
     """A setting added after results were recorded (declared ``neutral`` on its field) is left out of
     config_to_dict while it has its neutral value, so older configs hash the same; set to

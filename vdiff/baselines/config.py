@@ -16,6 +16,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from vdiff.config.choices import MazeName, MPPICost, Segmentation, Task, names
 from vdiff.config.identity import folder_config, result_config
 from vdiff.config.loading import (
     compose_layers,
@@ -27,9 +28,9 @@ from vdiff.config.loading import (
 )
 from vdiff.config.registry import BASELINE_NAMES, BASELINES
 from vdiff.config.roles import EVALUATION, LABEL, MACHINE, setting
-from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, TASKS, ConfigError
+from vdiff.config.schema import MAZE_NAMES, ConfigError, check_choices
 
-MPPI_COSTS = ("sparse", "dense")
+MPPI_COSTS = names(MPPICost)
 
 
 def _check(ok: bool, key: str, message: str, value: Any) -> None:
@@ -46,9 +47,8 @@ class MPPIParams:
     noise_std: float = 1.0  # sigma of the Gaussian perturbation of the mean sequence
     temperature: float = 0.1  # lambda of the softmax weights exp(R / lambda)
     iterations: int = 1  # MPPI updates of the mean per control step
-    # "sparse": the task's reward (steps within 0.5 of the goal), as the Diffuser paper's
-    # baseline; "dense": minus the distance to the goal, summed (a separate row).
-    cost: str = "sparse"
+    # sparse: the task's reward, as the Diffuser paper's baseline; dense: a separate row
+    cost: MPPICost = MPPICost.sparse
     # Weight of Williams et al.'s control term lambda * u^T Sigma^-1 eps (0: off).
     control_cost: float = 0.0
     # MuJoCo batch threads (0: all CPUs); results do not depend on it
@@ -97,7 +97,7 @@ class BaselineDataConfig:
     # one continuous trajectory and the relabelled reward ignores the navigation goal, so
     # D4RL's goal-change timeouts are not episode ends; cutting there drops one transition
     # per goal (~1.3% on U-Maze) for nothing.
-    segmentation: str = "none"
+    segmentation: Segmentation = Segmentation.none
     reward_scale: float = 1.0  # r' = reward_scale * r + reward_shift (r: 1 within 0.5 of the goal)
     reward_shift: float = 0.0
 
@@ -121,7 +121,7 @@ class BaselineTrainConfig:
 class BaselineEvalConfig:
     episodes: int = 100
     seed: int = 0  # seed of the episodes' starts and goals (the planners' evaluation seed)
-    task: str = "single"
+    task: Task = Task.single
     num_envs: int | None = None  # episodes stepped together; None: all
     progress: bool = setting(True, role=MACHINE)
 
@@ -133,7 +133,7 @@ class BaselineConfig:
     Roles as the planners' (vdiff.config.roles)."""
 
     name: str  # each schema's own
-    maze: str = "umaze"
+    maze: MazeName = MazeName.umaze
     budget: str = setting("cpu", role=LABEL)
     seed: int = 0  # training seed (CQL / IQL) or MPPI's sampling seed
     run_dir: str = setting("runs", role=MACHINE)
@@ -156,10 +156,10 @@ class BaselineConfig:
         return f"{self.maze}/{self.tag}/seed{self.seed}"
 
     def validate(self) -> BaselineConfig:
+        check_choices(self)
         _check(self.name in BASELINE_NAMES, "name", f"must be one of {BASELINE_NAMES}", self.name)
         _check(type(self) is SCHEMAS[self.name], "name",
                f"is not the name of a {type(self).__name__}", self.name)
-        _check(self.maze in MAZE_NAMES, "maze", f"must be one of {MAZE_NAMES}", self.maze)
         budgets = group_options("budget")  # a table runs every column at one budget of conf/budget/
         _check(self.budget in budgets, "budget", f"must be one of {budgets}", self.budget)
         _validate_eval(self)
@@ -248,13 +248,12 @@ def _validate_eval(cfg: BaselineConfig) -> None:
     e = cfg.eval
     _check(e.episodes >= 1, "eval.episodes", "must be >= 1", e.episodes)
     _check(e.num_envs is None or e.num_envs >= 1, "eval.num_envs", "must be >= 1 or null", e.num_envs)
-    _check(e.task in TASKS, "eval.task", f"must be one of {TASKS}", e.task)
 
 
 def _validate_data(d: BaselineDataConfig) -> None:
     _check(d.generate_steps is None or d.generate_steps >= 1000, "data.generate_steps",
            "must be >= 1000", d.generate_steps)
-    _check(d.segmentation in SEGMENTATIONS and d.segmentation != "fixed_goal",
+    _check(d.segmentation != "fixed_goal",
            "data.segmentation", "must be 'none' or 'timeouts'", d.segmentation)
 
 
@@ -274,7 +273,6 @@ def _validate_mppi(m: MPPIParams) -> None:
     _check(m.num_threads >= 0, "mppi.num_threads", "must be >= 0 (0: all CPUs)", m.num_threads)
     _check(m.noise_std > 0, "mppi.noise_std", "must be > 0", m.noise_std)
     _check(m.temperature > 0, "mppi.temperature", "must be > 0", m.temperature)
-    _check(m.cost in MPPI_COSTS, "mppi.cost", f"must be one of {MPPI_COSTS}", m.cost)
     _check(m.control_cost >= 0, "mppi.control_cost", "must be >= 0", m.control_cost)
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import enum
 import functools
 import os
 from collections.abc import Iterable, Mapping
@@ -176,6 +177,8 @@ def plain(obj: Any) -> Any:
         return [plain(v) for v in obj]
     if isinstance(obj, Mapping):
         return {k: plain(v) for k, v in obj.items()}
+    if isinstance(obj, enum.Enum):  # a choice (vdiff.config.choices): its name, a plain str
+        return obj.value
     return obj
 
 
@@ -231,7 +234,20 @@ def to_validated(cfg: DictConfig | Mapping[str, Any], schema: type[T]) -> T:
         raise ConfigError(one_line(err)) from None
     if not isinstance(obj, schema):  # pragma: no cover - the schema guarantees it
         raise ConfigError(f"config: expected a {schema.__name__}, got {type(obj).__name__}")
-    return obj.validate()
+    return _plain_choices(obj).validate()
+
+
+def _plain_choices(obj: Any) -> Any:
+    """``obj`` with every choice (a member of a vdiff.config.choices enum, which OmegaConf
+    has checked) replaced by its plain string, in place: the code, the checkpoints and
+    torch's weights-only loader see the strings they always saw."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, enum.Enum):
+            setattr(obj, f.name, value.value)
+        elif dataclasses.is_dataclass(value):
+            _plain_choices(value)
+    return obj
 
 
 def to_run_config(cfg: DictConfig | Mapping[str, Any]) -> RunConfig:

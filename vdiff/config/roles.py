@@ -43,10 +43,9 @@ _UNSET = object()
 
 def setting(default: Any = dataclasses.MISSING, *, factory: Any = dataclasses.MISSING,
             role: str | None = None, neutral: Any = _UNSET, resumable: bool = False,
-            model_if: str | None = None, help: str | None = None,
-            choices: tuple[str, ...] | None = None) -> Any:
+            model_if: str | None = None, help: str | None = None) -> Any:
     """A dataclass field with its declaration (see the module's doc), and for the command
-    line, its ``help`` and ``choices``."""
+    line, its ``help`` (its choices are its type's, vdiff.config.choices)."""
     if role is not None and role not in ROLES:
         raise ValueError(f"role must be one of {ROLES}, got {role!r}")
     meta: dict[str, Any] = {}
@@ -60,8 +59,6 @@ def setting(default: Any = dataclasses.MISSING, *, factory: Any = dataclasses.MI
         meta["model_if"] = model_if
     if help:
         meta["help"] = help
-    if choices:
-        meta["choices"] = tuple(choices)
     return dataclasses.field(default=default, default_factory=factory, metadata=meta)
 
 

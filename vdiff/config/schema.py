@@ -8,33 +8,53 @@ failures surface as one :class:`ConfigError` line naming the key, before any wor
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+import enum
+import functools
+import typing
+from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
 
 from vdiff.config import roles
+from vdiff.config.choices import (
+    Arrival,
+    Combiner,
+    Contact,
+    LossType,
+    LRSchedule,
+    MazeName,
+    Normalizer,
+    Parameterization,
+    Replanning,
+    Rollout,
+    RolloutFrom,
+    Sampler,
+    Scorer,
+    ScoreScale,
+    Segmentation,
+    Task,
+    TieBreak,
+    TimestepWeighting,
+    names,
+)
 from vdiff.config.roles import EVALUATION, LABEL, MACHINE, setting
 
-PARAMETERIZATIONS = ("eps", "x0", "v")
-MAZE_NAMES = ("umaze", "medium", "large")
-# Names of vdiff.diffusion.TIMESTEP_WEIGHTINGS (kept here so that validating a config needs
-# no torch; a test checks that the two agree).
-TIMESTEP_WEIGHTINGS = ("none", "uniform", "snr", "snr_plus_one", "truncated_snr", "min_snr_5")
-SEGMENTATIONS = ("fixed_goal", "timeouts", "none")
-ARRIVALS = ("none", "hold")
-# Names of vdiff.planning's SCORERS, COMBINERS and REPLANNING registries (a test checks them).
-SCORERS = ("plan", "model", "sim", "learned")
-COMBINERS = ("mean", "select", "sample")
-REPLANNING = ("none", "anchored", "receding")
-# eval.planner's score scale, rollout length and rollout start (PlannerConfig)
-SCORE_SCALES = ("steps", "normalized")
-ROLLOUTS = ("episode", "horizon")
-ROLLOUT_FROM = ("current", "start")
-TIE_BREAKS = ("none", "closest")  # the learned scorer's, among candidates of equal return
-CONTACTS = ("axis", "smooth")  # the learned map's contact (vdiff.models.dynamics.CONTACTS)
+PARAMETERIZATIONS = names(Parameterization)
+MAZE_NAMES = names(MazeName)
+TIMESTEP_WEIGHTINGS = names(TimestepWeighting)
+SEGMENTATIONS = names(Segmentation)
+ARRIVALS = names(Arrival)
+SCORERS = names(Scorer)
+COMBINERS = names(Combiner)
+REPLANNING = names(Replanning)
+SCORE_SCALES = names(ScoreScale)
+ROLLOUTS = names(Rollout)
+ROLLOUT_FROM = names(RolloutFrom)
+TIE_BREAKS = names(TieBreak)
+CONTACTS = names(Contact)
 ROLLOUT_SCORERS = ("model", "sim")  # the scorers that roll candidates out and return a return
-LR_SCHEDULES = ("constant", "cosine")
-SAMPLERS = ("ddpm", "ddim")
-TASKS = ("single", "multi")  # D4RL's fixed goal; a random goal cell per episode
+LR_SCHEDULES = names(LRSchedule)
+SAMPLERS = names(Sampler)
+TASKS = names(Task)
 
 
 class ConfigError(ValueError):
@@ -44,6 +64,26 @@ class ConfigError(ValueError):
 def _check(ok: bool, key: str, message: str, value: Any) -> None:
     if not ok:
         raise ConfigError(f"{key}: {message}, got {value!r}")
+
+
+@functools.cache
+def _choice_fields(cls: type) -> tuple[tuple[str, type[enum.StrEnum] | None], ...]:
+    """(field, its choice enum or None) of a schema dataclass; None for a section or a free
+    value."""
+    hints = typing.get_type_hints(cls)
+    return tuple((f.name, hints[f.name] if isinstance(hints[f.name], type)
+                  and issubclass(hints[f.name], enum.StrEnum) else None) for f in fields(cls))
+
+
+def check_choices(obj: Any, prefix: str = "") -> None:
+    """Every choice of ``obj`` and its sections is one of its enum's names: OmegaConf checks
+    the composed configs, this a dataclass built in Python (``PlannerConfig(combine=...)``)."""
+    for name, kind in _choice_fields(type(obj)):
+        value = getattr(obj, name)
+        if kind is not None:
+            _check(value in names(kind), f"{prefix}{name}", f"must be one of {names(kind)}", value)
+        elif is_dataclass(value):
+            check_choices(value, f"{prefix}{name}.")
 
 
 def omit_neutral(plain: dict[str, Any], root: str = "") -> dict[str, Any]:
@@ -57,10 +97,9 @@ def omit_neutral(plain: dict[str, Any], root: str = "") -> dict[str, Any]:
 
 @dataclass
 class MazeConfig:
-    name: str = "umaze"
+    name: MazeName = MazeName.umaze
     horizon: int = 128
-    # single: D4RL's fixed goal; multi: a random goal cell per episode
-    task: str = setting("single", role=EVALUATION)
+    task: Task = setting(Task.single, role=EVALUATION)
 
 
 @dataclass
@@ -76,17 +115,17 @@ class VariantConfig:
 
 @dataclass
 class DiffusionConfig:
-    parameterization: str = "v"
+    parameterization: Parameterization = Parameterization.v
     n_timesteps: int = 32
     # posterior variance interpolation (the paper's / Diffuser's v_posterior); only sampling
     # reads it, unless the VLB weights do
     eta: float = setting(0.0, role=EVALUATION, model_if="diffusion.vlb_term")
     clip_denoised: bool = True
-    loss_type: str = "l2"
+    loss_type: LossType = LossType.l2
     action_weight: float = 1.0
     discount: float = 1.0
     vlb_term: bool = False
-    timestep_weighting: str = "none"
+    timestep_weighting: TimestepWeighting = TimestepWeighting.none
 
 
 @dataclass
@@ -99,13 +138,13 @@ class ModelConfig:
 class DataConfig:
     path: str | None = None  # None: the generated default for the maze (made if missing)
     generate_steps: int | None = None  # steps of the generated default; None: D4RL's 1M/2M/4M
-    normalizer: str = "limits"
+    normalizer: Normalizer = Normalizer.limits
     # Where windows may not cross: "fixed_goal" is Diffuser's maze2d_set_terminals (cut when
     # the agent leaves the maze's evaluation goal); "timeouts": at every goal reached.
-    segmentation: str = "fixed_goal"
+    segmentation: Segmentation = Segmentation.fixed_goal
     # "hold": trips that reach their goal also give windows padded with the arrival at rest,
     # so plans learn to arrive when the distance says and stay (needs segmentation=timeouts).
-    arrival: str = setting("none", neutral="none")
+    arrival: Arrival = setting(Arrival.none, neutral="none")
     val_fraction: float = 0.02
     num_workers: int = setting(0, role=MACHINE)
     seed: int = 0  # seed of the generated dataset
@@ -121,7 +160,7 @@ class TrainConfig:
     weight_decay: float = 0.0
     warmup_steps: int = 0
     # After warm-up: "constant" (Diffuser) or "cosine" decay to lr * min_lr_ratio at max_steps.
-    lr_schedule: str = "constant"
+    lr_schedule: LRSchedule = LRSchedule.constant
     min_lr_ratio: float = 0.0
     max_steps: int = setting(10_000, resumable=True)
     # Wall-clock cap (Lightning's Timer; survives resume): a budget of "minutes on this
@@ -154,27 +193,27 @@ class PlannerConfig:
     # Each field's help and choices describe its eval.planner.* word (vdiff eval / plan / train).
     name: str = setting("open_loop", role=LABEL, help="the preset's label, recorded with the results")
     k: int = setting(1, help="candidate plans per decision (MPPI); 1 = plain Diffuser")
-    scorer: str = setting(
-        "plan", choices=SCORERS,
+    scorer: Scorer = setting(
+        Scorer.plan,
         help="plan: from the plan itself (knows dynamics+map); model: tracked on the point "
              "mass's equations and the wall map (dynamics+map); sim: tracked in the true "
              "simulator (simulator, privileged); learned: tracked on dynamics learned from the "
              "dataset alone (none; needs dynamics)")
-    combine: str = setting("select", choices=COMBINERS,
+    combine: Combiner = setting(Combiner.select,
                            help="mean: the paper's weighted mean; select: best; sample: by weight")
     temperature: float = setting(1.0, help="softmax(score / temperature), in the units of score")
-    score: str = setting("steps", neutral="steps", choices=SCORE_SCALES,
+    score: ScoreScale = setting(ScoreScale.steps, neutral="steps",
                          help="model / sim scorers: the return in reward steps, or D4RL's "
                               "normalized score of it, (R - ref_min) / (ref_max - ref_min), "
                               "the seed paper's scale")
-    rollout: str = setting("episode", neutral="episode", choices=ROLLOUTS,
+    rollout: Rollout = setting(Rollout.episode, neutral="episode",
                            help="model / sim / learned rollouts: to the episode's end, or H - 1 "
                                 "steps (the seed's)")
-    rollout_from: str = setting("current", neutral="current", choices=ROLLOUT_FROM,
+    rollout_from: RolloutFrom = setting(RolloutFrom.current, neutral="current",
                                 help="model / sim rollouts track from the row holding the "
                                      "current state, or from row 0 of every plan, also when "
                                      "re-sampled at t > 0 (the seed's code; a defect)")
-    replan: str = setting("none", choices=REPLANNING,
+    replan: Replanning = setting(Replanning.none,
                           help="none | anchored (the paper's code) | receding")
     replan_every: int | None = setting(
         None, help="steps between plans (default: horizon // num_segments)")
@@ -193,12 +232,12 @@ class PlannerConfig:
     uncertainty_weight: float = setting(
         0.0, neutral=0.0, help="learned scorer: reward steps taken off per unit of the "
                                "ensemble's disagreement, summed over the rollout")
-    tie_break: str = setting(
-        "none", neutral="none", choices=TIE_BREAKS,
+    tie_break: TieBreak = setting(
+        TieBreak.none, neutral="none",
         help="learned scorer: closest ranks candidates that earn the same return by how near "
              "their rollout comes to the goal (+ 0.5 exp(-d_min), under one reward step)")
-    contact: str = setting(
-        "axis", neutral="axis", choices=CONTACTS,
+    contact: Contact = setting(
+        Contact.axis, neutral="axis",
         help="learned scorer: a step leaving the learned map is cancelled axis by axis (axis) "
              "or slides along the map's blurred edge (smooth), as along a wall")
     contact_sigma: float = setting(
@@ -210,20 +249,15 @@ class PlannerConfig:
                                "lower: wider, toward the free space the dataset rarely visits)")
 
     def validate(self) -> PlannerConfig:
+        check_choices(self, "eval.planner.")
         _check(self.k >= 1, "eval.planner.k", "must be >= 1", self.k)
-        _check(self.scorer in SCORERS, "eval.planner.scorer", f"must be one of {SCORERS}",
-               self.scorer)
         _check(self.scorer != "learned" or bool(self.dynamics), "eval.planner.dynamics",
                "the learned scorer needs a model file (vdiff dynamics train writes one)",
                self.dynamics)
         _check(self.uncertainty_weight >= 0, "eval.planner.uncertainty_weight", "must be >= 0",
                self.uncertainty_weight)
-        _check(self.tie_break in TIE_BREAKS, "eval.planner.tie_break",
-               f"must be one of {TIE_BREAKS}", self.tie_break)
         _check(self.tie_break == "none" or self.scorer == "learned", "eval.planner.tie_break",
                "applies to the learned scorer only", self.tie_break)
-        _check(self.contact in CONTACTS, "eval.planner.contact", f"must be one of {CONTACTS}",
-               self.contact)
         _check(self.contact == "axis" or self.scorer == "learned", "eval.planner.contact",
                "applies to the learned scorer only", self.contact)
         _check(self.contact_sigma > 0, "eval.planner.contact_sigma", "must be > 0",
@@ -232,20 +266,15 @@ class PlannerConfig:
                self.contact_level)
         _check(self.contact_level == 0.5 or self.contact == "smooth", "eval.planner.contact_level",
                "applies to contact=smooth only", self.contact_level)
-        _check(self.combine in COMBINERS, "eval.planner.combine", f"must be one of {COMBINERS}",
-               self.combine)
         _check(self.temperature >= 0, "eval.planner.temperature", "must be >= 0 (0: argmax)",
                self.temperature)
-        for key, value, allowed, neutral, scorers in (
-                ("score", self.score, SCORE_SCALES, "steps", ROLLOUT_SCORERS),
-                ("rollout", self.rollout, ROLLOUTS, "episode", (*ROLLOUT_SCORERS, "learned")),
-                ("rollout_from", self.rollout_from, ROLLOUT_FROM, "current", ROLLOUT_SCORERS)):
-            _check(value in allowed, f"eval.planner.{key}", f"must be one of {allowed}", value)
+        for key, value, neutral, scorers in (
+                ("score", self.score, "steps", ROLLOUT_SCORERS),
+                ("rollout", self.rollout, "episode", (*ROLLOUT_SCORERS, "learned")),
+                ("rollout_from", self.rollout_from, "current", ROLLOUT_SCORERS)):
             # the plan scorer neither rolls out nor returns a return
             _check(value == neutral or self.scorer in scorers, f"eval.planner.{key}",
                    f"applies to the scorers {scorers}, not {self.scorer!r}", value)
-        _check(self.replan in REPLANNING, "eval.planner.replan", f"must be one of {REPLANNING}",
-               self.replan)
         _check(self.replan_every is None or self.replan_every >= 1, "eval.planner.replan_every",
                "must be >= 1 or null", self.replan_every)
         _check(self.num_segments >= 1, "eval.planner.num_segments", "must be >= 1",
@@ -272,7 +301,7 @@ class EvalConfig:
     episodes: int = 20  # episodes per evaluation during training
     final_episodes: int = 100  # episodes of the evaluation written at the end of training
     sampling_steps: int | None = None  # None: sample with all n_timesteps
-    sampler: str = "ddpm"
+    sampler: Sampler = Sampler.ddpm
     seed: int = 0
     figure: bool = setting(True, role=MACHINE)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -283,11 +312,10 @@ class EvalConfig:
 
     def validate(self, n_timesteps: int) -> EvalConfig:
         """Range checks; n_timesteps is the model's T (bounds sampling_steps)."""
+        check_choices(self, "eval.")
         _check(self.episodes >= 1, "eval.episodes", "must be >= 1", self.episodes)
         _check(self.final_episodes >= 0, "eval.final_episodes", "must be >= 0",
                self.final_episodes)
-        _check(self.sampler in SAMPLERS, "eval.sampler", f"must be one of {SAMPLERS}",
-               self.sampler)
         _check(self.sampling_steps is None or 1 <= self.sampling_steps <= n_timesteps,
                "eval.sampling_steps", f"must be in [1, diffusion.n_timesteps={n_timesteps}]",
                self.sampling_steps)
@@ -321,9 +349,8 @@ class RunConfig:
 
     def validate(self) -> RunConfig:
         """Range checks that types alone cannot express; raises ConfigError naming the key."""
+        check_choices(self)
         m, d, t, e = self.maze, self.diffusion, self.train, self.eval
-        _check(m.name in MAZE_NAMES, "maze.name", f"must be one of {MAZE_NAMES}", m.name)
-        _check(m.task in TASKS, "maze.task", f"must be one of {TASKS}", m.task)
         _check(m.horizon >= 2, "maze.horizon", "must be >= 2", m.horizon)
         down = 2 ** (len(self.model.dim_mults) - 1)
         _check(
@@ -332,25 +359,14 @@ class RunConfig:
             f"must be divisible by {down} (the U-Net downsamples {len(self.model.dim_mults) - 1} times)",
             m.horizon,
         )
-        _check(d.parameterization in PARAMETERIZATIONS, "diffusion.parameterization",
-               f"must be one of {PARAMETERIZATIONS}", d.parameterization)
         _check(d.n_timesteps >= 2, "diffusion.n_timesteps", "must be >= 2", d.n_timesteps)
         _check(0.0 <= d.eta <= 1.0, "diffusion.eta", "must be in [0, 1]", d.eta)
-        _check(d.loss_type in ("l1", "l2"), "diffusion.loss_type", "must be 'l1' or 'l2'", d.loss_type)
-        _check(d.timestep_weighting in TIMESTEP_WEIGHTINGS, "diffusion.timestep_weighting",
-               f"must be one of {TIMESTEP_WEIGHTINGS}", d.timestep_weighting)
         _check(d.action_weight >= 0, "diffusion.action_weight", "must be >= 0", d.action_weight)
         _check(0 < d.discount <= 1, "diffusion.discount", "must be in (0, 1]", d.discount)
         _check(self.model.dim >= 8 and self.model.dim % 8 == 0, "model.dim",
                "must be a positive multiple of 8 (GroupNorm uses 8 groups)", self.model.dim)
         _check(len(self.model.dim_mults) >= 1 and all(x >= 1 for x in self.model.dim_mults),
                "model.dim_mults", "must be a non-empty list of positive integers", self.model.dim_mults)
-        _check(self.data.normalizer in ("limits", "gaussian"), "data.normalizer",
-               "must be 'limits' or 'gaussian'", self.data.normalizer)
-        _check(self.data.segmentation in SEGMENTATIONS, "data.segmentation",
-               f"must be one of {SEGMENTATIONS}", self.data.segmentation)
-        _check(self.data.arrival in ARRIVALS, "data.arrival", f"must be one of {ARRIVALS}",
-               self.data.arrival)
         _check(self.data.arrival == "none" or self.data.segmentation == "timeouts", "data.arrival",
                "'hold' pads trips, so it needs data.segmentation=timeouts", self.data.arrival)
         _check(0 < self.data.val_fraction < 1, "data.val_fraction", "must be in (0, 1)",
@@ -362,8 +378,6 @@ class RunConfig:
         _check(t.lr > 0, "train.lr", "must be > 0", t.lr)
         _check(t.weight_decay >= 0, "train.weight_decay", "must be >= 0", t.weight_decay)
         _check(t.warmup_steps >= 0, "train.warmup_steps", "must be >= 0", t.warmup_steps)
-        _check(t.lr_schedule in LR_SCHEDULES, "train.lr_schedule",
-               f"must be one of {LR_SCHEDULES}", t.lr_schedule)
         _check(0.0 <= t.min_lr_ratio <= 1.0, "train.min_lr_ratio", "must be in [0, 1]",
                t.min_lr_ratio)
         _check(t.max_steps >= 1, "train.max_steps", "must be >= 1", t.max_steps)

@@ -16,8 +16,9 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from vdiff.config.choices import MazeName, Segmentation
 from vdiff.config.loading import compose_layers, conf_dir, one_line, plain, to_validated
-from vdiff.config.schema import MAZE_NAMES, SEGMENTATIONS, ConfigError, _check
+from vdiff.config.schema import ConfigError, _check, check_choices
 
 CONFIG_FILE = "ensemble"
 
@@ -39,7 +40,7 @@ class DynamicsDataConfig:
     seed: int = 0  # seed of the generated dataset
     # Transitions (s_t, a_t, s_t+1) never straddle an episode end. "timeouts" also cuts at
     # every goal change: D4RL's own files repeat a stale observation there.
-    segmentation: str = "timeouts"
+    segmentation: Segmentation = Segmentation.timeouts
     val_fraction: float = 0.02  # held-out episodes (validation loss and the rollout metrics)
 
 
@@ -68,7 +69,7 @@ class DynamicsEvalConfig:
 
 @dataclass
 class DynamicsConfig:
-    maze: str = "umaze"
+    maze: MazeName = MazeName.umaze
     budget: str = "cpu"
     seed: int = 0
     run_dir: str = "runs"
@@ -82,8 +83,8 @@ class DynamicsConfig:
         return f"{self.maze}/dynamics-{self.budget}/seed{self.seed}"
 
     def validate(self) -> DynamicsConfig:
+        check_choices(self)
         m, d, t, e = self.model, self.data, self.train, self.eval
-        _check(self.maze in MAZE_NAMES, "maze", f"must be one of {MAZE_NAMES}", self.maze)
         _check(m.members >= 1, "model.members", "must be >= 1", m.members)
         _check(len(m.hidden) >= 1 and all(h >= 1 for h in m.hidden), "model.hidden",
                "must be a non-empty list of positive sizes", m.hidden)
@@ -93,7 +94,7 @@ class DynamicsConfig:
                m.support_min_count)
         _check(d.generate_steps is None or d.generate_steps >= 1000, "data.generate_steps",
                "must be >= 1000", d.generate_steps)
-        _check(d.segmentation in SEGMENTATIONS and d.segmentation != "fixed_goal",
+        _check(d.segmentation != "fixed_goal",
                "data.segmentation", "must be 'timeouts' or 'none'", d.segmentation)
         _check(0 < d.val_fraction < 1, "data.val_fraction", "must be in (0, 1)", d.val_fraction)
         for key in ("batch_size", "max_steps", "val_every", "val_batches", "log_every"):

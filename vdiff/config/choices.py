@@ -1,0 +1,128 @@
+"""The named choices of the configs: one ``StrEnum`` per setting that takes one of a few
+names, the one place those names are written.
+
+A member is its string (``Parameterization.v == "v"``, ``f"{member}"`` is ``"v"``, JSON and
+YAML write ``"v"``), so stored configs, cache keys and folder names read as they did when
+these were plain strings. OmegaConf refuses any other value when a config is composed, in one
+line naming the key and the allowed names; the command line's choices are read from here.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+
+def names(choice: type[StrEnum]) -> tuple[str, ...]:
+    """The plain names of a choice, in declaration order (for messages and argparse)."""
+    return tuple(member.value for member in choice)
+
+
+class MazeName(StrEnum):
+    umaze = "umaze"
+    medium = "medium"
+    large = "large"
+
+
+class Task(StrEnum):
+    single = "single"  # D4RL's fixed goal
+    multi = "multi"  # a random goal cell per episode
+
+
+class Parameterization(StrEnum):
+    eps = "eps"
+    x0 = "x0"
+    v = "v"
+
+
+class LossType(StrEnum):
+    l1 = "l1"
+    l2 = "l2"
+
+
+class TimestepWeighting(StrEnum):
+    """Names of ``vdiff.diffusion.TIMESTEP_WEIGHTINGS`` (a test checks that the two agree)."""
+
+    none = "none"
+    uniform = "uniform"
+    snr = "snr"
+    snr_plus_one = "snr_plus_one"
+    truncated_snr = "truncated_snr"
+    min_snr_5 = "min_snr_5"
+
+
+class Normalizer(StrEnum):
+    limits = "limits"
+    gaussian = "gaussian"
+
+
+class Segmentation(StrEnum):
+    fixed_goal = "fixed_goal"
+    timeouts = "timeouts"
+    none = "none"
+
+
+class Arrival(StrEnum):
+    none = "none"
+    hold = "hold"
+
+
+class LRSchedule(StrEnum):
+    constant = "constant"
+    cosine = "cosine"
+
+
+class Sampler(StrEnum):
+    ddpm = "ddpm"
+    ddim = "ddim"
+
+
+# eval.planner: names of vdiff.planning's SCORERS, COMBINERS and REPLANNING registries (a
+# test checks them), the score scale, rollout length and start, and the learned scorer's
+# tie-break and contact (vdiff.models.dynamics.CONTACTS)
+class Scorer(StrEnum):
+    plan = "plan"
+    model = "model"
+    sim = "sim"
+    learned = "learned"
+
+
+class Combiner(StrEnum):
+    mean = "mean"
+    select = "select"
+    sample = "sample"
+
+
+class Replanning(StrEnum):
+    none = "none"
+    anchored = "anchored"
+    receding = "receding"
+
+
+class ScoreScale(StrEnum):
+    steps = "steps"
+    normalized = "normalized"
+
+
+class Rollout(StrEnum):
+    episode = "episode"
+    horizon = "horizon"
+
+
+class RolloutFrom(StrEnum):
+    current = "current"
+    start = "start"
+
+
+class TieBreak(StrEnum):
+    none = "none"
+    closest = "closest"
+
+
+class Contact(StrEnum):
+    axis = "axis"
+    smooth = "smooth"
+
+
+class MPPICost(StrEnum):
+    sparse = "sparse"  # the task's reward (steps within 0.5 of the goal)
+    dense = "dense"  # minus the distance to the goal, summed
