@@ -28,9 +28,11 @@ columns:
   - {key: vd_mppi_model, label: VD+MPPI (dynamics+map), train: [variant=vd],
      evaluate: [planner=mppi], depends: vd, knows: dynamics+map}
   # ours: the same planner scored on dynamics and a map learned from the dataset alone
-  # (vdiff.dynamics; {dynamics} is the maze's released model)
+  # (vdiff.dynamics; {dynamics} is the maze's released model); the learned wall is a low level
+  # set of the blurred visited grid, along which a simulated move slides
   - {key: vd_mppi_learned, label: VD+MPPI (learned scorer), train: [variant=vd],
-     evaluate: [planner=mppi, eval.planner.scorer=learned, "eval.planner.dynamics={dynamics}"],
+     evaluate: [planner=mppi, eval.planner.scorer=learned, "eval.planner.dynamics={dynamics}",
+                eval.planner.contact=smooth, eval.planner.contact_level=0.1],
      depends: vd}
   # ours (issue 18), not in the paper: trained on the trips that reach their goal, padded with
   # the arrival at rest (variant=arrive), so a plan takes the time its trip needs; open loop
