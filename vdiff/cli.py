@@ -17,13 +17,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import enum
 import importlib
 import json
 import logging
 import os
 import sys
-import typing
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -153,16 +151,14 @@ def _eval_config(command: str, overrides: Sequence[str] = ()):
 def _planner_words() -> str:
     """``vdiff eval / plan --help``'s list of the planner's words, from the schema's help."""
     from vdiff.config.choices import names
-    from vdiff.config.schema import SAMPLERS, PlannerConfig
+    from vdiff.config.schema import SAMPLERS, PlannerConfig, choice_fields
 
-    types = typing.get_type_hints(PlannerConfig)
+    kinds = choice_fields(PlannerConfig)
     lines = ["planner settings (key=value words; planner=NAME picks a preset of conf/planner/):"]
     for f in dataclasses.fields(PlannerConfig):
         if f.name == "name":
             continue
-        kind = types[f.name]
-        choices = f" {{{','.join(names(kind))}}}" if isinstance(kind, type) and \
-            issubclass(kind, enum.StrEnum) else ""
+        choices = f" {{{','.join(names(kinds[f.name]))}}}" if f.name in kinds else ""
         lines.append(f"  eval.planner.{f.name}{choices}: {f.metadata.get('help', '')}".rstrip(": "))
     lines += ["  eval.sampling_steps: denoising steps (default: the model's T)",
               f"  eval.sampler {{{','.join(SAMPLERS)}}}: default {SAMPLERS[0]}"]

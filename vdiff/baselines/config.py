@@ -16,7 +16,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from vdiff.config.choices import MazeName, MPPICost, Segmentation, Task, names
+from vdiff.config.choices import MazeName, MPPICost, Segmentation, Task
 from vdiff.config.identity import folder_config, result_config
 from vdiff.config.loading import (
     compose_layers,
@@ -29,8 +29,6 @@ from vdiff.config.loading import (
 from vdiff.config.registry import BASELINE_NAMES, BASELINES
 from vdiff.config.roles import EVALUATION, LABEL, MACHINE, setting
 from vdiff.config.schema import MAZE_NAMES, ConfigError, check_choices
-
-MPPI_COSTS = names(MPPICost)
 
 
 def _check(ok: bool, key: str, message: str, value: Any) -> None:

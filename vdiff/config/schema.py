@@ -46,13 +46,8 @@ ARRIVALS = names(Arrival)
 SCORERS = names(Scorer)
 COMBINERS = names(Combiner)
 REPLANNING = names(Replanning)
-SCORE_SCALES = names(ScoreScale)
-ROLLOUTS = names(Rollout)
-ROLLOUT_FROM = names(RolloutFrom)
-TIE_BREAKS = names(TieBreak)
 CONTACTS = names(Contact)
 ROLLOUT_SCORERS = ("model", "sim")  # the scorers that roll candidates out and return a return
-LR_SCHEDULES = names(LRSchedule)
 SAMPLERS = names(Sampler)
 TASKS = names(Task)
 
@@ -67,23 +62,26 @@ def _check(ok: bool, key: str, message: str, value: Any) -> None:
 
 
 @functools.cache
-def _choice_fields(cls: type) -> tuple[tuple[str, type[enum.StrEnum] | None], ...]:
-    """(field, its choice enum or None) of a schema dataclass; None for a section or a free
-    value."""
+def choice_fields(cls: type) -> dict[str, type[enum.StrEnum]]:
+    """The fields of a schema dataclass that take a choice, with its enum
+    (vdiff.config.choices)."""
     hints = typing.get_type_hints(cls)
-    return tuple((f.name, hints[f.name] if isinstance(hints[f.name], type)
-                  and issubclass(hints[f.name], enum.StrEnum) else None) for f in fields(cls))
+    return {f.name: hints[f.name] for f in fields(cls)
+            if isinstance(hints[f.name], type) and issubclass(hints[f.name], enum.StrEnum)}
 
 
 def check_choices(obj: Any, prefix: str = "") -> None:
-    """Every choice of ``obj`` and its sections is one of its enum's names: OmegaConf checks
-    the composed configs, this a dataclass built in Python (``PlannerConfig(combine=...)``)."""
-    for name, kind in _choice_fields(type(obj)):
-        value = getattr(obj, name)
-        if kind is not None:
-            _check(value in names(kind), f"{prefix}{name}", f"must be one of {names(kind)}", value)
-        elif is_dataclass(value):
-            check_choices(value, f"{prefix}{name}.")
+    """Every choice of ``obj`` and of its sections is one of its enum's names: OmegaConf
+    checks the composed configs, this a dataclass built in Python (``PlannerConfig(combine=
+    ...)``). A section with a ``validate`` of its own checks its choices there."""
+    kinds = choice_fields(type(obj))
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if f.name in kinds:
+            allowed = names(kinds[f.name])
+            _check(value in allowed, f"{prefix}{f.name}", f"must be one of {allowed}", value)
+        elif is_dataclass(value) and not hasattr(value, "validate"):
+            check_choices(value, f"{prefix}{f.name}.")
 
 
 def omit_neutral(plain: dict[str, Any], root: str = "") -> dict[str, Any]:
