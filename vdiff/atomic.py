@@ -18,9 +18,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 
-def temporary_name(path: Path, suffix: str = ".tmp") -> Path:
-    """The hidden ``.<name>.<pid><suffix>`` beside ``path``."""
-    return path.with_name(f".{path.name}.{os.getpid()}{suffix}")
+def temporary_name(path: Path, suffix: str = ".tmp", pid: int | None = None) -> Path:
+    """The hidden ``.<name>.<pid><suffix>`` beside ``path`` (pid: this process's)."""
+    return path.with_name(f".{path.name}.{os.getpid() if pid is None else pid}{suffix}")
 
 
 def pid_alive(pid: int) -> bool:
@@ -54,13 +54,13 @@ def remove_stale(path: str | Path, suffix: str = ".tmp") -> list[Path]:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
+def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     """Yield a temporary path to write; on a clean exit it becomes ``path`` (folders made).
     A killed writer's temporary of the same path is removed first, so none accumulate."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale(path)
-    tmp = temporary_name(path)
+    remove_stale(path, suffix)
+    tmp = temporary_name(path, suffix)
     try:
         yield tmp
         os.replace(tmp, path)

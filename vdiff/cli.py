@@ -26,6 +26,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from vdiff.atomic import atomic_path, writable_dir, writable_file, write_text_atomic
+from vdiff.config.choices import VideoBackend, names
 from vdiff.config.schema import TASKS
 
 
@@ -150,7 +151,6 @@ def _eval_config(command: str, overrides: Sequence[str] = ()):
 
 def _planner_words() -> str:
     """``vdiff eval / plan --help``'s list of the planner's words, from the schema's help."""
-    from vdiff.config.choices import names
     from vdiff.config.schema import SAMPLERS, PlannerConfig, choice_fields
 
     kinds = choice_fields(PlannerConfig)
@@ -382,7 +382,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
                    help="episodes stepped (and planned) together; default all, 1 = one at a time")
     p.add_argument("--video", default=None, help="write the first episodes as a GIF here")
     p.add_argument("--video-episodes", type=int, default=2, dest="video_episodes")
-    p.add_argument("--video-backend", choices=("auto", "mujoco", "matplotlib"), default="auto",
+    p.add_argument("--video-backend", choices=names(VideoBackend), default="auto",
                    dest="video_backend",
                    help="auto: MuJoCo's offscreen renderer (MUJOCO_GL=egl), else matplotlib")
     p.set_defaults(func=_cmd_eval)

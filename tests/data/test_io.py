@@ -214,6 +214,73 @@ def test_minari_dataset_converts_to_d4rl_frame(tmp_path: Path, monkeypatch: pyte
     np.testing.assert_array_equal(np.flatnonzero(data["resets"]), [199])  # only the real jump
 
 
+def _minari_written_by_minari(root: Path, stream: dict, episode_ends: list[int], fmt: str) -> None:
+    """``stream`` written by Minari's own writer (``create_dataset_from_buffers``) in storage
+    format ``fmt``, as ``D4RL/pointmaze/umaze-v2`` under ``root``; the same episodes as
+    ``_minari_dataset`` writes by hand."""
+    minari = pytest.importorskip("minari")
+    from gymnasium import spaces
+    from minari.data_collector import EpisodeBuffer
+
+    from vdiff.envs.frame import MazeFrame
+    from vdiff.envs.maps import get_maze
+
+    frame = MazeFrame.for_spec(get_maze("umaze"))
+    obs = np.concatenate([frame.pos_to_sim(stream["observations"][:, :2]),
+                          frame.vec_to_sim(stream["observations"][:, 2:])], axis=1)
+    goal, act = frame.pos_to_sim(stream["goals"]), frame.vec_to_sim(stream["actions"])
+    box = lambda n: spaces.Box(-np.inf, np.inf, (n,), np.float64)  # noqa: E731
+    buffers, start = [], 0
+    for k, stop in enumerate(episode_ends):
+        last = stop + 1 if k < len(episode_ends) - 1 else stop
+        t = last - start - 1
+        buffers.append(EpisodeBuffer(
+            id=k, observations={"observation": obs[start:last], "achieved_goal": obs[start:last, :2],
+                                "desired_goal": goal[start:last]},
+            actions=act[start:start + t], rewards=np.zeros(t), terminations=np.zeros(t, bool),
+            truncations=np.arange(t) == t - 1, infos={}))
+        start = stop
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MINARI_DATASETS_PATH", str(root))
+        minari.create_dataset_from_buffers(
+            "D4RL/pointmaze/umaze-v2", buffers, algorithm_name="test", data_format=fmt,
+            observation_space=spaces.Dict({"observation": box(4), "achieved_goal": box(2),
+                                           "desired_goal": box(2)}),
+            action_space=spaces.Box(-1, 1, (2,), np.float64))
+
+
+@pytest.mark.filterwarnings("ignore")  # Minari warns of the metadata a test dataset leaves out
+@pytest.mark.parametrize("fmt", ["hdf5", "arrow"])
+def test_minari_datasets_load_through_minari_in_every_storage_format(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fmt: str) -> None:
+    rng = np.random.default_rng(1)
+    n = 121
+    stream = {"observations": np.concatenate([rng.uniform(0.5, 3.2, (n, 2)), rng.uniform(-5, 5, (n, 2))], axis=1),
+              "actions": rng.uniform(-1, 1, (n, 2)), "goals": rng.uniform(0.5, 3.2, (n, 2))}
+    ends = [40, 90, 121]
+    _minari_written_by_minari(tmp_path / "minari", stream, ends, fmt)
+    _minari_dataset(tmp_path / "by_hand", stream, ends)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    data = load_dataset("D4RL/pointmaze/umaze-v2")
+    hand = load_dataset(tmp_path / "by_hand" / "D4RL" / "pointmaze" / "umaze-v2" / "data" / "main_data.hdf5")
+    assert data["observations"].shape == (120, 4)
+    for key in hand:  # Minari's reading and our h5py reading give the same stream
+        np.testing.assert_array_equal(data[key], hand[key], err_msg=key)
+    np.testing.assert_allclose(data["observations"], stream["observations"][:120], atol=1e-5)
+    np.testing.assert_array_equal(np.flatnonzero(data["timeouts"]), [39, 89, 119])
+    assert not data["resets"].any()
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_an_arrow_minari_dataset_without_minari_asks_for_the_extra(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    stream = {"observations": np.ones((11, 4)), "actions": np.zeros((11, 2)), "goals": np.ones((11, 2))}
+    _minari_written_by_minari(tmp_path, stream, [11], "arrow")
+    monkeypatch.setitem(__import__("sys").modules, "minari", None)  # as if not installed
+    with pytest.raises(DatasetError, match=r"install the minari extra \(pip install -e '.\[minari\]'\)"):
+        load_dataset(tmp_path / "D4RL" / "pointmaze" / "umaze-v2")
+
+
 def test_minari_integer_observations_are_rejected(tmp_path: Path) -> None:
     folder = tmp_path / "main_data.hdf5"
     with h5py.File(folder, "w") as f:

@@ -126,3 +126,23 @@ class Contact(StrEnum):
 class MPPICost(StrEnum):
     sparse = "sparse"  # the task's reward (steps within 0.5 of the goal)
     dense = "dense"  # minus the distance to the goal, summed
+
+
+# the horizon sweep's Optuna sampler and pruner (vdiff.sweeps.horizon)
+class SweepSampler(StrEnum):
+    tpe = "tpe"
+    random = "random"
+    grid = "grid"
+    cross = "cross"  # every T at the largest H and every H at the largest T
+
+
+class SweepPruner(StrEnum):
+    median = "median"
+    none = "none"
+
+
+# how `vdiff eval --video` draws frames
+class VideoBackend(StrEnum):
+    auto = "auto"  # MuJoCo's offscreen renderer when MUJOCO_GL allows it, else matplotlib
+    mujoco = "mujoco"
+    matplotlib = "matplotlib"

@@ -22,10 +22,8 @@ no timestamps, so the same seed gives the same bytes.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import logging
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -33,7 +31,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-from vdiff.atomic import remove_stale
+from vdiff.atomic import atomic_path, remove_stale, temporary_name
+from vdiff.data.errors import DatasetError, check_kind
 
 log = logging.getLogger("vdiff.data")
 
@@ -54,15 +53,8 @@ D4RL_REQUIRED = ("observations", "actions", "rewards", "terminals", "infos/goal"
 #: Bumped when our layout or attribute meaning changes.
 FORMAT_VERSION = 1
 HASH_ATTR = "content_sha256"
+PARTIAL = ".partial"  # suffix of a dataset being written (atomic_path)
 _COMPRESSION: dict[str, Any] = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
-
-
-class DatasetError(ValueError):
-    """A dataset file that cannot be used; the message names the file and the problem."""
-
-    def __init__(self, path: str | Path, problem: str) -> None:
-        super().__init__(f"{path}: {problem}")
-        self.path, self.problem = str(path), problem
 
 
 # --------------------------------------------------------------------------- hashing
@@ -101,13 +93,13 @@ def _check_layout(arrays: Mapping[str, np.ndarray]) -> int:
 def partial_path(path: Path, pid: int | None = None) -> Path:
     """Where ``write_dataset`` writes ``path`` before renaming it into place:
     ``.<name>.<writer's pid>.partial``, beside it."""
-    return path.with_name(f".{path.name}.{os.getpid() if pid is None else pid}.partial")
+    return temporary_name(path, PARTIAL, pid)
 
 
 def remove_stale_partials(path: str | Path) -> list[Path]:
     """Remove the ``partial_path`` files of ``path`` that a killed writer left (a writer
     still running keeps its file); returns them."""
-    removed = remove_stale(path, ".partial")
+    removed = remove_stale(path, PARTIAL)
     for tmp in removed:
         log.info("removed %s, left by a writer that was killed", tmp)
     return removed
@@ -121,15 +113,11 @@ def write_dataset(path: str | Path, arrays: Mapping[str, np.ndarray],
     """
     from vdiff import __version__
 
-    path = Path(path)
     n = _check_layout(arrays)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # Same directory, so os.replace is an atomic rename; the suffix is not .hdf5, so a
-    # leftover from a killed run never looks like a dataset (remove_stale_partials removes it).
-    tmp = partial_path(path)
     meta = {"format_version": FORMAT_VERSION, "vdiff_version": __version__, "steps": n,
             **(attrs or {}), HASH_ATTR: content_hash(arrays)}
-    try:
+    # the suffix is not .hdf5, so a killed run's leftover never looks like a dataset
+    with atomic_path(path, PARTIAL) as tmp:
         with h5py.File(tmp, "w") as f:
             for key in LAYOUT:
                 # track_times=False: HDF5 would otherwise stamp each object with its
@@ -138,11 +126,7 @@ def write_dataset(path: str | Path, arrays: Mapping[str, np.ndarray],
                                  **(_COMPRESSION if compress else {}))
             for key in sorted(meta):
                 f.attrs[key] = meta[key]
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-    return path
+    return Path(path)
 
 
 # --------------------------------------------------------------------------- reading
@@ -170,25 +154,6 @@ def _check_shape(path: Path, key: str, arr: np.ndarray, n: int, row_shape: tuple
     if arr.shape != (n, *row_shape):
         want = f"[{n}{''.join(f', {d}' for d in row_shape)}]"
         raise DatasetError(path, f"{key!r} has shape {list(arr.shape)}, expected {want}")
-
-
-#: Keys whose values are flags: bool, or integers holding only 0 and 1 (D4RL's own files).
-FLAG_KEYS = frozenset({"terminals", "timeouts", "terminations", "truncations"})
-
-
-def check_kind(path: Path, key: str, arr: np.ndarray) -> None:
-    """Refuse an array whose type says it is not what ``key`` holds: measured quantities
-    must be floating point (integer observations or boolean actions would train after a
-    silent cast), flags bool or 0/1 integers."""
-    name = key.rsplit("/", 1)[-1]
-    if name in FLAG_KEYS:
-        if arr.dtype.kind == "b":
-            return
-        if arr.dtype.kind in "iu" and np.isin(arr, (0, 1)).all():
-            return
-        raise DatasetError(path, f"{key!r} holds {arr.dtype} values, expected flags (bool, or 0/1 integers)")
-    if arr.dtype.kind != "f":
-        raise DatasetError(path, f"{key!r} holds {arr.dtype} values, expected floating point")
 
 
 def _check_finite(path: Path, data: Mapping[str, np.ndarray]) -> None:

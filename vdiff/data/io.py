@@ -7,26 +7,26 @@ lists its keys).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from pathlib import Path
 
 import numpy as np
 
+from vdiff.data.errors import DatasetError, check_kind  # noqa: F401 (imported from here by callers)
 from vdiff.data.hdf5 import (  # noqa: F401 (the readers' names, imported from here by callers)
     HASH_ATTR,
     LAYOUT,
-    DatasetError,
     _check_finite,
     _load_d4rl_layout,
     _open,
-    check_kind,
     content_hash,
     partial_path,
     read_attrs,
     remove_stale_partials,
     write_dataset,
 )
-from vdiff.data.paths import DATA_DIR_ENV, default_dataset_path, default_steps, infer_maze  # noqa: F401
+from vdiff.data.paths import DATA_DIR_ENV, default_dataset_path, default_steps, maze_from_name  # noqa: F401
 
 log = logging.getLogger("vdiff.data")
 
@@ -53,6 +53,17 @@ def load_dataset(path: str | Path, maze: str | None = None) -> dict[str, np.ndar
         data = _load_d4rl_layout(path, f)
     _check_finite(path, data)
     return data
+
+
+def infer_maze(path: str | Path) -> str | None:
+    """The maze ("umaze", "medium", "large") of a dataset: our ``maze`` attribute, else the
+    name in the path (``paths.maze_from_name``), else None."""
+    if Path(path).is_file():
+        with contextlib.suppress(DatasetError, OSError):
+            maze = read_attrs(path).get("maze")
+            if maze:
+                return str(maze)
+    return maze_from_name(path)
 
 
 def ensure_dataset(maze: str, steps: int | None = None, seed: int = 0, progress: bool = True) -> Path:

@@ -1,5 +1,9 @@
-"""Minari ``D4RL/pointmaze/*`` datasets, read with h5py (the ``minari`` package is not
-needed) and converted into one D4RL-frame stream.
+"""Minari ``D4RL/pointmaze/*`` datasets, converted into one D4RL-frame stream.
+
+With the ``minari`` extra installed (``pip install -e '.[minari]'``) a dataset folder is read
+through Minari itself (``minari.MinariDataset``), so every storage format Minari writes
+(HDF5, Arrow) loads; without it, and for a bare ``main_data.hdf5``, our h5py reader of
+Minari's HDF5 storage does (an Arrow dataset then asks for the extra, in one line).
 
 Minari's HDF5 storage (``<dataset>/data/main_data.hdf5``) holds one group per episode,
 ``episode_<k>``, with ``observations/{observation [T+1, 4], desired_goal [T+1, 2],
@@ -22,13 +26,14 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from vdiff.data.hdf5 import DatasetError, check_kind
-from vdiff.data.paths import infer_maze
+from vdiff.data.errors import DatasetError, check_kind
+from vdiff.data.paths import maze_from_name
 
 MINARI_DIR_ENV = "MINARI_DATASETS_PATH"
 
 _EPISODE = re.compile(r"episode_(\d+)$")
 _MAIN_FILE = "main_data.hdf5"
+_METADATA = "metadata.json"  # written by Minari beside its storage, whatever the format
 # Tolerance for "episode k+1 starts at episode k's final state" (float32 storage).
 _CONTINUITY_ATOL = 1e-5
 
@@ -40,16 +45,20 @@ def minari_root() -> Path:
 
 
 def resolve_minari(path: str | Path) -> Path | None:
-    """The ``main_data.hdf5`` behind a Minari dataset id or folder; None for a plain file."""
+    """What holds a Minari dataset named by an id or a folder: its ``data`` folder (the one
+    with Minari's ``metadata.json``), else its ``main_data.hdf5``; None for a plain file."""
     p = Path(path)
-    candidates = [p / "data" / _MAIN_FILE, p / _MAIN_FILE]
-    if not p.is_absolute() and not p.exists():
-        candidates.append(minari_root() / p / "data" / _MAIN_FILE)
     if p.is_file():
         return None
-    for candidate in candidates:
-        if candidate.is_file():
-            return candidate
+    folders = [p / "data", p]
+    if not p.is_absolute() and not p.exists():
+        folders.insert(0, minari_root() / p / "data")
+    for folder in folders:
+        if (folder / _METADATA).is_file():
+            return folder
+    for folder in folders:
+        if (folder / _MAIN_FILE).is_file():
+            return folder / _MAIN_FILE
     return None
 
 
@@ -70,47 +79,83 @@ def _read(group: h5py.Group, path: Path, key: str) -> np.ndarray:
 
 
 def _read_episode(group: h5py.Group, path: Path) -> dict[str, np.ndarray]:
-    """One episode's arrays, shapes checked, still in Minari's frame."""
-    obs = _read(group, path, "observations/observation")
-    goal = _read(group, path, "observations/desired_goal")
-    actions = _read(group, path, "actions")
+    """One episode of Minari's HDF5 storage, read with h5py (``_checked_episode``)."""
+    return _checked_episode(lambda key: _read(group, path, key), path, group.name)
+
+
+def _checked_episode(read, path: Path, name: str) -> dict[str, np.ndarray]:
+    """One episode's arrays (Minari's keys, Minari's frame; ``read(key)`` gives one), shapes
+    and types checked in the order read."""
+    obs, goal, actions = (read(k) for k in ("observations/observation", "observations/desired_goal", "actions"))
     t = actions.shape[0]
     expected = {"observations/observation": (obs, (t + 1, 4)), "observations/desired_goal": (goal, (t + 1, 2)),
                 "actions": (actions, (t, 2))}
     for key, (arr, shape) in expected.items():
         if arr.shape != shape:
-            raise DatasetError(path, f"'{group.name}/{key}' has shape {list(arr.shape)}, expected {list(shape)}")
-        check_kind(path, f"{group.name}/{key}", arr)
+            raise DatasetError(path, f"'{name}/{key}' has shape {list(arr.shape)}, expected {list(shape)}")
+        check_kind(path, f"{name}/{key}", arr)
     out = {"obs": obs, "goal": goal, "actions": actions}
     for key in ("rewards", "terminations", "truncations"):
-        arr = _read(group, path, key)
+        arr = read(key)
         if arr.shape != (t,):
-            raise DatasetError(path, f"'{group.name}/{key}' has shape {list(arr.shape)}, expected [{t}]")
-        check_kind(path, f"{group.name}/{key}", arr)
+            raise DatasetError(path, f"'{name}/{key}' has shape {list(arr.shape)}, expected [{t}]")
+        check_kind(path, f"{name}/{key}", arr)
         out[key] = arr
     return out
 
 
+def _episodes_from_hdf5(path: Path) -> list[dict[str, np.ndarray]]:
+    try:
+        with h5py.File(path, "r") as f:
+            if not is_minari(f):
+                raise DatasetError(path, "not a Minari storage file (no episode_<k> groups)")
+            return [_read_episode(f[k], path) for k in _episode_keys(f)]
+    except OSError as err:
+        raise DatasetError(path, f"not a readable HDF5 file ({err})") from None
+
+
+def _episodes_from_minari(folder: Path) -> list[dict[str, np.ndarray]]:
+    """Every episode of the Minari dataset in ``folder`` (its ``data`` folder), read by Minari."""
+    try:
+        import minari
+    except ImportError:
+        if (folder / _MAIN_FILE).is_file():
+            return _episodes_from_hdf5(folder / _MAIN_FILE)
+        raise DatasetError(folder, "a Minari dataset in a storage format only Minari reads: "
+                                   "install the minari extra (pip install -e '.[minari]')") from None
+    try:
+        dataset = minari.MinariDataset(folder)
+        episodes = list(dataset.iterate_episodes())
+    except Exception as err:  # Minari raises many kinds for a damaged dataset
+        raise DatasetError(folder, f"Minari cannot read it ({type(err).__name__}: {err})") from None
+    out = []
+    for ep in episodes:
+        if not isinstance(ep.observations, dict) or not {"observation", "desired_goal"} <= set(ep.observations):
+            raise DatasetError(folder, "not a pointmaze dataset: its observations have no "
+                                       "'observation' and 'desired_goal'")
+        arrays = {"observations/observation": np.asarray(ep.observations["observation"]),
+                  "observations/desired_goal": np.asarray(ep.observations["desired_goal"]),
+                  "actions": np.asarray(ep.actions), "rewards": np.asarray(ep.rewards),
+                  "terminations": np.asarray(ep.terminations), "truncations": np.asarray(ep.truncations)}
+        out.append(_checked_episode(arrays.__getitem__, folder, f"episode_{ep.id}"))
+    return out
+
+
 def load_minari(path: str | Path, maze: str | None = None) -> dict[str, np.ndarray]:
-    """A Minari pointmaze ``main_data.hdf5`` -> the flat D4RL-frame stream of ``load_dataset``."""
+    """A Minari pointmaze dataset (its ``data`` folder, read by Minari when installed, or a
+    ``main_data.hdf5``) -> the flat D4RL-frame stream of ``load_dataset``."""
     from vdiff.envs.frame import MazeFrame
     from vdiff.envs.maps import get_maze
 
     path = Path(path)
-    maze = maze or infer_maze(path)
+    maze = maze or maze_from_name(path)
     if maze is None:
         raise DatasetError(path, "cannot tell which maze this Minari dataset is; pass maze=")
     try:
         frame = MazeFrame.for_spec(get_maze(maze))
     except ValueError as err:
         raise DatasetError(path, str(err)) from None
-    try:
-        with h5py.File(path, "r") as f:
-            if not is_minari(f):
-                raise DatasetError(path, "not a Minari storage file (no episode_<k> groups)")
-            episodes = [_read_episode(f[k], path) for k in _episode_keys(f)]
-    except OSError as err:
-        raise DatasetError(path, f"not a readable HDF5 file ({err})") from None
+    episodes = _episodes_from_minari(path) if path.is_dir() else _episodes_from_hdf5(path)
     episodes = [ep for ep in episodes if ep["actions"].shape[0] > 0]
     if not episodes:
         raise DatasetError(path, "the dataset has no steps")

@@ -1,14 +1,11 @@
-"""Where datasets live and which maze a dataset is: ``$VDIFF_DATA_DIR`` (else ``./data``),
-D4RL's file names and sizes, the maze told from a file's attributes or its name."""
+"""Where datasets live: ``$VDIFF_DATA_DIR`` (else ``./data``), D4RL's file names and sizes,
+the maze a dataset's name says it is. Reads no file (the readers sit above it)."""
 
 from __future__ import annotations
 
-import contextlib
 import os
 import re
 from pathlib import Path
-
-from vdiff.data.hdf5 import DatasetError, read_attrs
 
 DATA_DIR_ENV = "VDIFF_DATA_DIR"
 #: D4RL's dataset sizes.
@@ -22,19 +19,11 @@ def default_steps(maze: str) -> int:
     return DEFAULT_STEPS[get_maze(maze).name]
 
 
-def infer_maze(path: str | Path) -> str | None:
-    """The maze ("umaze", "medium", "large") of a dataset: our ``maze`` attribute, else the
-    name in the path (``maze2d-umaze-v1.hdf5``, ``D4RL/pointmaze/umaze-v2``), else None."""
-    path_str = str(path)
-    p = Path(path_str)
-    if p.is_file():
-        with contextlib.suppress(DatasetError, OSError):
-            maze = read_attrs(p).get("maze")
-            if maze:
-                return str(maze)
-    match = re.search(r"(?:maze2d|pointmaze)[-/_](umaze|medium|large)", path_str)
+def maze_from_name(path: str | Path) -> str | None:
+    """The maze a dataset's path names (``maze2d-umaze-v1.hdf5``, ``D4RL/pointmaze/umaze-v2``),
+    else None."""
+    match = re.search(r"(?:maze2d|pointmaze)[-/_](umaze|medium|large)", str(path))
     return match.group(1) if match else None
-
 
 
 def default_dataset_path(maze: str, steps: int | None = None, seed: int = 0) -> Path:

@@ -32,10 +32,11 @@ import numpy as np
 from gymnasium import spaces
 from mujoco.batch import Batch
 
+from vdiff.config.choices import Task, names
 from vdiff.envs.frame import MazeFrame
 from vdiff.envs.maps import MAZES, MazeSpec, cell_center, free_cells, get_maze
 
-TASKS = ("single", "multi")
+TASKS = names(Task)
 GOAL_RADIUS = 0.5  # D4RL's sparse-reward threshold
 RESET_JITTER = 0.1  # D4RL: U(-0.1, 0.1) on the start cell (and on random goals)
 RESET_VEL_STD = 0.1  # D4RL: initial velocity N(0, 0.1^2)

@@ -48,13 +48,14 @@ from optuna.trial import TrialState
 from vdiff import markdown
 from vdiff.atomic import writable_dir
 from vdiff.config import ConfigError, load_config
+from vdiff.config.choices import Parameterization, SweepPruner, SweepSampler, names
 from vdiff.config.words import as_flags
 from vdiff.errors import one_line_errors
 from vdiff.locks import exclusive
 
 HERE = Path(__file__).resolve().parents[2] / "sweeps"  # the repository's sweeps/: results/
 PROG = "sweeps/horizon.py"
-PARAMETERIZATIONS = ("eps", "x0", "v")
+PARAMETERIZATIONS = names(Parameterization)
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
 COSTS = {
     "seconds": "decision_seconds",  # measured wall time of one planning decision
@@ -109,11 +110,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--cost", choices=sorted(COSTS), default="seconds",
                    help="planning cost of --multi-objective: measured seconds per decision, or "
                         "denoiser rows per decision (steps x candidates x H, machine-free)")
-    p.add_argument("--sampler", choices=("tpe", "random", "grid", "cross"), default="tpe",
+    p.add_argument("--sampler", choices=names(SweepSampler), default="tpe",
                    help="tpe searches, random samples, grid runs every (param, T, H, eta) "
                         "once; cross runs only the cells the answer needs: every T at the "
                         "largest H and every H at the largest T (fewer models than grid)")
-    p.add_argument("--pruner", choices=("median", "none"), default="median")
+    p.add_argument("--pruner", choices=names(SweepPruner), default="median")
     p.add_argument("--startup-trials", type=int, default=4,
                    help="trials the median pruner lets finish before it prunes")
     p.add_argument("--seed", type=int, default=None,
