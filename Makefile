@@ -24,9 +24,12 @@ MAZES ?= umaze medium large
 SEEDS ?= 3
 FORCE ?=
 FROM_RELEASED ?=
-TABLE_ARGS := $(ARGS) --mazes $(MAZES) --budget $(BUDGET) --seeds $(SEEDS) \
-	$(if $(filter 1 true yes,$(FORCE)),--force) \
-	$(if $(filter 1 true yes,$(FROM_RELEASED)),--from-released)
+comma := ,
+empty :=
+space := $(empty) $(empty)
+TABLE_ARGS := mazes=$(subst $(space),$(comma),$(strip $(MAZES))) budget=$(BUDGET) seeds=$(SEEDS) \
+	$(if $(filter 1 true yes,$(FORCE)),force=true) \
+	$(if $(filter 1 true yes,$(FROM_RELEASED)),from_released=true) $(ARGS)
 
 .DEFAULT_GOAL := help
 .PHONY: help install train data refscores test test-fast lint bench tensorboard clean sweep compare-planners notebook-strip \
@@ -65,7 +68,7 @@ gpu-table: install ## Table I's U-Maze columns on one GPU in under 15 minutes (r
 STUDY ?= horizon-$(MAZE)-$(BUDGET)
 SAMPLER ?= grid
 sweep: install ## The halved-horizon Optuna study on MAZE/BUDGET (SAMPLER=grid|cross|tpe; resumable; STUDY=name)
-	$(PY) sweeps/horizon.py --maze $(MAZE) --budget $(BUDGET) --sampler $(SAMPLER) --study $(STUDY) $(ARGS)
+	$(PY) sweeps/horizon.py maze=$(MAZE) budget=$(BUDGET) sampler=$(SAMPLER) study=$(STUDY) $(ARGS)
 
 compare-planners: install ## The planner grid (conf/compare/planners.yaml) on the released VD models of MAZE/BUDGET
 	$(VDIFF) compare releases/$(BUDGET)/$(MAZE)/vd/seed*.safetensors episodes=50

@@ -53,12 +53,35 @@ class Row:
 
     @property
     def key(self) -> str:
-        """The settings' ``planner_key`` (the label is free text)."""
+        """The settings' ``planner_key`` (the label is free text; a ``{dynamics}`` placeholder
+        is part of it, as the model it names follows from the folder's one model)."""
         return planner_key(dataclasses.asdict(self.planner))
+
+    def for_model(self, budget: str, maze: str, releases: str | Path = "releases") -> PlannerConfig:
+        """The planner evaluated on a model of ``budget`` / ``maze``: ``{dynamics}`` becomes
+        that maze's released dynamics model."""
+        if self.planner.dynamics != DYNAMICS:
+            return self.planner
+        from vdiff.release import release_path
+
+        return dataclasses.replace(self.planner, dynamics=str(release_path(budget, maze, "dynamics", 0, releases)))
+
+
+#: In a row's settings, the released dynamics model of the compared checkpoints' maze and
+#: budget (``release_path(budget, maze, "dynamics", 0)``), as conf/table's columns write it.
+DYNAMICS = "{dynamics}"
+
+
+def _override(key: str, value: Any) -> str:
+    """``eval.planner.KEY=VALUE`` as the command line writes it, the value as JSON (which is
+    YAML: null, lists, and a quoted ``{dynamics}`` that stays a string)."""
+    return f"eval.planner.{key}={json.dumps(value)}"
 
 
 def load_grid(name: str, root: Path | None = None) -> list[Row]:
-    """The rows of ``conf/compare/<name>.yaml``, each validated; errors name the row."""
+    """The rows of ``conf/compare/<name>.yaml``, each composed like ``vdiff eval``'s config
+    (``planner=PRESET eval.planner.KEY=VALUE ...``) and validated; errors name the row. A
+    ``{dynamics}`` setting stays a placeholder (``Row.for_model`` fills it)."""
     path = (root or conf_dir()) / "compare" / f"{name}.yaml"
     if not path.is_file():
         raise ConfigError(f"grid {name!r}: no {path}")
@@ -67,10 +90,11 @@ def load_grid(name: str, root: Path | None = None) -> list[Row]:
         unknown = set(spec) - {"label", "preset", "set"}
         if unknown:
             raise ConfigError(f"{path.name} row {i}: unknown keys {sorted(unknown)}")
-        base = load_config([f"planner={spec.get('preset', 'open_loop')}"]).eval.planner
+        words = [f"planner={spec.get('preset', 'open_loop')}",
+                 *(_override(k, v) for k, v in (spec.get("set") or {}).items())]
         try:
-            planner = dataclasses.replace(base, **(spec.get("set") or {})).validate()
-        except (TypeError, ConfigError) as err:
+            planner = load_config(words).eval.planner
+        except ConfigError as err:
             raise ConfigError(f"{path.name} row {i} ({spec.get('label')}): {err}") from None
         rows.append(Row(str(spec.get("label", planner.name)), planner))
     return rows
@@ -111,7 +135,7 @@ def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
                 if done.get("episodes") == episodes and done.get("eval_seed") == seed:
                     continue
             print(f"[{i + 1}/{len(rows)}] {row.label} <- {ckpt}", file=sys.stderr, flush=True)
-            eval_cfg = EvalConfig(planner=row.planner)
+            eval_cfg = EvalConfig(planner=row.for_model(bundle.cfg.budget.name, bundle.cfg.maze.name))
             report = evaluate_planner(bundle, episodes=episodes, seed=seed, progress=progress,
                                      eval_cfg=eval_cfg)
             data = {k: v for k, v in report.to_json().items() if k != "config"}

@@ -1,6 +1,8 @@
-# Issue 4's comparison: the same checkpoints and episodes through every planner below.
-#   python -m vdiff.compare CHECKPOINT... --grid planners --episodes 50
-# Each row is a preset of conf/planner/ and field overrides of eval.planner. Labels say
+# The same checkpoints and episodes through every planner below (`make compare-planners`):
+#   vdiff compare CHECKPOINT... grid=planners episodes=50
+# Each row is a preset of conf/planner/ and field overrides of eval.planner, composed as
+# `vdiff eval CKPT planner=PRESET eval.planner.KEY=VALUE ...` would; `{dynamics}` is the
+# released dynamics model of the checkpoints' maze and budget. Labels say
 # what each scorer knows beyond the dataset and the goal: `sim` rolls candidates out in a
 # copy of the true simulator (simulator: privileged, marked in the table); `model` tracks
 # them on the point mass's equations and the wall map, and `plan` penalises walls and
@@ -36,4 +38,7 @@ rows:
   - {label: "sim + mean, anchored, normalized at T 4 (the paper preset; simulator)", preset: paper}
   - {label: "the paper preset, rollouts from row 0 as the seed's code (simulator)", preset: paper, set: {rollout_from: start}}
   # the mppi preset scored on dynamics and a map learned from the dataset alone (knows none)
-  - {label: "learned + select, receding, warm 0.25, arrival (knows none)", preset: mppi, set: {scorer: learned, dynamics: releases/cpu/umaze/dynamics/seed0.safetensors}}
+  - {label: "learned + select, receding, warm 0.25, arrival, axis contact (knows none)", preset: mppi, set: {scorer: learned, dynamics: "{dynamics}"}}
+  # the same with the learned wall as the level-0.1 set of the blurred visited grid, which a
+  # move slides along: Table I's "VD+MPPI (learned scorer)" column
+  - {label: "learned + select, receding, warm 0.25, arrival, smooth contact at 0.1 (the table's learned scorer; knows none)", preset: mppi, set: {scorer: learned, dynamics: "{dynamics}", contact: smooth, contact_level: 0.1}}

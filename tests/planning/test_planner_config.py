@@ -61,6 +61,24 @@ def test_arrival_fractions_are_checked_and_a_grid_error_names_its_row(tmp_path):
     assert ints.key == floats.key  # one setting, one result file
 
 
+def test_a_grid_row_is_the_planner_vdiff_eval_composes_from_the_same_words(tmp_path):
+    from vdiff.compare import DYNAMICS, load_grid
+
+    (tmp_path / "compare").mkdir()
+    (tmp_path / "compare" / "g.yaml").write_text(
+        "rows:\n  - {label: l, preset: mppi, set: {scorer: learned, dynamics: '{dynamics}', "
+        "contact: smooth, contact_level: 0.1, replan_every: null, arrival_fractions: [1, 0.5]}}\n")
+    (row,) = load_grid("g", root=tmp_path)
+    words = ["planner=mppi", "eval.planner.scorer=learned", 'eval.planner.dynamics="{dynamics}"',
+             "eval.planner.contact=smooth", "eval.planner.contact_level=0.1",
+             "eval.planner.replan_every=null", "eval.planner.arrival_fractions=[1,0.5]"]
+    assert row.planner == load_config(words).eval.planner
+    assert row.planner.dynamics == DYNAMICS and row.planner.replan_every is None
+    medium = row.for_model("cpu", "medium", releases="rel")
+    assert medium.dynamics == "rel/cpu/medium/dynamics/seed0.safetensors"
+    assert replace(medium, dynamics=DYNAMICS) == row.planner  # nothing else changes
+
+
 def test_rollout_settings_need_a_scorer_that_rolls_out():
     """score / rollout / rollout_from apply to the model and sim scorers; the plan scorer
     neither rolls out nor returns a return."""
