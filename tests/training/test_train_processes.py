@@ -60,11 +60,13 @@ def test_ddp_on_two_cpu_processes_writes_one_run(tmp_path, data_dir):
     args = ["budget=smoke", f"run_dir={tmp_path / 'runs'}", "train.strategy=ddp",
             "train.devices=2", "train.accelerator=cpu", "train.max_steps=20",
             "train.val_every=10", "train.ckpt_every=10", "eval.episodes=2",
-            "eval.final_episodes=2", "train.progress=false", "train.num_threads=1"]
+            "eval.final_episodes=2", "train.progress=false", "train.num_threads=1",
+            "train.ema_start=5", "train.ema_every=1"]
     env = {**os.environ, "VDIFF_DATA_DIR": str(data_dir), "OMP_NUM_THREADS": "1"}
     proc = subprocess.run([sys.executable, "-m", "vdiff.cli", "train", *args], env=env,
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "distributed_backend=gloo" in proc.stderr and "MEMBER: 2/2" in proc.stderr
     from vdiff.training.train import run_dir
 
     run = run_dir(load_config(args))
@@ -75,3 +77,8 @@ def test_ddp_on_two_cpu_processes_writes_one_run(tmp_path, data_dir):
     assert json.loads((run / "eval.json").read_text())["episodes"] == 2
     planner = load_planner(run / "checkpoints" / "last.ckpt")
     assert planner.meta["global_step"] == 20 and planner.cfg.train.strategy == "ddp"
+    # one EMA, updated after each of the steps 5..19 of 0..19 (the ranks agree, so do their averages)
+    ckpt = load_checkpoint_dict(run / "checkpoints" / "last.ckpt")
+    assert int(ckpt["averaging_state"]["n_averaged"]) == 15
+    ema, live = ckpt["state_dict"], ckpt["current_model_state"]
+    assert ema.keys() == live.keys() and any(not ema[k].equal(live[k]) for k in ema)
