@@ -19,7 +19,8 @@ from vdiff.training import train as train_mod
 ROOT = Path(__file__).resolve().parents[2]
 
 
-from vdiff.sweeps import horizon  # noqa: E402
+from vdiff.sweeps import design, horizon, storage  # noqa: E402
+from vdiff.sweeps import report as reporting  # noqa: E402
 
 # A tiny dataset and training (30 steps, one validation) and 2 evaluation episodes a trial.
 SMOKE = ["data.generate_steps=5000", "train.max_steps=30", "train.val_every=30",
@@ -187,36 +188,36 @@ def test_smallest_reaching_says_not_determined_without_the_points():
 
     rows = [row("v", 32, 128, 1.0), row("v", 16, 128, 0.96), row("v", 8, 128, 0.5),
             row("v", 32, 64, 0.97), row("v", 16, 64, 0.99), row("eps", 16, 128, 1.2)]
-    answer = horizon.smallest_reaching(rows, space)
+    answer = reporting.smallest_reaching(rows, space)
     v = answer["v"]["own"]
     assert v["T"] == 16 and v["H"] == 64 and v["cheapest"] == (16, 64)
     assert v["T_untried_below"] == [] and v["H_untried_below"] == [32]
     assert answer["eps"]["full"] is None and answer["eps"]["own"] is None
-    lines = "\n".join(horizon._answer_lines(answer, space))
+    lines = "\n".join(reporting._answer_lines(answer, space))
     assert "not determined: no completed trial at T = 32, H = 128" in lines
 
 
 def test_cross_design_enqueues_the_two_lines_once_for_every_worker():
     space = {"parameterization": ["eps", "v"], "T": [16, 32, 64], "H": [64, 128],
              "eta": [0.0, 1.0], "eta_grid": [0.0], "sampling_fraction": [1.0]}
-    cells = horizon.cross_cells(space)
+    cells = design.cross_cells(space)
     # every T at H = 128 and H = 64 at T = 64, for each parameterization: 4 of the grid's 6
     assert sorted((c["parameterization"], c["T"], c["H"]) for c in cells) == sorted(
         (p, t, h) for p in ("eps", "v") for t, h in ((16, 128), (32, 128), (64, 128), (64, 64)))
     assert all(c["eta"] == 0.0 for c in cells)
 
     study = optuna.create_study(direction="maximize")
-    assert horizon.enqueue_cross(study, space) == 8
-    assert horizon.enqueue_cross(study, space) == 8  # a second worker adds nothing
+    assert design.enqueue_cross(study, space) == 8
+    assert design.enqueue_cross(study, space) == 8  # a second worker adds nothing
     trial = study.ask()  # a worker takes one cell; the others still wait
     taken = {k: trial.suggest_categorical(k, space[k]) for k in ("parameterization", "T", "H")}
     study.tell(trial, 1.0)
-    assert horizon.enqueue_cross(study, space) == 7
-    assert sum(horizon._same_cell(c, taken) for c in cells) == 1  # it was one of them
+    assert design.enqueue_cross(study, space) == 7
+    assert sum(design._same_cell(c, taken) for c in cells) == 1  # it was one of them
     # a failed cell is enqueued again
     failed = study.ask()
     study.tell(failed, state=TrialState.FAIL)
-    assert horizon.enqueue_cross(study, space) == 7
+    assert design.enqueue_cross(study, space) == 7
     # the full-budget cell comes first, every parameterization before the next cell
     assert [(c["parameterization"], c["T"], c["H"]) for c in cells[:3]] == [
         ("eps", 64, 128), ("v", 64, 128), ("eps", 32, 128)]
@@ -226,17 +227,17 @@ def test_a_cell_enqueued_twice_runs_once():
     # Two workers that start together may both enqueue a cell: the later trial is dropped.
     space = {"parameterization": ["v"], "T": [4], "H": [16], "eta": [0.0, 1.0],
              "eta_grid": [0.0], "sampling_fraction": [1.0]}
-    cells = horizon.cross_cells(space)
+    cells = design.cross_cells(space)
     study = optuna.create_study(direction="maximize")
     for _ in range(2):
         study.enqueue_trial(cells[0], skip_if_exists=False)
     first, second = study.ask(), study.ask()
     values = {**cells[0], "sampling_fraction": 1.0}
-    horizon.check_cross_cell(study, first.number, values, cells)
-    with pytest.raises(horizon.NoCellLeft, match=f"trial {first.number} has this cell"):
-        horizon.check_cross_cell(study, second.number, values, cells)
-    with pytest.raises(horizon.NoCellLeft, match="taken"):  # a sampled, not a cross, cell
-        horizon.check_cross_cell(study, 99, {**values, "T": 8}, cells)
+    design.check_cross_cell(study, first.number, values, cells)
+    with pytest.raises(design.NoCellLeft, match=f"trial {first.number} has this cell"):
+        design.check_cross_cell(study, second.number, values, cells)
+    with pytest.raises(design.NoCellLeft, match="taken"):  # a sampled, not a cross, cell
+        design.check_cross_cell(study, 99, {**values, "T": 8}, cells)
 
 
 def test_a_dropped_trial_is_one_info_line_not_optunas_traceback(caplog):
@@ -253,7 +254,7 @@ def test_a_dropped_trial_is_one_info_line_not_optunas_traceback(caplog):
     def objective(trial):
         trial.suggest_int("T", 1, 2)
         if trial.number == 0:
-            raise horizon.NoCellLeft("every cross cell is taken")
+            raise design.NoCellLeft("every cross cell is taken")
         raise ValueError("a real failure")
 
     library = logging.getLogger("optuna")
@@ -261,8 +262,8 @@ def test_a_dropped_trial_is_one_info_line_not_optunas_traceback(caplog):
     library.addHandler(handler)
     try:
         study = optuna.create_study(direction="maximize")
-        with caplog.at_level(logging.INFO, logger="vdiff"), horizon.quiet_no_cell_left():
-            study.optimize(objective, n_trials=2, catch=(horizon.NoCellLeft, ValueError))
+        with caplog.at_level(logging.INFO, logger="vdiff"), design.quiet_no_cell_left():
+            study.optimize(objective, n_trials=2, catch=(design.NoCellLeft, ValueError))
     finally:
         library.removeHandler(handler)
     failures = [r.getMessage() for r in shown if r.levelno >= logging.WARNING]
@@ -280,7 +281,7 @@ def test_a_cross_worker_stops_when_no_cell_waits():
         return float(trial.suggest_categorical("T", [4, 8]))
 
     # n_trials=5, but only one cell waits: the worker runs it and stops
-    study.optimize(objective, n_trials=5, callbacks=[horizon.stop_when_no_cell_waits])
+    study.optimize(objective, n_trials=5, callbacks=[design.stop_when_no_cell_waits])
     assert [t.params for t in study.trials] == [{"T": 4}]
 
 
@@ -354,8 +355,8 @@ def test_a_study_rebuilt_from_its_report_writes_the_same_tables(tmp_path, monkey
     results = tmp_path / "results"
     lost = _lost_study()
     argv = ["--study", "lost", "--results-dir", str(results)]
-    url = horizon.storage_url(horizon.parse_args(argv))
-    report = horizon.write_report(lost, results, url).read_text()
+    url = storage.storage_url(horizon.parse_args(argv))
+    report = reporting.write_report(lost, results, url).read_text()
     assert "| v | 0.531 | 0.505 |" in report  # from 0.5313, not 0.531
 
     assert horizon.main([*argv, "--rebuild-from-report", "--rebuild-note", "n"]) == 0
@@ -395,8 +396,8 @@ def test_a_study_rebuilt_from_its_report_writes_the_same_tables(tmp_path, monkey
     assert "score_se" not in other and "trained" not in other
     assert trials[-1].params == {} and trials[-1].user_attrs["number_recorded"] is False
 
-    row = horizon._rows(study)[1]  # the trial no table shows whole
-    assert horizon._trial_line(row).endswith(
+    row = reporting._rows(study)[1]  # the trial no table shows whole
+    assert reporting._trial_line(row).endswith(
         "| 0.081 +- not recorded | not recorded | not recorded | not recorded |")
 
     with pytest.raises(SystemExit, match="already; not rebuilt"):
@@ -436,11 +437,11 @@ def test_compact_sqlite_frees_pages_and_leaves_a_busy_file_alone(tmp_path):
     assert con.execute("PRAGMA freelist_count").fetchone()[0] >= 49
     size = path.stat().st_size
     con.execute("BEGIN EXCLUSIVE")  # a worker in the middle of a write
-    horizon.compact_sqlite(f"sqlite:///{path}")
+    storage.compact_sqlite(f"sqlite:///{path}")
     assert path.stat().st_size == size
     con.rollback()
     con.close()
-    horizon.compact_sqlite(f"sqlite:///{path}")
+    storage.compact_sqlite(f"sqlite:///{path}")
     with sqlite3.connect(path) as con:
         assert con.execute("PRAGMA freelist_count").fetchone()[0] == 0
     assert path.stat().st_size < size / 10

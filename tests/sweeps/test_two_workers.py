@@ -96,7 +96,7 @@ def test_two_workers_share_one_study_and_run_each_cell_once(storage_url, tmp_pat
 
 
 def _open(url: str, results) -> None:
-    from vdiff.sweeps.horizon import open_storage
+    from vdiff.sweeps.storage import open_storage
 
     try:
         open_storage(argparse.Namespace(heartbeat=60, storage=url), url)
