@@ -17,5 +17,8 @@ budgets:
     train: {max_steps: 50, val_every: 25, val_batches: 2}
     eval: {windows: 50, probe_starts: 20}
   # a few minutes on one CPU thread (~25 ms a step quiet, ~40 ms beside two trainings)
-  cpu:
+  cpu: &cpu
     train: {max_steps: 6000, val_every: 1000}
+  # the table's other budgets: the same few minutes (the dynamics are not what they scale)
+  gpu: *cpu
+  paper: *cpu

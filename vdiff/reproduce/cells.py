@@ -178,10 +178,9 @@ def ensure_dynamics(opts: Options, maze: str) -> Path:
     from vdiff.dynamics.config import load_dynamics_config
     from vdiff.dynamics.train import METRICS_FILE, train_dynamics
 
-    budget = opts.budget if opts.budget in ("smoke", "cpu") else "cpu"
-    cfg = load_dynamics_config([f"maze={maze}", f"budget={budget}",
+    cfg = load_dynamics_config([f"maze={maze}", f"budget={opts.budget}",
                                 f"run_dir={opts.run_dir}", "train.progress=false"])
-    log.info("%s: training the learned scorer's dynamics model (%s budget)", maze, budget)
+    log.info("%s: training the learned scorer's dynamics model (%s budget)", maze, opts.budget)
     metrics = train_dynamics(cfg)
     from vdiff.atomic import atomic_path
 
