@@ -22,13 +22,13 @@ train:
 # training watches open loop (20 episodes) and the mppi preset (10) at every validation
 eval: {episodes: 20, final_episodes: 100, also: [mppi], also_episodes: 10}
 # Medium and Large: the horizon and step count chosen per maze by an equal-training-time
-# measurement (docs/budgets.md); training watches open loop only there (the mppi preset over
-# 600-800 steps would cost a large share of these runs). Every planner there samples with 32
+# measurement (docs/budgets.md); training watches the mppi preset on 5 episodes there (its
+# 600-800 steps cost more per episode; the share of training time: docs/budgets.md). Every planner there samples with 32
 # of the model's T denoising steps (128 for VD, 256 for Diffuser; strided DDPM), so that
 # the K = 16 planners fit the 2-core machine; its cost in score is measured in docs/budgets.md.
 per_maze:
-  medium: {maze: {horizon: 128}, train: {max_steps: 10000}, eval: {also: [], sampling_steps: 32}}
-  large: {maze: {horizon: 192}, train: {max_steps: 8000}, eval: {also: [], sampling_steps: 32}}
+  medium: {maze: {horizon: 128}, train: {max_steps: 10000}, eval: {also_episodes: 5, sampling_steps: 32}}
+  large: {maze: {horizon: 192}, train: {max_steps: 8000}, eval: {also_episodes: 5, sampling_steps: 32}}
 # Diffuser plans at its own horizon (H = 256 / 384: Diffuser's maze2d settings), trained for
 # the same time as VD's halved horizon: a step costs ~1.7x (Medium, 256 vs 128) and ~1.8x
 # (Large, 384 vs 192) here (vdiff/training/steptime.py), so the step counts are VD's divided
