@@ -70,8 +70,8 @@ SAMPLER ?= grid
 sweep: install ## The halved-horizon Optuna study on MAZE/BUDGET (SAMPLER=grid|cross|tpe; resumable; STUDY=name)
 	$(PY) sweeps/horizon.py maze=$(MAZE) budget=$(BUDGET) sampler=$(SAMPLER) study=$(STUDY) $(ARGS)
 
-compare-planners: install ## The planner grid (conf/compare/planners.yaml) on the released VD models of MAZE/BUDGET
-	$(VDIFF) compare releases/$(BUDGET)/$(MAZE)/vd/seed*.safetensors episodes=50
+compare-planners: install ## The planner grid (conf/compare/planners.yaml) on the released VD models of MAZE/BUDGET -> results/planners/MAZE/
+	$(VDIFF) compare releases/$(BUDGET)/$(MAZE)/vd/seed*.safetensors episodes=50 out=results/planners/$(MAZE)
 
 notebook-strip: install ## Strip outputs from notebooks/*.ipynb before committing
 	$(PY) notebooks/strip_outputs.py

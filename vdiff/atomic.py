@@ -4,8 +4,9 @@ Every file a later run trusts (checkpoints, released models, result records, eva
 cache entries) is written through ``atomic_path``: the bytes go to a hidden temporary name in
 the same folder (unique per process, so two writers never share it) and ``os.replace`` moves
 it into place, which is atomic on one filesystem. A crash removes the temporary file; a kill -9
-can leave one behind, under a name no reader looks for (``*.tmp``), which the next write of
-the same file removes (``remove_stale``: the temporaries of writers no longer running).
+can leave one behind, under a name no reader looks for (``*.tmp``; a dataset's ``*.partial``),
+which the next write of the same file removes (``remove_stale``: the temporaries of writers
+no longer running).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Planners side by side: the same checkpoints and episodes through every row of a grid.
 
     vdiff compare CKPT [CKPT ...] [grid=planners] [episodes=50]
-        [out=results/planners] [rows=0,3] [--force]
+        [out=results/planners/umaze] [rows=0,3] [force=true]
 
 A grid (``conf/compare/<name>.yaml``) lists rows, each a preset of ``conf/planner/`` with
 field overrides of ``eval.planner``. Every (row, checkpoint) result is a JSON file under
@@ -104,15 +104,19 @@ def _result_path(out: Path, row: Row, train_seed: int) -> Path:
     return out / f"{row.key}-seed{train_seed}.json"
 
 
-def _check_one_model(out: Path, model: str, ckpt: str | Path) -> None:
+def _check_one_model(out: Path, model: str, maze: str, ckpt: str | Path) -> None:
     """``out`` holds the training seeds of one model: results are keyed by training seed
-    alone, so another model's seed 0 would be served (and pooled) as this one's."""
+    alone, so another model's seed 0 would be served (and pooled) as this one's. Results
+    written before they named their model are told apart by their maze."""
+    from vdiff.envs.maps import get_maze
+
+    env_id = get_maze(maze).env_id
     for path in sorted(out.glob("*-seed*.json")):
         done = json.loads(path.read_text())
-        if done.get("model") not in (None, model):
+        if done.get("model") not in (None, model) or done.get("env_id", env_id) != env_id:
             raise ConfigError(
                 f"{out} holds results of another model ({path.name}, from "
-                f"{done.get('checkpoint')}) than {ckpt}: give each model its own --out")
+                f"{done.get('checkpoint')}) than {ckpt}: give each model its own out=")
 
 
 def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
@@ -125,7 +129,7 @@ def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
 
     bundles = [(ckpt, load_planner(ckpt)) for ckpt in checkpoints]
     model = one_model(bundles)
-    _check_one_model(out, model, checkpoints[0])
+    _check_one_model(out, model, bundles[0][1].cfg.maze.name, checkpoints[0])
     writable_dir(out, "--out")
     for ckpt, bundle in bundles:
         for i, row in enumerate(rows):

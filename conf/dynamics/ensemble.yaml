@@ -1,6 +1,6 @@
 # A learned dynamics model for the `learned` scorer: an ensemble of MLPs s' = f(s, a),
 # residuals over a constant-velocity prior, trained on the dataset's transitions only.
-# vdiff dynamics train maze=umaze [budget=smoke|cpu] [key=value ...]
+# vdiff dynamics train maze=umaze [budget=smoke|cpu|gpu|paper] [key=value ...]
 budget: cpu
 model:
   members: 5

@@ -277,8 +277,21 @@ def test_an_arrow_minari_dataset_without_minari_asks_for_the_extra(
     stream = {"observations": np.ones((11, 4)), "actions": np.zeros((11, 2)), "goals": np.ones((11, 2))}
     _minari_written_by_minari(tmp_path, stream, [11], "arrow")
     monkeypatch.setitem(__import__("sys").modules, "minari", None)  # as if not installed
-    with pytest.raises(DatasetError, match=r"install the minari extra \(pip install -e '.\[minari\]'\)"):
+    with pytest.raises(DatasetError, match=r"needs the minari extra: pip install -e '.\[minari\]'"):
         load_dataset(tmp_path / "D4RL" / "pointmaze" / "umaze-v2")
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_a_minari_dataset_minari_refuses_is_read_by_our_hdf5_reader(tmp_path: Path) -> None:
+    rng = np.random.default_rng(2)
+    stream = {"observations": np.concatenate([rng.uniform(0.5, 3.2, (31, 2)), rng.uniform(-5, 5, (31, 2))], axis=1),
+              "actions": rng.uniform(-1, 1, (31, 2)), "goals": rng.uniform(0.5, 3.2, (31, 2))}
+    folder = _minari_dataset(tmp_path, stream, [31])
+    expected = load_dataset(folder / "data" / "main_data.hdf5")
+    (folder / "data" / "metadata.json").write_text('{"minari_version": "99.0"}')  # Minari: unsupported
+    data = load_dataset(folder)
+    for key in expected:
+        np.testing.assert_array_equal(data[key], expected[key], err_msg=key)
 
 
 def test_minari_integer_observations_are_rejected(tmp_path: Path) -> None:

@@ -1,4 +1,5 @@
-"""Maze2D dataset files: writing ours, reading ours, D4RL's and Minari's, validating all.
+"""Maze2D dataset files in D4RL's HDF5 layout: writing ours, reading ours and D4RL's,
+validating both (Minari's episodes are ``minari.py``'s).
 
 Every reader returns one flat stream in D4RL's qpos frame (see ``vdiff.envs.maps``)::
 

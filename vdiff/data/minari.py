@@ -115,19 +115,23 @@ def _episodes_from_hdf5(path: Path) -> list[dict[str, np.ndarray]]:
 
 
 def _episodes_from_minari(folder: Path) -> list[dict[str, np.ndarray]]:
-    """Every episode of the Minari dataset in ``folder`` (its ``data`` folder), read by Minari."""
+    """Every episode of the Minari dataset in ``folder`` (its ``data`` folder), read by Minari;
+    where Minari is missing or refuses it (a version it does not support, say), its HDF5
+    storage is read by our h5py reader, and only when that fails too is it an error."""
     try:
         import minari
-    except ImportError:
-        if (folder / _MAIN_FILE).is_file():
-            return _episodes_from_hdf5(folder / _MAIN_FILE)
-        raise DatasetError(folder, "a Minari dataset in a storage format only Minari reads: "
-                                   "install the minari extra (pip install -e '.[minari]')") from None
-    try:
+
         dataset = minari.MinariDataset(folder)
         episodes = list(dataset.iterate_episodes())
-    except Exception as err:  # Minari raises many kinds for a damaged dataset
-        raise DatasetError(folder, f"Minari cannot read it ({type(err).__name__}: {err})") from None
+    except Exception as err:  # not installed, or Minari raises many kinds for a dataset
+        if (folder / _MAIN_FILE).is_file():
+            return _episodes_from_hdf5(folder / _MAIN_FILE)
+        if isinstance(err, ImportError):
+            raise DatasetError(folder, "not a readable Minari dataset: no main_data.hdf5 (an "
+                                       "Arrow dataset needs the minari extra: pip install -e "
+                                       "'.[minari]')") from None
+        raise DatasetError(folder, f"Minari cannot read it ({type(err).__name__}: "
+                                   f"{str(err) or 'no message'})") from None
     out = []
     for ep in episodes:
         if not isinstance(ep.observations, dict) or not {"observation", "desired_goal"} <= set(ep.observations):

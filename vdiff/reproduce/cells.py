@@ -146,6 +146,11 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
                  *(() if opts.progress else ("train.progress=false",)), *opts.overrides]
     cfg = load_config(overrides)
     dynamics = dynamics_path(opts, maze)
+    if any("{dynamics}" in o for o in column.evaluate) and not dynamics.is_file():
+        from vdiff.dynamics.config import load_dynamics_config
+
+        # a budget the dynamics model has no recipe for: one line now, not after the trainings
+        load_dynamics_config([f"maze={maze}", f"budget={opts.budget}"])
     evaluate = [o.format(dynamics=dynamics) for o in column.evaluate]
     evaluated = load_config([*overrides, *evaluate]) if evaluate else None
     if evaluated is not None:
