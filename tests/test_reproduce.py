@@ -384,6 +384,29 @@ def test_dry_run_estimates_training_from_the_records_of_its_column_on_its_maze(t
     assert 0 < cost.train_minutes(medium) < vd.cfg.train.max_steps * 15.0 / 60 and cost.measured
 
 
+def test_dry_run_rescales_a_record_to_this_machines_speed(tmp_path, monkeypatch):
+    """A record made on a machine twice as slow as this one (its probe step took twice as
+    long) costs half its recorded time here; one without a probe is taken as it is."""
+    from vdiff.reproduce import dryrun
+    from vdiff.training import steptime
+
+    monkeypatch.setattr(steptime, "machine_probe_seconds", lambda: 0.05)
+    opts = _opts(tmp_path)
+    for column, probe in (("vd", 0.1), ("iql", None)):
+        cell = resolve_cell(_column(column), "umaze", 0, opts)
+        cell.cache.parent.mkdir(parents=True, exist_ok=True)
+        cell.cache.write_text(json.dumps({
+            "column": column, "maze": "umaze", "seed": 0, "train_seconds": 600.0,
+            "train_steps": 60, "eval_seconds": 120.0, "config": cell.config,
+            **({"machine_probe_s": probe} if probe else {})}))
+    cost = dryrun.Costs(opts)
+    iql = resolve_cell(_column("iql"), "umaze", 1, opts)
+    assert cost.train_minutes(iql) == iql.cfg.train.steps * 10.0 / 60 and not cost.rescaled
+    vd = resolve_cell(_column("vd"), "umaze", 1, opts)
+    assert cost.train_minutes(vd) == vd.cfg.train.max_steps * 5.0 / 60 and cost.rescaled
+    assert cost.eval_minutes(vd) == 1.0  # 120 s then, half as long here
+
+
 def test_the_committed_release_index_lists_every_committed_release():
     """releases/README.md is what ``vdiff release --index`` writes for the files there now:
     every release, its cell and its sha256."""

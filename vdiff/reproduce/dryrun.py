@@ -58,7 +58,9 @@ class Costs:
     column and budget on the cell's maze (the wall time as those runs went: their threads,
     their in-training evaluations, a shared machine), else, for a diffusion model never
     trained on that maze, its step cost measured now (a few timed steps, once per model:
-    optimizer steps only, so a lower bound). Evaluation: those records' wall times."""
+    optimizer steps only, so a lower bound). Evaluation: those records' wall times. A
+    record that measured its machine (``machine_probe_s``) is rescaled to this one: its
+    times times the probe now over the probe then."""
 
     def __init__(self, opts: Options) -> None:
         self.opts = opts
@@ -67,6 +69,20 @@ class Costs:
             r for path in sorted(Path(opts.records_dir, opts.budget).rglob("seed*.json"))
             if (r := _read_json(path)) is not None]
         self.measured = False  # whether any estimate came from timed steps, not records
+        self.rescaled = False  # whether any record's times were rescaled to this machine
+        self._probe: float | None = None
+
+    def _here(self, record: dict[str, Any]) -> float:
+        """How long a second of the record's work takes on this machine now."""
+        then = record.get("machine_probe_s")
+        if not then:
+            return 1.0
+        if self._probe is None:
+            from vdiff.training.steptime import machine_probe_seconds
+
+            self._probe = machine_probe_seconds()
+        self.rescaled = True
+        return self._probe / then
 
     def _similar(self, cell: Cell) -> list[dict[str, Any]]:
         """The records whose cost is the cell's: its column's on its maze; else, for a
@@ -83,7 +99,8 @@ class Costs:
         return alike or same
 
     def eval_minutes(self, cell: Cell) -> float | None:
-        seconds = [r["eval_seconds"] for r in self._similar(cell) if r.get("eval_seconds")]
+        seconds = [r["eval_seconds"] * self._here(r) for r in self._similar(cell)
+                   if r.get("eval_seconds")]
         return sum(seconds) / len(seconds) / 60 if seconds else None
 
     def train_minutes(self, cell: Cell) -> float | None:
@@ -97,7 +114,7 @@ class Costs:
         timed = [r for r in timed if r.get("maze") == cell.maze] or (
             timed if cell.column.is_baseline else [])
         if timed:
-            rate = sum(r["train_seconds"] / r["train_steps"] for r in timed) / len(timed)
+            rate = sum(r["train_seconds"] / r["train_steps"] * self._here(r) for r in timed) / len(timed)
             return steps * rate / 60
         if cell.column.is_baseline:
             return None
@@ -137,7 +154,10 @@ def _dry_run(mazes: Sequence[str], columns: Sequence[str], opts: Options, force:
     measured = (" and, for a model not trained on its maze yet, its optimizer steps timed now"
                 f"{' on a busy machine' if os.getloadavg()[0] > 1.0 else ''}"
                 if cost.measured else "")
+    rescaled = ("; a record that timed its machine rescaled to this one's speed now"
+                if cost.rescaled else "")
     print(f"total: ~{total:.0f} min (training from the seconds per step of the committed "
-          f"records of its column{measured}; evaluation from the records' wall times)" + (f", plus {unknown} estimates unknown (no record of their column yet)"
-                         if unknown else ""))
+          f"records of its column{measured}; evaluation from the records' wall times{rescaled})"
+          + (f", plus {unknown} estimates unknown (no record of their column yet)"
+             if unknown else ""))
     return 0

@@ -80,6 +80,8 @@ def make_record(cell: Cell, data: Mapping[str, Any], source: str) -> dict[str, A
     commit, the seeds, the model) and what it cost (wall times, threads)."""
     import torch
 
+    from vdiff.training.steptime import machine_probe_seconds
+
     cfg = cell.cfg
     budget = cfg.budget if cell.column.is_baseline else cfg.budget.name
     if cell.column.is_baseline:
@@ -103,6 +105,8 @@ def make_record(cell: Cell, data: Mapping[str, Any], source: str) -> dict[str, A
         "threads": {"train": (run_config.get("train") or {}).get("num_threads"),
                     "eval": torch.get_num_threads(), "cpu_count": os.cpu_count()},
         "host": socket.gethostname(),
+        # this machine's speed when the record was made (dry runs rescale its times by it)
+        "machine_probe_s": round(machine_probe_seconds(), 5),
         "run_folder": repo_relative(cell.folder), "source": repo_relative(source),
         "model": repo_relative(cell.release) if cell.release is not None and cell.release.is_file()
         else None,

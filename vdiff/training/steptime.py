@@ -8,6 +8,7 @@ into minutes before anything trains (``vdiff reproduce-table --dry-run``,
 
 from __future__ import annotations
 
+import functools
 import statistics
 import time
 from collections.abc import Callable
@@ -53,3 +54,16 @@ def measure_step_seconds(cfg: RunConfig, reps: int = 3) -> float:
     finally:
         torch.set_num_threads(threads)
     return statistics.median(times) * cfg.train.accumulate_grad_batches
+
+
+@functools.cache
+def machine_probe_seconds() -> float:
+    """Seconds of one optimizer step of a fixed reference (U-Maze's `cpu` U-Net, batch 8,
+    H = 64, one thread), measured once per process: how fast this machine is as it is now
+    loaded. A record keeps it, so that its wall times can be rescaled to another machine
+    (``vdiff reproduce-table --dry-run``)."""
+    from vdiff.config import load_config
+
+    cfg = load_config(["maze=umaze", "budget=cpu", "maze.horizon=64", "train.batch_size=8",
+                       "train.num_threads=1", "train.accumulate_grad_batches=1"])
+    return measure_step_seconds(cfg, reps=5)
