@@ -139,12 +139,15 @@ def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
                 if done.get("episodes") == episodes and done.get("eval_seed") == seed:
                     continue
             print(f"[{i + 1}/{len(rows)}] {row.label} <- {ckpt}", file=sys.stderr, flush=True)
-            eval_cfg = EvalConfig(planner=row.for_model(bundle.cfg.budget.name, bundle.cfg.maze.name))
+            planner = row.for_model(bundle.cfg.budget.name, bundle.cfg.maze.name)
             report = evaluate_planner(bundle, episodes=episodes, seed=seed, progress=progress,
-                                     eval_cfg=eval_cfg)
+                                     eval_cfg=EvalConfig(planner=planner))
             data = {k: v for k, v in report.to_json().items() if k != "config"}
             data.update(label=row.label, checkpoint=str(ckpt), model=model,
                         checkpoint_step=bundle.meta.get("global_step"))
+            if planner is not row.planner:  # the settings as the row (and its key) has them
+                data.update(planner_settings=dataclasses.asdict(row.planner),
+                            dynamics=planner.dynamics)
             write_text_atomic(path, json.dumps(data, indent=1))
 
 

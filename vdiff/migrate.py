@@ -17,8 +17,8 @@ from pathlib import Path
 
 from vdiff.atomic import write_text_atomic
 
-#: Where the repository keeps keyed results.
-DEFAULT_PATHS = ("results/records", "results/planners/planners")
+#: Where the repository keeps keyed results (the planner grids under results/planners/MAZE/).
+DEFAULT_PATHS = ("results/records", "results/planners")
 
 
 def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
@@ -45,7 +45,8 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
                                    f"{data['config_hash'][:12]} -> {new['config_hash'][:12]})")
                     if not dry_run:
                         write_text_atomic(path, json.dumps(new, indent=2) + "\n")
-            elif "planner_settings" in data and "train_seed" in data:  # a compared planner
+            elif {"planner_settings", "train_seed", "label"} <= set(data):  # a compared planner
+                # (a plain `vdiff eval` result has no label and keeps the name it was given)
                 target = path.with_name(
                     f"{planner_key(data['planner_settings'])}-seed{data['train_seed']}.json")
                 if target != path:

@@ -193,10 +193,13 @@ def test_compared_planner_results_are_renamed_to_their_new_key(tmp_path):
     planner = load_config(["planner=mppi"]).eval.planner
     settings = dataclasses.asdict(planner)
     old = tmp_path / "model-select-receding-0123456789-seed1.json"
-    old.write_text(json.dumps({"planner_settings": settings, "train_seed": 1}))
+    old.write_text(json.dumps({"planner_settings": settings, "train_seed": 1, "label": "x"}))
+    # a plain `vdiff eval` result (no grid row, no label) keeps the name it was given
+    (tmp_path / "my_eval.json").write_text(json.dumps({"planner_settings": settings, "train_seed": 1}))
     assert migrate([tmp_path], dry_run=True) and old.is_file()
     migrate([tmp_path])
     assert (tmp_path / f"{Row('x', planner).key}-seed1.json").is_file() and not old.exists()
+    assert (tmp_path / "my_eval.json").is_file()
 
 
 def test_the_committed_results_are_at_the_current_key_version(tmp_path):
