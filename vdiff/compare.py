@@ -62,13 +62,13 @@ class Row:
         that maze's released dynamics model."""
         if self.planner.dynamics != DYNAMICS:
             return self.planner
-        from vdiff.release import release_path
+        from vdiff.release import dynamics_release
 
-        return dataclasses.replace(self.planner, dynamics=str(release_path(budget, maze, "dynamics", 0, releases)))
+        return dataclasses.replace(self.planner, dynamics=str(dynamics_release(budget, maze, releases)))
 
 
 #: In a row's settings, the released dynamics model of the compared checkpoints' maze and
-#: budget (``release_path(budget, maze, "dynamics", 0)``), as conf/table's columns write it.
+#: budget (``release.dynamics_release``), as conf/table's columns write it.
 DYNAMICS = "{dynamics}"
 
 

@@ -100,6 +100,12 @@ def release_path(budget: str, maze: str, column: str, seed: int,
     return Path(root) / budget / maze / column / f"seed{seed}{SUFFIX}"
 
 
+def dynamics_release(budget: str, maze: str, root: str | Path = RELEASES) -> Path:
+    """The released dynamics model of the learned scorer on ``maze`` (one per maze and
+    budget: it depends on the dataset only, not on a training seed)."""
+    return release_path(budget, maze, "dynamics", 0, root)
+
+
 def write_index(root: str | Path = RELEASES) -> Path:
     """``<root>/README.md``: every release under ``root``, its cell, step, size and sha256."""
     out = Path(root) / "README.md"

@@ -169,7 +169,9 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
 def dynamics_path(opts: Options, maze: str) -> Path:
     """The released dynamics model the learned scorer of ``maze`` uses (one per maze: it
     depends on the dataset only, not on a training seed)."""
-    return release_path(opts.budget, maze, "dynamics", 0, opts.releases_dir)
+    from vdiff.release import dynamics_release
+
+    return dynamics_release(opts.budget, maze, opts.releases_dir)
 
 
 def ensure_dynamics(opts: Options, maze: str) -> Path:
