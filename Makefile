@@ -84,7 +84,7 @@ test-fast: install ## The suite without the tests marked slow (end-to-end table,
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
 
 lint: install ## Ruff over the package, tests and scripts; the module contracts (pyproject.toml)
-	$(VENV)/bin/ruff check vdiff tests benchmarks notebooks $(wildcard sweeps/*.py)
+	$(VENV)/bin/ruff check vdiff tests benchmarks notebooks scripts $(wildcard sweeps/*.py)
 	$(VENV)/bin/lint-imports
 
 bench: install ## Speed benchmarks (data generation, model step, planning); not tests

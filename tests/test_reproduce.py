@@ -4,6 +4,7 @@ failure without a GPU."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import os
@@ -413,3 +414,22 @@ def test_the_committed_release_index_lists_every_committed_release():
     from vdiff.release import index_text
 
     assert (ROOT / "releases" / "README.md").read_text() == index_text(ROOT / "releases")
+
+
+def test_the_readme_table_is_the_committed_table():
+    """README.md's "ours" rows are written from results/table.json (scripts/readme_table.py):
+    they are current, and a stale number or seed count is rewritten."""
+    spec = importlib.util.spec_from_file_location("readme_table", ROOT / "scripts" / "readme_table.py")
+    readme_table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(readme_table)
+    text = (ROOT / "README.md").read_text()
+    table = json.loads((ROOT / "results" / "table.json").read_text())
+    assert readme_table.refresh(text, table) == text
+    assert readme_table.main(["--check"]) == 0
+    large = next(r for r in table["rows"] if (r["maze"], r["column"]) == ("large", "vd"))
+    stale = {**large, "score_mean": large["score_mean"] + 0.5, "seeds_done": 2}
+    rows = [stale if r is large else r for r in table["rows"]]
+    new = readme_table.refresh(text, {**table, "rows": rows})
+    line = next(x for x in new.split("\n") if x.startswith("| **Large** ours |"))
+    assert f"| {stale['score_mean']:.3f} ± {large['score_se']:.3f} (2 seeds) |" in line
+    assert new.count("\n") == text.count("\n") and new != text
