@@ -18,6 +18,9 @@ from collections.abc import Mapping
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+from vdiff.reproduce.format import score_text  # noqa: E402
+
 # README row prefix -> maze (None: the Single-task Avg row)
 ROWS = {"| ours |": "umaze", "| **Medium** ours |": "medium", "| **Large** ours |": "large",
         "| **Single-task Avg** ours |": None}
@@ -27,14 +30,13 @@ NOTES = {("medium", "mppi"): "16 samples", ("large", "mppi"): "12 samples",
 
 def _cells(table: Mapping, maze: str | None) -> list[str]:
     if maze is None:
-        return [f"{a['score_mean']:.3f} ± {a['score_se']:.3f}" for a in table["average"]]
+        return [score_text(a) for a in table["average"]]
     out = []
     for r in (r for r in table["rows"] if r["maze"] == maze):
         notes = [f"{r['seeds_done']} seed" + ("s" if r["seeds_done"] > 1 else "")
                  ] if r["seeds_done"] < table["seeds"] else []
         notes += [NOTES[maze, r["column"]]] if (maze, r["column"]) in NOTES else []
-        out.append(f"{r['score_mean']:.3f} ± {r['score_se']:.3f}"
-                   + (f" ({', '.join(notes)})" if notes else ""))
+        out.append(score_text(r) + (f" ({', '.join(notes)})" if notes else ""))
     return out
 
 

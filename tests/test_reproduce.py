@@ -433,3 +433,9 @@ def test_the_readme_table_is_the_committed_table():
     line = next(x for x in new.split("\n") if x.startswith("| **Large** ours |"))
     assert f"| {stale['score_mean']:.3f} ± {large['score_se']:.3f} (2 seeds) |" in line
     assert new.count("\n") == text.count("\n") and new != text
+    # a cell with no record yet says so instead of failing
+    missing = {k: v for k, v in large.items() if k not in ("score_mean", "score_se")}
+    rows = [{**missing, "status": "not run"} if r is large else r for r in table["rows"]]
+    line = next(x for x in readme_table.refresh(text, {**table, "rows": rows}).split("\n")
+                if x.startswith("| **Large** ours |"))
+    assert f"| not run ({large['seeds_done']} seed) |" in line

@@ -72,11 +72,16 @@ def _total(values) -> float | None:
     return round(sum(values), 1) if values else None
 
 
-def _cell_text(row: Mapping[str, Any]) -> str:
+def score_text(row: Mapping[str, Any]) -> str:
+    """A cell's score as the table writes it ("mean ± se"), or its status when it has none."""
     if "score_mean" not in row:
         return row["status"].split(":")[0]
-    text = f"{row['score_mean']:.3f} ± {row['score_se']:.3f}"
-    return text if row["status"] == "ok" else f"{text} ({row['status']})"
+    return f"{row['score_mean']:.3f} ± {row['score_se']:.3f}"
+
+
+def _cell_text(row: Mapping[str, Any]) -> str:
+    text = score_text(row)
+    return text if "score_mean" not in row or row["status"] == "ok" else f"{text} ({row['status']})"
 
 
 def _paper(row: Mapping[str, Any]) -> str:
