@@ -125,13 +125,28 @@ def dilated(dynamics: str, radius: int, folder: Path) -> str:
     return str(save_dynamics(folder / f"dilated{radius}.safetensors", model, meta))
 
 
+def add_common_args(p: argparse.ArgumentParser, episodes: int) -> None:
+    """The options every learned-scorer benchmark takes: episodes, evaluation seed, output."""
+    p.add_argument("--episodes", type=int, default=episodes)
+    p.add_argument("--seed", type=int, default=0, help="the evaluation seed (the table's: 0)")
+    p.add_argument("--json", type=Path, default=None)
+    p.add_argument("-v", "--verbose", action="store_true")
+
+
+def check_common_args(args: argparse.Namespace) -> None:
+    """Bad values of `add_common_args`' options, refused before any work."""
+    if args.episodes < 1:
+        raise ValueError(f"--episodes: must be >= 1, got {args.episodes}")
+    if args.json:
+        writable_file(args.json, "--json")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="benchmarks/learned_scorer_decisions.py",
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("model", help="a released diffusion model (or checkpoint)")
     p.add_argument("dynamics", help="the maze's learned dynamics (vdiff dynamics train)")
-    p.add_argument("--episodes", type=int, default=40)
-    p.add_argument("--seed", type=int, default=0)
+    add_common_args(p, episodes=40)
     p.add_argument("--sigmas", default="1,1.5,2",
                    help="the smooth contact's blurs (grid cells), comma-separated")
     p.add_argument("--dilations", default="",
@@ -139,15 +154,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--levels", default="",
                    help="the smooth contact (its default blur) with the learned wall at these "
                         "levels of the blurred grid (default 0.5), comma-separated")
-    p.add_argument("--json", type=Path, default=None)
-    p.add_argument("-v", "--verbose", action="store_true")
     args = p.parse_args(argv)
 
     def run() -> int:
-        if args.episodes < 1:
-            raise ValueError(f"--episodes: must be >= 1, got {args.episodes}")
-        if args.json:
-            writable_file(args.json, "--json")
+        check_common_args(args)
         torch.set_num_threads(1)
         maze, states, ctx = first_decisions(args.model, args.episodes, args.seed)
         reference = build_scorer("model", maze)(states, ctx)

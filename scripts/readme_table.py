@@ -40,13 +40,35 @@ def _cells(table: Mapping, maze: str | None) -> list[str]:
     return out
 
 
+def _labels(table: Mapping) -> list[str]:
+    maze = table["rows"][0]["maze"]
+    return [r["label"] for r in table["rows"] if r["maze"] == maze]
+
+
+def _header(lines: list[str], i: int) -> list[str]:
+    """The column names of the markdown table that holds line ``i`` (marks like † dropped)."""
+    j = i
+    while j > 0 and not lines[j].startswith("|---"):
+        j -= 1
+    if j == 0:
+        raise ValueError(f"README line {i + 1} is in no markdown table")
+    return [c.replace("†", "").strip() for c in lines[j - 1].strip().strip("|").split("|")[1:]]
+
+
 def refresh(readme: str, table: Mapping) -> str:
-    """`readme` with every "ours" row's cells written from `table` (bold kept where it was)."""
+    """`readme` with every "ours" row's cells written from `table` (bold kept where it was).
+
+    Cells are matched to columns by position, so the table the row sits in must name the
+    table's columns in their order: a README column added, moved or renamed is refused."""
     lines = readme.split("\n")
+    labels = _labels(table)
     for i, line in enumerate(lines):
         for prefix, maze in ROWS.items():
             if not line.startswith(prefix):
                 continue
+            if _header(lines, i) != labels:
+                raise ValueError(f"README row {prefix!r}: its table's columns "
+                                 f"{_header(lines, i)} are not the table's {labels}")
             old = [c.strip() for c in line[len(prefix):].strip().strip("|").split("|")]
             new = _cells(table, maze)
             if len(old) != len(new):

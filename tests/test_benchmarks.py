@@ -87,3 +87,31 @@ def test_learned_scorer_decisions_on_the_released_umaze_models(tmp_path):
         assert 0 <= data[name]["regret"] <= data["reference_best"]
         assert 0 <= data[name]["pick_is_best"] <= 1
     assert 0 <= data["reaches_goal"]["learned"] <= 1
+
+
+def test_learned_scorer_audit_plays_the_episodes_unchanged_and_finds_no_regret_against_itself():
+    """The audit only watches: with the audited scorer = the reference, every decision has
+    zero regret, and the episodes return what the same planner returns unaudited."""
+    from vdiff.config import load_config
+    from vdiff.evaluation.runner import evaluate
+    from vdiff.planning.build import build_policy
+    from vdiff.planning.bundle import load_planner
+
+    root = BENCHMARKS.parent / "releases" / "cpu" / "umaze"
+    audit = _load("learned_scorer_audit")
+    fast = ["eval.planner.k=4", "eval.sampling_steps=4"]
+    model, dynamics = str(root / "vd" / "seed0.safetensors"), str(root / "dynamics" / "seed0.safetensors")
+    itself = audit.audit(model, dynamics, 2, 0, [*fast, "eval.planner.scorer=model",
+                                                  "eval.planner.contact=axis", "eval.planner.contact_level=0.5"])
+    assert len(itself["decisions"]) >= 2 * 9  # 300 steps, a replan every 32
+    assert all(r["regret"] == 0 for r in itself["decisions"])
+    learned = audit.audit(model, dynamics, 2, 0, fast)
+    cfg = load_config(["maze=umaze", "budget=cpu", *audit.COLUMN,
+                       f"eval.planner.dynamics={dynamics}", *fast]).eval
+    plain = evaluate(build_policy(load_planner(model), cfg, seed=0), "umaze", episodes=2, seed=0,
+                     progress=False)
+    assert learned["returns"] == plain.returns.tolist()
+    assert all(0 <= r["regret"] <= r["reference_best"] for r in learned["decisions"])
+    summary = audit.summarize(learned, [r + 10 for r in learned["returns"]])
+    assert summary["return_gap_to_reference"]["mean"] == 10
+    assert sum(b["decisions"] for b in summary["by_step"]) == len(learned["decisions"])

@@ -147,6 +147,13 @@ def index_text(root: str | Path = RELEASES) -> str:
         "",
         f"{len(rows)} files, {total / 1e6:.1f} MB in all.",
         "",
+        "Size: a diffusion release is 4.0 MB (the `cpu` U-Net's float32 EMA weights), so the "
+        "full table (27 diffusion cells, 3 mazes x 3 seeds x 3 trained models) needs about "
+        "108 MB before the baselines' and the dynamics models' ~7 MB, over the ~100 MB this "
+        "folder was meant to hold. The weights stay float32 on purpose: a record re-evaluates "
+        "exactly from its release only with the weights it was evaluated with, and storing "
+        "bfloat16 (half the size) would mean re-evaluating every record from rounded weights.",
+        "",
     ])
     return text
 
