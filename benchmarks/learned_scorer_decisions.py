@@ -19,7 +19,7 @@ cells): is the map's wall too close, since the expert keeps off the real walls? 
 is played. ``--levels`` scores the smooth contact with the learned wall at other levels of
 the blurred grid (``eval.planner.contact_level``; lower is wider), with how often a candidate
 the reference sees reach the goal does not under the learned scorer (``false_stuck``) and
-the reverse (``false_reach``).
+the reverse (``false_reach``); ``--level-sigmas`` scores those levels at other blurs too.
 """
 
 from __future__ import annotations
@@ -154,6 +154,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--levels", default="",
                    help="the smooth contact (its default blur) with the learned wall at these "
                         "levels of the blurred grid (default 0.5), comma-separated")
+    p.add_argument("--level-sigmas", default="",
+                   help="also score every level of --levels at these blurs (grid cells), "
+                        "comma-separated")
     args = p.parse_args(argv)
 
     def run() -> int:
@@ -178,11 +181,15 @@ def main(argv: list[str] | None = None) -> int:
                 if tie_break == "none":
                     result["reaches_goal"][name] = float((scores >= 1).mean())
                     result["all_zero_decisions"][name] = float((scores.max(1) < 1).mean())
-        for level in (float(v) for v in args.levels.split(",") if v):
+        levels = [float(v) for v in args.levels.split(",") if v]
+        sigmas = [None] + [float(v) for v in args.level_sigmas.split(",") if v]
+        for sigma, level in ((s, v) for s in sigmas for v in levels):
             for tie_break in ("none", "closest"):
+                kwargs = {} if sigma is None else {"contact_sigma": sigma}
                 scores = build_scorer("learned", maze, dynamics=args.dynamics, tie_break=tie_break,
-                                      contact="smooth", contact_level=level)(states, ctx)
-                name = f"learned_smooth_level{level:g}"
+                                      contact="smooth", contact_level=level, **kwargs)(states, ctx)
+                name = ("learned_smooth" + ("" if sigma is None else f"_sigma{sigma:g}")
+                        + f"_level{level:g}")
                 result[name + ("_closest" if tie_break == "closest" else "")] = picks(reference, scores)
                 if tie_break == "none":
                     result["reaches_goal"][name] = float((scores >= 1).mean())
