@@ -438,7 +438,8 @@ def test_the_readme_table_is_the_committed_table():
     rows = [{**missing, "status": "not run"} if r is large else r for r in table["rows"]]
     line = next(x for x in readme_table.refresh(text, {**table, "rows": rows}).split("\n")
                 if x.startswith("| **Large** ours |"))
-    assert f"| not run ({large['seeds_done']} seed) |" in line
+    n = large["seeds_done"]
+    assert f"| not run ({n} seed{'s' if n > 1 else ''}) |" in line
     # cells go to columns by position, so a README table whose columns differ is refused
     moved = text.replace("| CQL | IQL |", "| IQL | CQL |", 1)
     with pytest.raises(ValueError, match="are not the table's"):
