@@ -36,16 +36,15 @@ from learned_scorer_decisions import add_common_args, check_common_args  # noqa:
 
 from vdiff.atomic import write_text_atomic  # noqa: E402
 from vdiff.config import load_config  # noqa: E402
+from vdiff.config.table import load_table  # noqa: E402
 from vdiff.errors import one_line_errors  # noqa: E402
 from vdiff.evaluation.runner import evaluate  # noqa: E402
 from vdiff.planning.build import build_policy  # noqa: E402
 from vdiff.planning.bundle import load_planner  # noqa: E402
 from vdiff.planning.scorers import build_scorer  # noqa: E402
 
-#: the learned-scorer column's planner (conf/table/paper.yaml's vd_mppi_learned), less its
-#: dynamics file, which is an argument here
-COLUMN = ["planner=mppi", "eval.planner.scorer=learned", "eval.planner.contact=smooth",
-          "eval.planner.contact_level=0.1"]
+#: the table's learned-scorer column, whose planner the audit plays
+COLUMN = "vd_mppi_learned"
 STEP_BINS = (0, 32, 64, 128, 256, 10_000)
 DISTANCE_BINS = (0.0, 0.5, 1.0, 2.0, 4.0, 100.0)
 
@@ -66,11 +65,16 @@ class Audited:
         return scores
 
 
+def column_overrides(dynamics: str) -> list[str]:
+    """The learned-scorer column's evaluation settings (conf/table/paper.yaml) on ``dynamics``."""
+    return [o.format(dynamics=dynamics) for o in load_table("paper").column(COLUMN).evaluate]
+
+
 def audit(model: str, dynamics: str, episodes: int, seed: int, overrides: list[str]) -> dict:
     bundle = load_planner(model)
     maze = bundle.cfg.maze.name
-    cfg = load_config([f"maze={maze}", "budget=cpu", *COLUMN,
-                       f"eval.planner.dynamics={dynamics}", *overrides]).eval
+    cfg = load_config([f"maze={maze}", "budget=cpu", *column_overrides(dynamics),
+                       *overrides]).eval
     policy = build_policy(bundle, cfg, seed=seed, keep_history=True)
     if cfg.planner.combine != "select":
         raise ValueError("eval.planner.combine: the audit needs `select` (one followed candidate)")
@@ -142,7 +146,7 @@ def summarize(audited: dict, reference_returns: list[float] | None) -> dict:
 
 def _reference_returns(path: Path, episodes: int) -> list[float]:
     data = json.loads(path.read_text())
-    returns = data.get("returns") or data.get("per_episode", {}).get("returns")
+    returns = data.get("returns")  # records and `vdiff eval --out` files both keep them
     if returns is None:
         raise ValueError(f"--reference: {path} holds no per-episode returns")
     if len(returns) < episodes:
@@ -159,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     add_common_args(p, episodes=100)
     p.add_argument("--reference", type=Path, default=None,
                    help="the reference planner's per-episode returns on the same episodes")
-    args = p.parse_args(argv)
+    args = p.parse_intermixed_args(argv)  # key=value may follow the options
 
     def run() -> int:
         check_common_args(args)

@@ -109,8 +109,8 @@ def test_learned_scorer_audit_plays_the_episodes_unchanged_and_finds_no_regret_a
     assert len(itself["decisions"]) >= 2 * 9  # 300 steps, a replan every 32
     assert all(r["regret"] == 0 for r in itself["decisions"])
     learned = audit.audit(model, dynamics, 2, 0, fast)
-    cfg = load_config(["maze=umaze", "budget=cpu", *audit.COLUMN,
-                       f"eval.planner.dynamics={dynamics}", *fast]).eval
+    cfg = load_config(["maze=umaze", "budget=cpu", *audit.column_overrides(dynamics), *fast]).eval
+    assert cfg.planner.scorer == "learned" and cfg.planner.dynamics == dynamics
     plain = evaluate(build_policy(load_planner(model), cfg, seed=0), "umaze", episodes=2, seed=0,
                      progress=False)
     assert learned["returns"] == plain.returns.tolist()
@@ -118,3 +118,6 @@ def test_learned_scorer_audit_plays_the_episodes_unchanged_and_finds_no_regret_a
     summary = audit.summarize(learned, [r + 10 for r in learned["returns"]])
     assert summary["return_gap_to_reference"]["mean"] == 10
     assert sum(b["decisions"] for b in summary["by_step"]) == len(learned["decisions"])
+    # key=value may follow the options (argparse would refuse them there, exiting): the one
+    # line about the bad --episodes comes back, not a usage error
+    assert audit.main([model, dynamics, "--episodes", "0", "eval.planner.k=2"]) == 2
