@@ -65,15 +65,17 @@ class Audited:
         return scores
 
 
-def column_overrides(dynamics: str) -> list[str]:
-    """The learned-scorer column's evaluation settings (conf/table/paper.yaml) on ``dynamics``."""
-    return [o.format(dynamics=dynamics) for o in load_table("paper").column(COLUMN).evaluate]
+def column_overrides(dynamics: str, maze: str) -> list[str]:
+    """The learned-scorer column's evaluation settings on ``maze`` (conf/table/paper.yaml)
+    with ``dynamics``."""
+    column = load_table("paper").column(COLUMN)
+    return [o.format(dynamics=dynamics) for o in column.evaluation(maze)]
 
 
 def audit(model: str, dynamics: str, episodes: int, seed: int, overrides: list[str]) -> dict:
     bundle = load_planner(model)
     maze = bundle.cfg.maze.name
-    cfg = load_config([f"maze={maze}", "budget=cpu", *column_overrides(dynamics),
+    cfg = load_config([f"maze={maze}", "budget=cpu", *column_overrides(dynamics, maze),
                        *overrides]).eval
     policy = build_policy(bundle, cfg, seed=seed, keep_history=True)
     if cfg.planner.combine != "select":

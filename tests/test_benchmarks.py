@@ -109,8 +109,10 @@ def test_learned_scorer_audit_plays_the_episodes_unchanged_and_finds_no_regret_a
     assert len(itself["decisions"]) >= 2 * 9  # 300 steps, a replan every 32
     assert all(r["regret"] == 0 for r in itself["decisions"])
     learned = audit.audit(model, dynamics, 2, 0, fast)
-    cfg = load_config(["maze=umaze", "budget=cpu", *audit.column_overrides(dynamics), *fast]).eval
+    cfg = load_config(["maze=umaze", "budget=cpu", *audit.column_overrides(dynamics, "umaze"),
+                       *fast]).eval
     assert cfg.planner.scorer == "learned" and cfg.planner.dynamics == dynamics
+    assert cfg.planner.contact_sigma == 2.0  # U-Maze's own blur (conf/table/paper.yaml)
     plain = evaluate(build_policy(load_planner(model), cfg, seed=0), "umaze", episodes=2, seed=0,
                      progress=False)
     assert learned["returns"] == plain.returns.tolist()

@@ -40,5 +40,7 @@ rows:
   # the mppi preset scored on dynamics and a map learned from the dataset alone (knows none)
   - {label: "learned + select, receding, warm 0.25, arrival, axis contact (knows none)", preset: mppi, set: {scorer: learned, dynamics: "{dynamics}"}}
   # the same with the learned wall as the level-0.1 set of the blurred visited grid, which a
-  # move slides along: Table I's "VD+MPPI (learned scorer)" column
-  - {label: "learned + select, receding, warm 0.25, arrival, smooth contact at 0.1 (the table's learned scorer; knows none)", preset: mppi, set: {scorer: learned, dynamics: "{dynamics}", contact: smooth, contact_level: 0.1}}
+  # move slides along: Table I's "VD+MPPI (learned scorer)" column on Medium and Large
+  - {label: "learned + select, receding, warm 0.25, arrival, smooth contact at 0.1 (the table's learned scorer on Medium and Large; knows none)", preset: mppi, set: {scorer: learned, dynamics: "{dynamics}", contact: smooth, contact_level: 0.1}}
+  # and with the grid blurred wider (2 cells): that column on U-Maze (conf/table/paper.yaml)
+  - {label: "learned + select, receding, warm 0.25, arrival, smooth contact at 0.1, blur 2 (the table's learned scorer on U-Maze; knows none)", preset: mppi, set: {scorer: learned, dynamics: "{dynamics}", contact: smooth, contact_level: 0.1, contact_sigma: 2.0}}

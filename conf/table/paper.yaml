@@ -3,6 +3,7 @@
 # reproduce-table` fills the cells; a column is added here, not in code.
 #   train:    overrides of the training run (diffusion columns)
 #   evaluate: overrides of how the `depends` column's model is evaluated
+#   evaluate_on: {maze: overrides} added to `evaluate` on that maze only
 #   baseline: a vdiff.baselines algorithm (mppi, cql, iql) instead of a diffusion training
 #   knows:    what the planner uses beyond the dataset and the goal (simulator, dynamics+map,
 #             map, none); `simulator` columns are marked privileged
@@ -29,11 +30,12 @@ columns:
      evaluate: [planner=mppi], depends: vd, knows: dynamics+map}
   # ours: the same planner scored on dynamics and a map learned from the dataset alone
   # (vdiff.dynamics; {dynamics} is the maze's released model); the learned wall is a low level
-  # set of the blurred visited grid, along which a simulated move slides
+  # set of the blurred visited grid, along which a simulated move slides; U-Maze's grid is
+  # blurred wider (evaluate_on: chosen per maze, docs/usage.md "Where the closed loop loses")
   - {key: vd_mppi_learned, label: VD+MPPI (learned scorer), train: [variant=vd],
      evaluate: [planner=mppi, eval.planner.scorer=learned, "eval.planner.dynamics={dynamics}",
                 eval.planner.contact=smooth, eval.planner.contact_level=0.1],
-     depends: vd}
+     evaluate_on: {umaze: [eval.planner.contact_sigma=2.0]}, depends: vd}
   # ours (issue 18), not in the paper: trained on the trips that reach their goal, padded with
   # the arrival at rest (variant=arrive), so a plan takes the time its trip needs; open loop
   - {key: arrive, label: VD arrive (open loop), train: [variant=arrive]}

@@ -146,19 +146,19 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
                  *(() if opts.progress else ("train.progress=false",)), *opts.overrides]
     cfg = load_config(overrides)
     dynamics = dynamics_path(opts, maze)
-    if any("{dynamics}" in o for o in column.evaluate) and not dynamics.is_file():
+    if any("{dynamics}" in o for o in column.evaluation(maze)) and not dynamics.is_file():
         from vdiff.dynamics.config import load_dynamics_config
 
         # a budget the dynamics model has no recipe for: one line now, not after the trainings
         load_dynamics_config([f"maze={maze}", f"budget={opts.budget}"])
-    evaluate = [o.format(dynamics=dynamics) for o in column.evaluate]
+    evaluate = [o.format(dynamics=dynamics) for o in column.evaluation(maze)]
     evaluated = load_config([*overrides, *evaluate]) if evaluate else None
     if evaluated is not None:
         from vdiff.training.sweep import training_hash
 
         if training_hash(evaluated) != training_hash(cfg):  # e.g. eta with vlb_term on
-            column = dataclasses.replace(column, train=(*column.train, *column.evaluate),
-                                         evaluate=(), depends=None)
+            column = dataclasses.replace(column, train=(*column.train, *column.evaluation(maze)),
+                                         evaluate=(), evaluate_on={}, depends=None)
             return resolve_cell(column, maze, seed, opts)
     config = comparable(config_to_dict(evaluated or cfg), "planner")
     return Cell(column, maze, seed, cfg, config, config_hash(config),
