@@ -250,3 +250,32 @@ def test_cli_reports_a_bad_config_in_one_line_with_exit_code_2(capsys):
     assert err.startswith("vdiff: error: model.members: must be >= 1") and "\n" not in err
     assert main(["dynamics", "train", "budget=smoke", "--show-config"]) == 0
     assert "run folder: runs/umaze/dynamics-smoke/seed0" in capsys.readouterr().out
+
+
+def _u_map() -> DynamicsEnsemble:
+    """Visited positions of a U: two arms x in [0, 1] and [2, 3], y in [0, 3], joined by
+    y in [0, 1]; the wall between the arms is 1 wide (the gap x in (1, 2), y > 1)."""
+    model = DynamicsEnsemble(4, 2, members=2, hidden=(8,))
+    x, y = torch.meshgrid(torch.arange(0, 3, 0.01), torch.arange(0, 3, 0.01), indexing="ij")
+    keep = (y <= 1) | (x <= 1) | (x >= 2)
+    model.fit_support(torch.stack([x[keep], y[keep]], -1), cell=0.05)
+    return model.double()
+
+
+def test_geodesic_distances_go_round_the_learned_wall_not_through_it():
+    model = _u_map()
+    goal = torch.tensor([0.5, 2.5], dtype=torch.float64)  # top of the left arm
+    field = model.geodesic_field(goal, sigma=1.5, level=0.5)
+    pts = torch.tensor([[0.5, 2.5], [0.5, 1.5], [2.5, 2.5], [2.5, 0.5]], dtype=torch.float64)
+    dist = model.geodesic_at(field, pts)
+    assert dist[0].item() == 0.0
+    assert abs(dist[1].item() - 1.0) < 0.05  # straight down the arm, cell by cell
+    # across the wall the straight line is 2.0; the path runs down, across and up: ~5 (its
+    # corners cut by diagonal moves), and it is longer from the top than the bottom of that arm
+    assert 4.0 < dist[2].item() < 5.2 and dist[2].item() > dist[3].item() > 2.0
+    assert model.geodesic_field(goal, 1.5, 0.5) is field  # computed once per goal cell
+    # the dataset's RMS step: tau times the velocities' RMS
+    model.tau.fill_(0.01)
+    model.in_mean[2:4] = torch.tensor([0.0, 3.0], dtype=torch.float64)
+    model.in_std[2:4] = torch.tensor([4.0, 0.0], dtype=torch.float64)
+    assert abs(model.speed - 0.05) < 1e-12

@@ -110,6 +110,55 @@ def test_closest_tie_break_ranks_equal_returns_by_the_nearest_approach_only():
         PlannerConfig(scorer="model", tie_break="closest").validate()
 
 
+def test_the_geodesic_terminal_ranks_unfinished_rollouts_by_the_path_left_round_the_walls():
+    """Rollouts that stop short of the goal: the closest approach prefers the one nearer in a
+    straight line, across the learned wall; the geodesic terminal the one whose path left
+    is shorter, by the return it promises after the rollout (computed by hand)."""
+    model = DynamicsEnsemble(4, 2, members=2, hidden=(8,))
+    x, y = torch.meshgrid(torch.arange(0, 3, 0.01), torch.arange(0, 3, 0.01), indexing="ij")
+    keep = (y <= 1) | (x <= 1) | (x >= 2)  # a U: arms x <= 1 and x >= 2 joined at y <= 1
+    model.fit_support(torch.stack([x[keep], y[keep]], -1), cell=0.05)
+    model.tau.fill_(0.01)
+    model.in_std[2:4] = torch.tensor([5.0, 0.0])  # the dataset's RMS step: 0.05
+    goal, start = np.array([[0.5, 2.5]]), np.array([1.5, 0.5])
+    ends = np.array([[0.5, 0.5], [2.1, 2.5], [0.5, 2.5]])  # left arm's foot, right arm's top, goal
+    rows = np.linspace(0, 1, 21)[None, :, None]
+    plans = np.zeros((1, 3, 21, 4))
+    plans[0, :, :, :2] = start + rows * (ends - start)[:, None]  # at rest: track follows exactly
+
+    def teleport(state, action):  # x' = x + a: the plan's rows exactly (steps of <= 0.1)
+        return (torch.cat([state[:, :2] + action, torch.zeros_like(action)], -1),
+                torch.zeros(len(state), dtype=state.dtype))
+
+    ctx = ScoreContext(obs=np.array([[*start, 0.0, 0.0]]), goal=goal, rows=np.zeros(1, int),
+                       steps_left=np.array([200]))
+    scorers = {name: LearnedScorer(model.double(), dtype=torch.float64, rollout_steps=20, **kw)
+               for name, kw in (("plain", {}), ("closest", {"tie_break": "closest"}),
+                                ("geodesic", {"terminal": "geodesic"}),
+                               ("geodesic_tie", {"tie_break": "geodesic"}))}
+    for scorer in scorers.values():
+        scorer.step = teleport
+    scores = {name: scorer(plans, ctx)[0] for name, scorer in scorers.items()}
+    reached = scores["plain"][2]
+    assert scores["plain"][:2].tolist() == [0.0, 0.0] and reached >= 1  # only the third arrives
+    assert scores["closest"][1] > scores["closest"][0]  # 1.6 from the goal, across the wall
+    geodesic = scores["geodesic"]
+    assert geodesic[0] > geodesic[1]  # 2.0 along the arm against ~4.6 round the wall
+    # 180 steps after the rollout, less the path to the goal radius at 0.05 a step
+    assert abs(geodesic[0] - (180 - (2.0 - 0.5) / 0.05)) < 2.0
+    assert geodesic[2] == reached + 180  # at the goal: every step after the rollout counts
+    # the tie-break on the same map: the nearest approach along the arms, not across the wall
+    tie = scores["geodesic_tie"]
+    assert tie[0] > tie[1] and reached < tie[2] < reached + 1  # a return is never outranked
+    assert abs(tie[0] - 0.5 * np.exp(-2.0)) < 0.01
+    with pytest.raises(ConfigError, match="^eval.planner.terminal: needs scorer=learned and rollout=horizon"):
+        PlannerConfig(scorer="learned", dynamics="d.safetensors", terminal="geodesic").validate()
+    with pytest.raises(ValueError, match="terminal='geodesic' needs a dynamics model"):
+        LearnedScorer(teleport, terminal="geodesic")
+    with pytest.raises(ValueError, match="tie_break='geodesic' needs a dynamics model"):
+        LearnedScorer(teleport, tie_break="geodesic")
+
+
 @pytest.fixture(scope="module")
 def dynamics_file(tmp_path_factory):
     torch.manual_seed(0)

@@ -116,6 +116,12 @@ class RolloutFrom(StrEnum):
 class TieBreak(StrEnum):
     none = "none"
     closest = "closest"
+    geodesic = "geodesic"
+
+
+class Terminal(StrEnum):
+    none = "none"
+    geodesic = "geodesic"
 
 
 class Contact(StrEnum):

@@ -32,6 +32,7 @@ from vdiff.config.choices import (
     ScoreScale,
     Segmentation,
     Task,
+    Terminal,
     TieBreak,
     TimestepWeighting,
     names,
@@ -233,7 +234,13 @@ class PlannerConfig:
     tie_break: TieBreak = setting(
         TieBreak.none, neutral="none",
         help="learned scorer: closest ranks candidates that earn the same return by how near "
-             "their rollout comes to the goal (+ 0.5 exp(-d_min), under one reward step)")
+             "their rollout comes to the goal (+ 0.5 exp(-d_min), under one reward step); "
+             "geodesic measures d along the shortest path on the learned map")
+    terminal: Terminal = setting(
+        Terminal.none, neutral="none",
+        help="learned scorer with rollout=horizon: geodesic adds the return the learned map "
+             "promises after the rollout (the steps left less the shortest path on the map "
+             "to the goal at the dataset's speed)")
     contact: Contact = setting(
         Contact.axis, neutral="axis",
         help="learned scorer: a step leaving the learned map is cancelled axis by axis (axis) "
@@ -256,6 +263,9 @@ class PlannerConfig:
                self.uncertainty_weight)
         _check(self.tie_break == "none" or self.scorer == "learned", "eval.planner.tie_break",
                "applies to the learned scorer only", self.tie_break)
+        _check(self.terminal == "none" or (self.scorer == "learned" and self.rollout == "horizon"),
+               "eval.planner.terminal", "needs scorer=learned and rollout=horizon (a rollout "
+               "that ends before the episode)", self.terminal)
         _check(self.contact == "axis" or self.scorer == "learned", "eval.planner.contact",
                "applies to the learned scorer only", self.contact)
         _check(self.contact_sigma > 0, "eval.planner.contact_sigma", "must be > 0",

@@ -194,6 +194,60 @@ class DynamicsEnsemble(nn.Module):
         # beyond the padded grid no data was seen: value 0, no gradient
         return torch.where(inside, value, 0.0), torch.where(inside[:, None], grad, 0.0)
 
+    def geodesic_field(self, goal: Tensor, sigma: float, level: float = CONTACT_LEVEL
+                       ) -> tuple[Tensor, Tensor]:
+        """(``[gx, gy]`` the shortest path length, in position units, from each cell of the
+        ``support_field`` grid to the cell holding ``goal [2]``, moving through the cells at or
+        above ``level`` by the 8 neighbours (inf where none leads); ``lo [2]``), computed
+        once per (goal cell, sigma, level): distances on the learned map alone."""
+        field, lo = self.support_field(sigma)
+        cell = float(self.support_cell)
+        target = ((goal.double().cpu() - lo.cpu()) / cell).floor().long()
+        gx, gy = field.shape
+        target = (int(target[0].clamp(0, gx - 1)), int(target[1].clamp(0, gy - 1)))
+        key = (target, float(sigma), float(level))
+        cache = self.__dict__.setdefault("_geodesic", {})
+        if key not in cache:
+            free = field.cpu() >= level
+            dist = torch.full(field.shape, math.inf, dtype=torch.float64)
+            dist[target] = 0.0
+            moves = [(dx, dy, cell * math.hypot(dx, dy)) for dx in (-1, 0, 1) for dy in (-1, 0, 1)
+                     if dx or dy]
+            for _ in range(gx * gy):  # a path visits each cell at most once
+                padded = F.pad(dist[None, None], (1, 1, 1, 1), value=math.inf)[0, 0]
+                best = dist
+                for dx, dy, cost in moves:
+                    best = torch.minimum(best, padded[1 + dx:1 + dx + gx, 1 + dy:1 + dy + gy] + cost)
+                best = torch.where(free, best, dist)
+                if torch.equal(best, dist):
+                    break
+                dist = best
+            cache[key] = (dist, lo.cpu())
+        return cache[key]
+
+    def geodesic_at(self, geodesic: tuple[Tensor, Tensor], xy: Tensor) -> Tensor:
+        """``[B]`` a ``geodesic_field``'s distance at positions ``xy [B, 2]`` (their cells';
+        a cell no path reaches: the farthest reached distance plus the straight distance)."""
+        dist, lo = geodesic
+        cell = float(self.support_cell)
+        idx = ((xy.double().cpu() - lo) / cell).floor().long()
+        gx, gy = dist.shape
+        value = dist[idx[:, 0].clamp(0, gx - 1), idx[:, 1].clamp(0, gy - 1)]
+        reached = torch.isfinite(dist)
+        worst = dist[reached].max() if bool(reached.any()) else torch.zeros((), dtype=dist.dtype)
+        origin = (dist == 0).nonzero()[0].double() if bool((dist == 0).any()) else torch.zeros(2)
+        goal = lo + (origin + 0.5) * cell
+        straight = (xy.double().cpu() - goal).norm(dim=-1)
+        return torch.where(torch.isfinite(value), value, worst + straight).to(xy.dtype)
+
+    @property
+    def speed(self) -> float:
+        """The dataset's root-mean-square distance moved per step, ``tau`` times the RMS of
+        its velocities (from the input statistics: known once the model is fitted)."""
+        half = self.state_dim // 2
+        mean, std = self.in_mean[half:self.state_dim], self.in_std[half:self.state_dim]
+        return float(self.tau.abs() * (mean * mean + std * std).sum().sqrt())
+
     def slide_in_support(self, state: Tensor, nxt: Tensor, sigma: float, level: float = CONTACT_LEVEL,
                          iterations: int = 4) -> Tensor:
         """``nxt`` kept inside the blurred map's ``level`` set: a position that ends outside

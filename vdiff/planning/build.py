@@ -56,7 +56,7 @@ def _scorer(p: PlannerConfig, maze: str, horizon: int) -> Scorer:
     kwargs: dict[str, Any] = {}
     if p.scorer == "learned":
         kwargs = {"dynamics": p.dynamics, "uncertainty_weight": p.uncertainty_weight,
-                  "tie_break": p.tie_break, "contact": p.contact,
+                  "tie_break": p.tie_break, "terminal": p.terminal, "contact": p.contact,
                   "contact_sigma": p.contact_sigma, "contact_level": p.contact_level,
                   "rollout_steps": horizon - 1 if p.rollout == "horizon" else None}
     if p.scorer in ROLLOUT_SCORERS:

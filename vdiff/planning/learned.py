@@ -9,9 +9,16 @@ walls) and nothing else. Score = steps within the goal radius to the episode's e
 ensemble's disagreement summed over those steps. ``tie_break="closest"`` adds 0.5 exp(-d),
 d the rollout's closest approach to the goal: candidates of equal return (on Medium most
 often all zero: the learned rollouts fall short far more than the true ones) are ranked by
-how near they come, and a return is never outranked. ``contact`` is how a step that would
+how near they come, and a return is never outranked; ``"geodesic"`` measures "near" along
+the shortest path on the learned map instead of the straight line through its walls. ``contact`` is how a step that would
 leave the learned map ends (`DynamicsEnsemble.step`): ``axis`` cancels the move axis by axis,
-``smooth`` slides along the blurred map's edge. All N x K rollouts step together in torch.
+``smooth`` slides along the blurred map's edge. ``terminal="geodesic"`` (with a rollout
+shorter than the episode, ``rollout_steps``) adds the return the learned map promises after
+the rollout: the steps left beyond it less the time to cover the shortest path on the map
+(the blurred grid's ``contact_level`` set) from the rollout's end to the goal radius at the
+dataset's RMS speed; so candidates that do not arrive within the rollout are ranked by the
+progress they make along the maze, not through its walls. All N x K rollouts step together
+in torch.
 """
 
 from __future__ import annotations
@@ -46,12 +53,20 @@ class LearnedScorer:
                  rollout_steps: int | None = None, uncertainty_weight: float = 0.0,
                  dtype: torch.dtype | None = None, tie_break: str = "none",
                  contact: str = "axis", contact_sigma: float = CONTACT_SIGMA,
-                 contact_level: float = CONTACT_LEVEL) -> None:
+                 contact_level: float = CONTACT_LEVEL, terminal: str = "none") -> None:
         if uncertainty_weight < 0:
             raise ValueError(f"uncertainty_weight must be >= 0, got {uncertainty_weight}")
-        if tie_break not in ("none", "closest"):
-            raise ValueError(f"tie_break must be 'none' or 'closest', got {tie_break!r}")
+        if tie_break not in ("none", "closest", "geodesic"):
+            raise ValueError(f"tie_break must be 'none', 'closest' or 'geodesic', got {tie_break!r}")
         self.tie_break = tie_break
+        if terminal not in ("none", "geodesic"):
+            raise ValueError(f"terminal must be 'none' or 'geodesic', got {terminal!r}")
+        for name, value in (("terminal", terminal), ("tie_break", tie_break)):
+            if value == "geodesic" and not (isinstance(step, torch.nn.Module)
+                                            and getattr(step, "has_support", False)):
+                raise ValueError(f"{name}='geodesic' needs a dynamics model with a learned map")
+        self.terminal = terminal
+        self.contact_sigma, self.contact_level = contact_sigma, contact_level
         self.model = step if isinstance(step, torch.nn.Module) else None
         if contact not in CONTACTS:
             raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
@@ -73,9 +88,9 @@ class LearnedScorer:
     def __call__(self, states: np.ndarray, ctx: ScoreContext) -> np.ndarray:
         n, k, horizon = np.shape(states)[:3]
         rows = np.asarray(ctx.rows, dtype=np.int64)
-        left = (horizon - 1 - rows) if ctx.steps_left is None else np.asarray(ctx.steps_left)
-        left = np.maximum(left if self.rollout_steps is None
-                          else np.minimum(left, self.rollout_steps), 1)  # [N]
+        full = (horizon - 1 - rows) if ctx.steps_left is None else np.asarray(ctx.steps_left)
+        left = np.maximum(full if self.rollout_steps is None
+                          else np.minimum(full, self.rollout_steps), 1)  # [N]
         plans = torch.as_tensor(np.asarray(states), dtype=self.dtype).reshape(n * k, horizon, -1)
         obs = torch.as_tensor(np.asarray(ctx.obs)[:, :4], dtype=self.dtype)
         state = obs.repeat_interleave(k, 0)  # [N*K, 4]
@@ -85,6 +100,7 @@ class LearnedScorer:
         returns = torch.zeros(n * k, dtype=torch.float64)
         penalty = torch.zeros(n * k, dtype=torch.float64)
         closest = torch.full((n * k,), math.inf, dtype=torch.float64)
+        paths = self._geodesics(goal) if self.tie_break == "geodesic" else None
         with torch.no_grad():
             for step in range(int(left.max())):
                 u = track(plans, t0 + step, state, clip=self.clip)
@@ -92,12 +108,41 @@ class LearnedScorer:
                 live = step < steps_left
                 near = torch.hypot(state[:, 0] - goal[:, 0], state[:, 1] - goal[:, 1])
                 returns += ((near <= self.goal_radius) & live).double()
+                if paths is not None:
+                    near = self._path_left(paths, state)
                 closest = torch.where(live, torch.minimum(closest, near.double()), closest)
                 penalty += torch.where(live, spread.double(), 0.0)
         scores = returns - self.uncertainty_weight * penalty
-        if self.tie_break == "closest":
+        if self.terminal == "geodesic":
+            scores = scores + self._beyond(state, goal, np.maximum(full - left, 0), k)
+        if self.tie_break != "none":
             scores = scores + 0.5 * torch.exp(-closest)
         return scores.reshape(n, k).numpy()
+
+    def _geodesics(self, goal: torch.Tensor) -> list[tuple[torch.Tensor, tuple]]:
+        """(rows [M] of the batch, the learned map's geodesic field of their goal), one per
+        distinct goal (a single-task maze has one)."""
+        out = []
+        for g in torch.unique(goal, dim=0):
+            rows = (goal == g).all(-1).nonzero()[:, 0]
+            out.append((rows, self.model.geodesic_field(g, self.contact_sigma, self.contact_level)))
+        return out
+
+    def _path_left(self, paths: list, state: torch.Tensor) -> torch.Tensor:
+        """[B] the shortest path on the learned map from each state to its goal."""
+        dist = torch.empty(len(state), dtype=torch.float64)
+        for rows, field in paths:
+            dist[rows] = self.model.geodesic_at(field, state[rows, :2]).double()
+        return dist
+
+    def _beyond(self, state: torch.Tensor, goal: torch.Tensor, beyond: np.ndarray,
+                k: int) -> torch.Tensor:
+        """[N*K] the return after the rollout the learned map promises: of the ``beyond``
+        steps left, those after the shortest path from the rollout's end to the goal
+        radius, at the dataset's RMS speed."""
+        steps = (self._path_left(self._geodesics(goal), state) - self.goal_radius).clamp_min(0)
+        steps = steps / max(self.model.speed, 1e-9)
+        return (torch.as_tensor(beyond, dtype=torch.float64).repeat_interleave(k) - steps).clamp_min(0)
 
 
 def build_learned(maze: str, dynamics: str | Path | None = None, uncertainty_weight: float = 0.0,
