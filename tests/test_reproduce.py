@@ -440,11 +440,11 @@ def test_the_readme_table_is_the_committed_table():
     assert new.count("\n") == text.count("\n") and new != text
     # a cell with no record yet says so instead of failing
     missing = {k: v for k, v in large.items() if k not in ("score_mean", "score_se")}
-    rows = [{**missing, "status": "not run"} if r is large else r for r in table["rows"]]
+    rows = [{**missing, "status": "not run", "seeds_done": 1} if r is large else r
+            for r in table["rows"]]
     line = next(x for x in readme_table.refresh(text, {**table, "rows": rows}).split("\n")
                 if x.startswith("| **Large** ours |"))
-    n = large["seeds_done"]
-    assert f"| not run ({n} seed{'s' if n > 1 else ''}) |" in line
+    assert "| not run (1 seed) |" in line
     # cells go to columns by position, so a README table whose columns differ is refused
     moved = text.replace("| CQL | IQL |", "| IQL | CQL |", 1)
     with pytest.raises(ValueError, match="are not the table's"):
