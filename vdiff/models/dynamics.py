@@ -195,10 +195,11 @@ class DynamicsEnsemble(nn.Module):
         return torch.where(inside, value, 0.0), torch.where(inside[:, None], grad, 0.0)
 
     def geodesic_field(self, goal: Tensor, sigma: float, level: float = CONTACT_LEVEL
-                       ) -> tuple[Tensor, Tensor]:
+                       ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """(``[gx, gy]`` the shortest path length, in position units, from each cell of the
         ``support_field`` grid to the cell holding ``goal [2]``, moving through the cells at or
-        above ``level`` by the 8 neighbours (inf where none leads); ``lo [2]``), computed
+        above ``level`` by the 8 neighbours (inf where none leads); ``lo [2]``; the farthest
+        reached distance and the goal cell's centre, for ``geodesic_at``), computed
         once per (goal cell, sigma, level): distances on the learned map alone."""
         field, lo = self.support_field(sigma)
         cell = float(self.support_cell)
@@ -222,21 +223,21 @@ class DynamicsEnsemble(nn.Module):
                 if torch.equal(best, dist):
                     break
                 dist = best
-            cache[key] = (dist, lo.cpu())
+            reached = torch.isfinite(dist)
+            worst = dist[reached].max() if bool(reached.any()) else torch.zeros((), dtype=dist.dtype)
+            centre = lo.cpu() + (torch.tensor(target, dtype=torch.float64) + 0.5) * cell
+            # what geodesic_at needs for an unreached cell, found once here, not per lookup
+            cache[key] = (dist, lo.cpu(), worst, centre)
         return cache[key]
 
     def geodesic_at(self, geodesic: tuple[Tensor, Tensor], xy: Tensor) -> Tensor:
         """``[B]`` a ``geodesic_field``'s distance at positions ``xy [B, 2]`` (their cells';
         a cell no path reaches: the farthest reached distance plus the straight distance)."""
-        dist, lo = geodesic
+        dist, lo, worst, goal = geodesic
         cell = float(self.support_cell)
         idx = ((xy.double().cpu() - lo) / cell).floor().long()
         gx, gy = dist.shape
         value = dist[idx[:, 0].clamp(0, gx - 1), idx[:, 1].clamp(0, gy - 1)]
-        reached = torch.isfinite(dist)
-        worst = dist[reached].max() if bool(reached.any()) else torch.zeros((), dtype=dist.dtype)
-        origin = (dist == 0).nonzero()[0].double() if bool((dist == 0).any()) else torch.zeros(2)
-        goal = lo + (origin + 0.5) * cell
         straight = (xy.double().cpu() - goal).norm(dim=-1)
         return torch.where(torch.isfinite(value), value, worst + straight).to(xy.dtype)
 
