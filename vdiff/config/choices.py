@@ -124,6 +124,11 @@ class Terminal(StrEnum):
     geodesic = "geodesic"
 
 
+class Subgoal(StrEnum):
+    none = "none"
+    geodesic = "geodesic"
+
+
 class Contact(StrEnum):
     axis = "axis"
     smooth = "smooth"

@@ -31,6 +31,7 @@ from vdiff.config.choices import (
     Scorer,
     ScoreScale,
     Segmentation,
+    Subgoal,
     Task,
     Terminal,
     TieBreak,
@@ -241,6 +242,14 @@ class PlannerConfig:
         help="learned scorer with rollout=horizon: geodesic adds the return the learned map "
              "promises after the rollout (the steps left less the shortest path on the map "
              "to the goal at the dataset's speed)")
+    subgoal: Subgoal = setting(
+        Subgoal.none, neutral="none",
+        help="geodesic: when the goal is farther along the learned map's shortest path than "
+             "subgoal_reach plans' travel, plans are conditioned on the point that far along "
+             "that path instead (needs dynamics); the scorer still scores the goal")
+    subgoal_reach: float = setting(
+        1.0, neutral=1.0, help="subgoal=geodesic: how far along the path, as a fraction of "
+                               "the distance the dataset's RMS speed covers in the plan's rows")
     contact: Contact = setting(
         Contact.axis, neutral="axis",
         help="learned scorer: a step leaving the learned map is cancelled axis by axis (axis) "
@@ -266,6 +275,12 @@ class PlannerConfig:
         _check(self.terminal == "none" or (self.scorer == "learned" and self.rollout == "horizon"),
                "eval.planner.terminal", "needs scorer=learned and rollout=horizon (a rollout "
                "that ends before the episode)", self.terminal)
+        _check(self.subgoal == "none" or bool(self.dynamics), "eval.planner.subgoal",
+               "needs a learned map: eval.planner.dynamics=PATH", self.subgoal)
+        _check(self.subgoal_reach > 0, "eval.planner.subgoal_reach", "must be > 0",
+               self.subgoal_reach)
+        _check(self.subgoal_reach == 1.0 or self.subgoal != "none", "eval.planner.subgoal_reach",
+               "applies to subgoal=geodesic only", self.subgoal_reach)
         _check(self.contact == "axis" or self.scorer == "learned", "eval.planner.contact",
                "applies to the learned scorer only", self.contact)
         _check(self.contact_sigma > 0, "eval.planner.contact_sigma", "must be > 0",

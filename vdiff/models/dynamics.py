@@ -241,6 +241,36 @@ class DynamicsEnsemble(nn.Module):
         straight = (xy.double().cpu() - goal).norm(dim=-1)
         return torch.where(torch.isfinite(value), value, worst + straight).to(xy.dtype)
 
+    def geodesic_waypoint(self, geodesic: tuple[Tensor, Tensor, Tensor, Tensor], xy: Tensor,
+                          reach: Tensor | float) -> Tensor:
+        """``[B, 2]`` the point ``reach`` (position units, ``[B]`` or one value) along the
+        shortest path of a ``geodesic_field`` from each of ``xy [B, 2]`` toward its goal: the
+        centre of the first cell, walking down the field by the 8 neighbours, whose distance
+        left is at most the start's less ``reach``; the goal cell's centre when the goal is
+        within ``reach``, and ``xy`` itself where no path leads from its cell."""
+        dist, lo, _, goal = geodesic
+        cell = float(self.support_cell)
+        gx, gy = dist.shape
+        pos = ((xy.double().cpu() - lo) / cell).floor().long()
+        ix, iy = pos[:, 0].clamp(0, gx - 1), pos[:, 1].clamp(0, gy - 1)
+        start = dist[ix, iy]
+        left = (start - torch.as_tensor(reach, dtype=torch.float64)).clamp_min(0)
+        padded = F.pad(dist[None, None], (1, 1, 1, 1), value=math.inf)[0, 0]
+        steps = torch.tensor([(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy])
+        walking = torch.isfinite(start) & (start > left)
+        for _ in range(gx * gy):  # each step lowers the distance: a walk visits a cell once
+            if not bool(walking.any()):
+                break
+            nx, ny = ix[:, None] + steps[:, 0], iy[:, None] + steps[:, 1]  # [B, 8]
+            near = padded[nx + 1, ny + 1]
+            best = near.argmin(-1)
+            ix = torch.where(walking, nx.gather(1, best[:, None])[:, 0], ix)
+            iy = torch.where(walking, ny.gather(1, best[:, None])[:, 0], iy)
+            walking &= dist[ix, iy] > left
+        centre = lo + (torch.stack([ix, iy], dim=-1).double() + 0.5) * cell
+        centre = torch.where((left <= 0)[:, None], goal, centre)
+        return torch.where(torch.isfinite(start)[:, None], centre, xy.double().cpu()).to(xy.dtype)
+
     @property
     def speed(self) -> float:
         """The dataset's root-mean-square distance moved per step, ``tau`` times the RMS of

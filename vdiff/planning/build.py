@@ -16,6 +16,7 @@ import torch
 from vdiff.config.schema import ROLLOUT_SCORERS, EvalConfig, PlannerConfig, omit_neutral
 from vdiff.envs.maps import get_maze
 from vdiff.planning.bundle import PlannerBundle
+from vdiff.planning.learned import GeodesicSubgoals, load_learned_dynamics
 from vdiff.planning.mppi import MPPI, Decision
 from vdiff.planning.planner import Planner
 from vdiff.planning.policy import PlannerPolicy
@@ -48,7 +49,17 @@ def build_policy(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None, seed
                          keep_history=keep_history,
                          episode_steps=get_maze(bundle.cfg.maze.name).max_episode_steps,
                          keep_previous=scored and p.keep_previous,
-                         arrival_fractions=p.arrival_fractions)
+                         arrival_fractions=p.arrival_fractions,
+                         subgoals=_subgoals(p, bundle.cfg.maze.name))
+
+
+def _subgoals(p: PlannerConfig, maze: str) -> GeodesicSubgoals | None:
+    """The subgoals ``p.subgoal`` names, on the learned map the scorer walls with."""
+    if p.subgoal == "none":
+        return None
+    model = load_learned_dynamics(maze, p.dynamics, who="subgoal=geodesic")
+    return GeodesicSubgoals(model, reach=p.subgoal_reach, sigma=p.contact_sigma,
+                            level=p.contact_level)
 
 
 def _scorer(p: PlannerConfig, maze: str, horizon: int) -> Scorer:

@@ -145,11 +145,49 @@ class LearnedScorer:
         return (torch.as_tensor(beyond, dtype=torch.float64).repeat_interleave(k) - steps).clamp_min(0)
 
 
-def build_learned(maze: str, dynamics: str | Path | None = None, uncertainty_weight: float = 0.0,
-                  **kwargs) -> LearnedScorer:
-    """The scorer for ``maze`` from a model file; a file for another maze is refused."""
+class GeodesicSubgoals:
+    """Where a plan should head when its goal is out of its reach: a point along the learned
+    map's shortest path to the goal.
+
+    A plan of H rows covers at most about the dataset's RMS speed times its H - 1 - row
+    remaining rows; a goal farther along the maze than that cannot be arrived at within
+    the plan, and a plan conditioned on it anyway is one the model never saw in training.
+    So the plan's goal becomes the point ``reach`` x that distance along the path on the
+    learned map (the blurred visited grid's ``level`` set, ``DynamicsEnsemble.geodesic_field``)
+    and the true goal once it lies within it: receding replanning moves the point ahead as
+    the particle advances, a hierarchy whose high level is the map the dataset draws.
+    Nothing but the dataset and the goal enters. Called as
+    ``subgoals(xy [M, 2], goal [M, 2], rows_left) -> [M, 2]``.
+    """
+
+    knowledge = "none"
+
+    def __init__(self, model, reach: float = 1.0, sigma: float = CONTACT_SIGMA,
+                 level: float = CONTACT_LEVEL) -> None:
+        if not getattr(model, "has_support", False):
+            raise ValueError("subgoals need a dynamics model with a learned map")
+        if reach <= 0:
+            raise ValueError(f"reach must be > 0, got {reach}")
+        self.model, self.reach, self.sigma, self.level = model, float(reach), sigma, level
+
+    def __call__(self, xy, goal, rows_left: int) -> np.ndarray:
+        xy = torch.as_tensor(np.asarray(xy, dtype=np.float64)[:, :2])
+        goal = np.asarray(goal, dtype=np.float64)
+        out = goal.copy()
+        distance = self.reach * self.model.speed * max(int(rows_left), 1)
+        for g in np.unique(goal, axis=0):
+            rows = np.flatnonzero((goal == g).all(-1))
+            field = self.model.geodesic_field(torch.as_tensor(g), self.sigma, self.level)
+            far = self.model.geodesic_at(field, xy[rows]).numpy() > distance
+            point = self.model.geodesic_waypoint(field, xy[rows], distance).numpy()
+            out[rows] = np.where(far[:, None], point, g)
+        return out
+
+
+def load_learned_dynamics(maze: str, dynamics: str | Path | None, who: str = "the learned scorer"):
+    """The dynamics model file for ``maze``; a file for another maze is refused."""
     if not dynamics:
-        raise ValueError("the learned scorer needs a dynamics model: eval.planner.dynamics=PATH "
+        raise ValueError(f"{who} needs a dynamics model: eval.planner.dynamics=PATH "
                          "(vdiff dynamics train writes one)")
     from vdiff.dynamics.io import load_dynamics
 
@@ -157,4 +195,11 @@ def build_learned(maze: str, dynamics: str | Path | None = None, uncertainty_wei
     trained_on = model.meta.get("maze")
     if trained_on != maze:
         raise ValueError(f"{dynamics}: dynamics learned on {trained_on!r}, planning in {maze!r}")
+    return model
+
+
+def build_learned(maze: str, dynamics: str | Path | None = None, uncertainty_weight: float = 0.0,
+                  **kwargs) -> LearnedScorer:
+    """The scorer for ``maze`` from a model file; a file for another maze is refused."""
+    model = load_learned_dynamics(maze, dynamics)
     return LearnedScorer(model, uncertainty_weight=uncertainty_weight, **kwargs)

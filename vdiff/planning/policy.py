@@ -78,6 +78,9 @@ class PlannerPolicy:
         arrival_fractions[j % len] (at least r + 1), and stays there (None: every
         candidate on row H - 1, Diffuser's condition). Without it every plan takes the
         whole horizon to arrive.
+    subgoals: where plans head instead of the goal, ``subgoals(xy [M, 2], goal [M, 2],
+        rows_left) -> [M, 2]`` (`vdiff.planning.learned.GeodesicSubgoals`); scorers still
+        score the goal (None: every plan heads for the goal).
 
     Every episode due for a plan at a step is planned in one batched sampling call of
     (episodes due) x K trajectories; in `evaluate` the episodes step in lockstep, so all
@@ -99,8 +102,10 @@ class PlannerPolicy:
         episode_steps: int | None = None,
         keep_previous: bool = False,
         arrival_fractions=None,
+        subgoals=None,
     ):
         self.planner = planner
+        self.subgoals = subgoals
         self.episode_steps = episode_steps
         self.mppi = mppi or MPPI(None, k=1)
         self.arrival = _arrival_fractions(arrival_fractions, self.mppi.k)
@@ -201,7 +206,7 @@ class PlannerPolicy:
         shift = self._plan_row[idx] + (self.steps[idx] - self._plan_step[idx]) - row
         return shift_plans(self.plans[idx], shift)
 
-    def _sample(self, states: dict, idx: np.ndarray, current: np.ndarray,
+    def _sample(self, states: dict, heading: np.ndarray, current: np.ndarray,
                 previous: np.ndarray | None, row: int) -> tuple[np.ndarray, int, bool]:
         """(candidates [M, K, H, D], denoising steps, warm) from one batched sampling call."""
         p, k = self.planner, self.mppi.k
@@ -214,7 +219,7 @@ class PlannerPolicy:
             return candidates, self._warm_planner.sampling_steps, True
         if not extra and sorted(states) == [0, p.horizon - 1]:
             # Diffuser's own call (stub planners have it)
-            candidates = p.plan(current, self._goals[idx], k=k, generator=self.generator)
+            candidates = p.plan(current, heading, k=k, generator=self.generator)
         else:
             candidates = p.plan_conditioned(states, k=k, generator=self.generator, **extra)
         return candidates, _denoise_steps(p), False
@@ -222,11 +227,13 @@ class PlannerPolicy:
     def _plan_group(self, idx: np.ndarray, row: int, obs: np.ndarray, replan: bool) -> None:
         p, k = self.planner, self.mppi.k
         current = obs[idx, : p.obs_dim]
+        heading = (self._goals[idx] if self.subgoals is None
+                   else self.subgoals(current[:, :2], self._goals[idx], p.horizon - 1 - row))
         states = plan_conditions(self.replanning, row, self._starts[idx], current,
-                                 p.goal_state(self._goals[idx]), p.horizon)
+                                 p.goal_state(heading), p.horizon)
         previous = self._previous(idx, row) if replan else None
         start = time.perf_counter()
-        candidates, steps, warm = self._sample(states, idx, current, previous, row)
+        candidates, steps, warm = self._sample(states, heading, current, previous, row)
         prefer = None
         if previous is not None and self.keep_previous:
             # the plan being followed competes with the new ones: a replan only switches

@@ -1,0 +1,124 @@
+"""Subgoals along the learned map: the point `reach` along the shortest path round the walls
+(measured by hand on a U-shaped map), the goal itself once within reach, plans conditioned
+on it while the scorer still scores the goal, and the config's one-line refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from vdiff.config import ConfigError
+from vdiff.config.schema import PlannerConfig
+from vdiff.dynamics import save_dynamics
+from vdiff.models.dynamics import DynamicsEnsemble
+from vdiff.planning import MPPI, PlannerPolicy
+from vdiff.planning.learned import GeodesicSubgoals
+from vdiff.planning.replanning import build_replanning
+
+from .test_replanning import H, RecordingPlanner
+
+
+def u_map() -> DynamicsEnsemble:
+    """A U of visited positions: arms x <= 1 and x >= 2 (0 <= y <= 3) joined at y <= 1; the
+    dataset's RMS step 0.05 (tau 0.01 times an RMS velocity of 5)."""
+    model = DynamicsEnsemble(4, 2, members=2, hidden=(8,))
+    x, y = torch.meshgrid(torch.arange(0, 3, 0.01), torch.arange(0, 3, 0.01), indexing="ij")
+    keep = (y <= 1) | (x <= 1) | (x >= 2)
+    model.fit_support(torch.stack([x[keep], y[keep]], -1), cell=0.05)
+    model.tau.fill_(0.01)
+    model.in_std[2:4] = torch.tensor([5.0, 0.0])
+    return model.double()
+
+
+def test_the_waypoint_lies_reach_along_the_path_round_the_wall_not_across_it():
+    model = u_map()
+    goal = torch.tensor([0.5, 2.5], dtype=torch.float64)
+    field = model.geodesic_field(goal, sigma=1.5, level=0.5)
+    start = torch.tensor([[2.5, 2.5], [0.5, 2.0]], dtype=torch.float64)
+    left = model.geodesic_at(field, start)
+    # down the right arm to its inner corner (2, 1), across, up the left arm: 1.58 + 1 + 1.58
+    assert 4.1 < float(left[0]) < 4.3
+    point = model.geodesic_waypoint(field, start, torch.tensor([1.0, 1.0], dtype=torch.float64))
+    # the path first runs down the right arm: the point is on it (x > 1.9), not across the
+    # wall toward the goal (the straight line would put it at x ~ 1.5)
+    assert point[0, 0] > 1.9 and 1.5 < float(point[0, 1]) < 1.9
+    walked = left[0] - model.geodesic_at(field, point[:1])[0]
+    assert abs(float(walked) - 1.0) < 0.05  # 1.0 along the path, to a cell's length
+    farther = model.geodesic_waypoint(field, start[:1], 2.0)  # 2.0 along: in the foot
+    assert float(farther[0, 1]) < 1.1 and 1.0 < float(farther[0, 0]) < 2.0
+    # within reach of the goal: its cell's centre (cells of 0.05)
+    assert float((point[1] - goal).abs().max()) <= 0.025 + 1e-9
+    # where no path leads (outside the map): the position itself
+    outside = torch.tensor([[1.5, 2.5]], dtype=torch.float64)  # between the arms, never visited
+    assert torch.equal(model.geodesic_waypoint(field, outside, 1.0), outside)
+
+
+def test_subgoals_head_reach_times_the_plans_travel_along_the_path_then_for_the_goal():
+    subgoals = GeodesicSubgoals(u_map(), reach=0.5, sigma=1.5, level=0.5)
+    xy = np.array([[2.5, 2.5], [0.5, 2.0]])
+    goal = np.array([[0.5, 2.5], [0.5, 2.5]])
+    heading = subgoals(xy, goal, rows_left=40)  # 0.5 x 0.05 a row x 40 rows = 1.0 along
+    assert heading[0, 0] > 1.9 and 1.5 < heading[0, 1] < 1.9
+    assert heading[1].tolist() == [0.5, 2.5]  # 0.5 from the goal: the goal itself, exactly
+    farther = subgoals(xy, goal, rows_left=80)  # 2.0 along: past the arm, into the foot
+    assert farther[0, 1] < 1.1
+    with pytest.raises(ValueError, match="reach must be > 0"):
+        GeodesicSubgoals(u_map(), reach=0.0)
+    with pytest.raises(ValueError, match="need a dynamics model with a learned map"):
+        GeodesicSubgoals(DynamicsEnsemble(4, 2, members=1, hidden=(4,)))
+
+
+class GoalScorer:
+    """Scores nothing; records the goal every decision was scored against."""
+
+    privileged, knowledge = False, "none"
+
+    def __init__(self):
+        self.goals = []
+
+    def __call__(self, states, ctx):
+        self.goals.append(np.array(ctx.goal))
+        return np.zeros(np.shape(states)[:2])
+
+
+def test_plans_are_conditioned_on_the_subgoal_and_scored_against_the_goal():
+    planner, scorer = RecordingPlanner(), GoalScorer()
+    asked = []
+
+    def subgoals(xy, goal, rows_left):
+        asked.append(rows_left)
+        return goal + np.array([10.0, 20.0])
+
+    policy = PlannerPolicy(planner, MPPI(scorer, k=2, combine="select"),
+                           build_replanning("receding", H, every=4), clip=None,
+                           subgoals=subgoals)
+    goals = np.array([[1.0, 2.0], [3.0, 1.5]])
+    policy.reset(np.zeros((2, 4)), goals)
+    for _ in range(5):  # the replan is due at step 4
+        policy.act(np.zeros((2, 4)))
+    assert len(planner.calls) == 2 and asked == [H - 1, H - 1]  # receding: row 0, H - 1 rows
+    for call in planner.calls:  # Diffuser's own call (start, goal) or the rows' states
+        heading = call["goal"] if "goal" in call else call["states"][H - 1][:, :2]
+        assert heading.tolist() == (goals + [10.0, 20.0]).tolist()
+    assert all(g.tolist() == goals.tolist() for g in scorer.goals)  # the goal is what scores
+
+
+def test_config_needs_a_learned_map_and_reach_only_with_subgoals(tmp_path):
+    with pytest.raises(ConfigError, match="^eval.planner.subgoal: needs a learned map"):
+        PlannerConfig(subgoal="geodesic").validate()
+    with pytest.raises(ConfigError, match="^eval.planner.subgoal_reach: applies to subgoal=geodesic"):
+        PlannerConfig(subgoal_reach=0.5).validate()
+    with pytest.raises(ConfigError, match="^eval.planner.subgoal_reach: must be > 0"):
+        PlannerConfig(subgoal="geodesic", dynamics="d.safetensors", subgoal_reach=0).validate()
+    from vdiff.planning.build import _subgoals
+
+    path = save_dynamics(tmp_path / "u.safetensors", u_map().float(), {"maze": "umaze"})
+    p = PlannerConfig(scorer="learned", dynamics=str(path), subgoal="geodesic",
+                      subgoal_reach=0.75, contact="smooth", contact_level=0.1).validate()
+    built = _subgoals(p, "umaze")
+    assert isinstance(built, GeodesicSubgoals) and built.knowledge == "none"
+    assert (built.reach, built.sigma, built.level) == (0.75, 1.5, 0.1)
+    assert _subgoals(PlannerConfig(), "umaze") is None
+    with pytest.raises(ValueError, match="learned on 'umaze', planning in 'medium'"):
+        _subgoals(p, "medium")
