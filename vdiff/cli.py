@@ -140,13 +140,16 @@ TRAINING_TIME_EVAL = {
 DEFAULT_PRESET = {"eval": "open_loop", "plan": "mppi"}
 
 
-def _eval_config(command: str, overrides: Sequence[str] = ()):
+def _eval_config(command: str, overrides: Sequence[str] = (), n_timesteps: int | None = None):
     """EvalConfig from the command's default preset (conf/planner/), then the ``key=value``
     overrides (``planner=NAME``, ``eval.planner.k=8``, ``eval.sampling_steps=32``), composed
-    and validated like a run's."""
+    and validated like a run's; ``n_timesteps`` is the model's T, which bounds
+    ``eval.sampling_steps`` (without it, the default maze's T would: 32 for a Medium model
+    of T = 128)."""
     from vdiff.config import load_config
 
-    return load_config([f"planner={DEFAULT_PRESET[command]}", *overrides]).eval
+    model = [] if n_timesteps is None else [f"diffusion.n_timesteps={int(n_timesteps)}"]
+    return load_config([f"planner={DEFAULT_PRESET[command]}", *model, *overrides]).eval
 
 
 def _planner_words() -> str:
@@ -195,11 +198,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     paths, overrides = _split_overrides(args.checkpoint, "eval")
     if not paths:
         raise ValueError("vdiff eval: no checkpoint given")
-    eval_cfg = _eval_config("eval", overrides)
     # several checkpoints are pooled as training seeds: refused before evaluating any
     # unless they are seeds of one model (not a U-Maze and a Medium model, say)
     bundles = [(path, load_planner(path)) for path in paths]
     one_model(bundles)
+    # overrides are checked against the model read (its T bounds the sampling steps), a bad
+    # one in one line before any episode
+    eval_cfg = _eval_config("eval", overrides, bundles[0][1].cfg.diffusion.n_timesteps)
     reports = [evaluate_checkpoint(path, episodes=args.episodes, seed=args.seed, task=args.task,
                                    progress=not args.json, eval_cfg=eval_cfg,
                                    keep_paths=bool(args.video) and i == 0,
@@ -247,9 +252,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     extra, overrides = _split_overrides(args.overrides, "plan")
     if extra:
         raise ValueError(f"vdiff plan: {extra[0]}: one checkpoint only, then key=value overrides")
-    eval_cfg = _eval_config("plan", overrides)  # a bad override stops here, before any loading
     writable_file(args.out, "--out")
     bundle = load_planner(args.checkpoint)
+    eval_cfg = _eval_config("plan", overrides, bundle.cfg.diffusion.n_timesteps)
     import numpy as np
 
     from vdiff.envs.maps import get_maze, is_free

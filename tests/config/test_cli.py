@@ -3,6 +3,8 @@ drop one have happened; this catches them)."""
 
 import argparse
 
+import pytest
+
 from vdiff.cli import build_parser
 
 
@@ -39,6 +41,18 @@ def test_eval_and_plan_compose_the_planner_from_key_value_words():
     assert got == want and got.planner.k == 8 and got.planner.arrival_fractions == [1.0, 0.5]
     assert _eval_config("eval").planner.name == "open_loop"
     assert _eval_config("plan").planner.name == "mppi"  # a decision worth drawing
+
+
+def test_the_sampling_steps_are_bounded_by_the_evaluated_models_T_not_the_default_mazes():
+    """A Medium model of T = 128 samples with all 128 steps; the default maze's T (U-Maze: 32)
+    does not refuse it, and more steps than the model's T are refused naming the key."""
+    from vdiff.cli import _eval_config
+    from vdiff.config import ConfigError
+
+    assert _eval_config("eval", ["eval.sampling_steps=128"], n_timesteps=128).sampling_steps == 128
+    assert _eval_config("plan", ["eval.sampling_steps=7"], n_timesteps=8).sampling_steps == 7
+    with pytest.raises(ConfigError, match=r"eval.sampling_steps: must be in \[1, diffusion.n_timesteps=64\]"):
+        _eval_config("eval", ["eval.sampling_steps=128"], n_timesteps=64)
 
 
 def test_a_command_line_builds_only_its_own_package_command_with_the_same_help():
