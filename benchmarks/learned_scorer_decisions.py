@@ -20,6 +20,9 @@ is played. ``--levels`` scores the smooth contact with the learned wall at other
 the blurred grid (``eval.planner.contact_level``; lower is wider), with how often a candidate
 the reference sees reach the goal does not under the learned scorer (``false_stuck``) and
 the reverse (``false_reach``); ``--level-sigmas`` scores those levels at other blurs too.
+``--fill-holes`` scores the smooth contact on the map with its enclosed unvisited regions
+under those areas filled (``eval.planner.fill_holes``), and ``--ensemble`` the average over
+the walls at those levels (``eval.planner.contact_levels``), with each fill.
 """
 
 from __future__ import annotations
@@ -71,6 +74,13 @@ def picks(reference: np.ndarray, scores: np.ndarray) -> dict[str, float]:
     return {"reference_value_of_pick": float(value.mean()),
             "regret": float((reference.max(1) - value).mean()),
             "pick_is_best": float((value == reference.max(1)).mean())}
+
+
+def mistakes(result: dict, name: str, reference: np.ndarray, scores: np.ndarray) -> None:
+    """How often a candidate the reference sees reach the goal does not under ``scores``
+    (``false_stuck``), and the reverse (``false_reach``), into ``result``."""
+    result.setdefault("false_stuck", {})[name] = float(((reference > 0) & (scores < 1)).mean())
+    result.setdefault("false_reach", {})[name] = float(((reference == 0) & (scores >= 1)).mean())
 
 
 def hybrid_steps(maze: str, dynamics: str):
@@ -157,6 +167,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--level-sigmas", default="",
                    help="also score every level of --levels at these blurs (grid cells), "
                         "comma-separated")
+    p.add_argument("--fill-holes", default="",
+                   help="fill the map's enclosed unvisited regions under these areas (square "
+                        "maze units), comma-separated")
+    p.add_argument("--ensemble", default="",
+                   help="also score the average over the walls at these levels, comma-separated, "
+                        "unfilled and with each --fill-holes")
     args = p.parse_args(argv)
 
     def run() -> int:
@@ -193,12 +209,19 @@ def main(argv: list[str] | None = None) -> int:
                 result[name + ("_closest" if tie_break == "closest" else "")] = picks(reference, scores)
                 if tie_break == "none":
                     result["reaches_goal"][name] = float((scores >= 1).mean())
-                    # candidates the reference sees reach the goal and the learned one not, and
-                    # the reverse
-                    result.setdefault("false_stuck", {})[name] = float(
-                        ((reference > 0) & (scores < 1)).mean())
-                    result.setdefault("false_reach", {})[name] = float(
-                        ((reference == 0) & (scores >= 1)).mean())
+                    mistakes(result, name, reference, scores)
+        fills = [float(v) for v in args.fill_holes.split(",") if v]
+        ensemble = [float(v) for v in args.ensemble.split(",") if v]
+        variants = [(f"learned_smooth_fill{a:g}", {"fill_holes": a}) for a in fills]
+        if ensemble:
+            variants += [(f"learned_smooth_levels{'_'.join(f'{v:g}' for v in ensemble)}"
+                          + (f"_fill{a:g}" if a else ""), {"contact_levels": ensemble, "fill_holes": a})
+                         for a in [0.0, *fills]]
+        for name, kwargs in variants:
+            scores = build_scorer("learned", maze, dynamics=args.dynamics, contact="smooth",
+                                  **kwargs)(states, ctx)
+            result[name] = picks(reference, scores)
+            mistakes(result, name, reference, scores)
         with tempfile.TemporaryDirectory() as folder:
             for radius in (int(v) for v in args.dilations.split(",") if v):
                 grown = dilated(args.dynamics, radius, Path(folder))

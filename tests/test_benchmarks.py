@@ -76,7 +76,7 @@ def test_learned_scorer_decisions_on_the_released_umaze_models(tmp_path):
     assert _load("learned_scorer_decisions").main([
         str(root / "vd" / "seed0.safetensors"), str(root / "dynamics" / "seed0.safetensors"),
         "--episodes", "2", "--sigmas", "1.5", "--dilations", "0,2", "--levels", "0.5,0.1",
-        "--level-sigmas", "1.5,2",
+        "--level-sigmas", "1.5,2", "--fill-holes", "0.5", "--ensemble", "0.5",
         "--json", str(out)]) == 0
     data = json.loads(out.read_text())
     assert data["maze"] == "umaze" and data["k"] == 16 and data["episodes"] == 2
@@ -84,6 +84,9 @@ def test_learned_scorer_decisions_on_the_released_umaze_models(tmp_path):
     assert data["learned_smooth_dilated0"] == data["learned_smooth1.5"]
     assert data["learned_smooth_level0.5"] == data["learned_smooth1.5"]  # the default level
     assert data["learned_smooth_sigma1.5_level0.1"] == data["learned_smooth_level0.1"]  # default blur
+    # U-Maze's visited grid has no enclosed hole, and a one-level ensemble is that level
+    assert data["learned_smooth_fill0.5"] == data["learned_smooth1.5"]
+    assert data["learned_smooth_levels0.5_fill0.5"] == data["learned_smooth_levels0.5"] == data["learned_smooth1.5"]
     assert "learned_smooth_sigma2_level0.1" in data["false_stuck"]
     assert 0 <= data["false_stuck"]["learned_smooth_level0.1"] <= data["reaches_goal"]["reference"]
     for name in ("learned", "learned_closest", "learned_smooth_dilated2"):

@@ -162,6 +162,44 @@ def test_a_lower_contact_level_moves_the_learned_wall_out_to_that_level_of_the_f
         model.slide_in_support(at, free, sigma=2.0, level=0.1))
 
 
+def test_filled_holes_free_a_small_enclosed_unvisited_region_and_leave_walls_and_the_outside():
+    """A 3 x 3 square of visited positions with two unvisited regions inside it: a room's
+    centre of 0.3 x 0.3 (area 0.09) and a free-standing wall of 0.6 x 0.6 (0.36). Filling holes
+    under 0.1 frees the centre alone; the region outside the square (the border's) stays."""
+    model = DynamicsEnsemble(4, 2, members=1, hidden=(4,))
+    x, y = torch.meshgrid(torch.arange(0.01, 3, 0.02), torch.arange(0.01, 3, 0.02), indexing="ij")
+    centre = (x > 0.45) & (x < 0.75) & (y > 0.45) & (y < 0.75)
+    wall = (x > 1.6) & (x < 2.2) & (y > 1.6) & (y < 2.2)
+    keep = ~(centre | wall)
+    model.fit_support(torch.stack([x[keep], y[keep]], -1), cell=0.05)
+    points = torch.tensor([[0.6, 0.6], [1.9, 1.9], [-0.02, 1.5], [1.0, 1.0]], dtype=torch.float64)
+
+    def visited(grid):
+        idx = ((points - model.support_lo) / model.support_cell).floor().long()
+        return grid[idx[:, 0], idx[:, 1]].tolist()
+
+    assert visited(model.support) == [False, False, False, True]
+    assert visited(model.filled_support(0.1)) == [True, False, False, True]
+    assert visited(model.filled_support(0.5)) == [True, True, False, True]
+    grown = model.filled_support(0.1) & ~model.support
+    cells = model.support_lo + 0.05 * (torch.stack(torch.nonzero(grown, as_tuple=True), -1) + 0.5)
+    assert grown.sum() > 0 and ((cells > 0.4) & (cells < 0.8)).all()  # the centre's cells only
+    assert torch.equal(model.filled_support(0.0), model.support)
+    # the smooth contact walls with the filled map: a push along y = 0.6 is held at the
+    # unfilled centre's edge and goes straight through the filled one
+    state = torch.tensor([[0.3, 0.6, 0.0, 0.0]], dtype=torch.float64)
+    ends = {}
+    for holes in (0.0, 0.1):
+        s = state.clone()
+        for _ in range(60):  # +x at 0.01 a step, through the centre at x = 0.45 .. 0.75
+            nxt = torch.cat([s[:, :2] + torch.tensor([[0.01, 0.0]], dtype=torch.float64),
+                             torch.tensor([[1.0, 0.0]], dtype=torch.float64)], -1)
+            s = model.double().slide_in_support(s, nxt, sigma=1.5, holes=holes)
+        ends[holes] = s[0]
+    assert ends[0.0][0] < 0.75  # held at the hole
+    torch.testing.assert_close(ends[0.1], torch.tensor([0.9, 0.6, 1.0, 0.0], dtype=torch.float64))
+
+
 def test_the_smooth_contact_leaves_inside_moves_alone_and_takes_only_the_outward_velocity():
     model = _staircase_map().double()
     # the second ends one step (0.04) beyond the edge (at y = 1.1 for 1.0 <= x < 1.2)

@@ -159,6 +159,38 @@ def test_the_geodesic_terminal_ranks_unfinished_rollouts_by_the_path_left_round_
         LearnedScorer(teleport, tie_break="geodesic")
 
 
+def test_contact_levels_average_each_candidates_scores_over_its_learned_walls():
+    """With contact_levels, every candidate is scored against the wall at each level and the
+    scores are averaged: the same as the mean of one scorer per level, in one batch."""
+    torch.manual_seed(0)
+    model = DynamicsEnsemble(4, 2, members=2, hidden=(8,))
+    x, y = torch.meshgrid(torch.arange(0.6, 3.4, 0.02), torch.arange(0.6, 3.4, 0.02), indexing="ij")
+    free = torch.as_tensor(is_free(get_maze("umaze"), torch.stack([x, y], -1).numpy()))
+    model.fit_support(torch.stack([x[free], y[free]], -1), cell=0.05)
+    model = model.double()
+    states, obs, goals = candidates()
+    ctx = ScoreContext(obs=obs, goal=goals, rows=np.zeros(3, int), steps_left=np.full(3, 80))
+    levels = (0.2, 0.5, 0.8)
+    one = [LearnedScorer(model, contact="smooth", contact_level=v, tie_break="closest")(states, ctx)
+           for v in levels]
+    together = LearnedScorer(model, contact="smooth", contact_levels=levels,
+                             tie_break="closest")(states, ctx)
+    np.testing.assert_allclose(together, np.mean(one, 0), rtol=0, atol=1e-9)
+    assert together.shape == (3, 6) and not np.allclose(one[0], one[2])  # the walls differ
+    with pytest.raises(ValueError, match="contact_levels needs a dynamics model with contact='smooth'"):
+        LearnedScorer(model, contact="axis", contact_levels=levels)
+    with pytest.raises(ValueError, match=r"contact_levels must be in \(0, 1\)"):
+        LearnedScorer(model, contact="smooth", contact_levels=(0.5, 1.0))
+    for key, value, why in (("contact_levels", [0.5], "applies to contact=smooth only"),
+                            ("contact_levels", [], "must be a non-empty list"),
+                            ("fill_holes", -1.0, "must be >= 0"),
+                            ("fill_holes", 0.5, "applies to contact=smooth only")):
+        with pytest.raises(ConfigError, match=f"^eval.planner.{key}: {why}"):
+            PlannerConfig(scorer="learned", dynamics="d.safetensors", **{key: value}).validate()
+    PlannerConfig(scorer="learned", dynamics="d.safetensors", contact="smooth",
+                  contact_levels=[0.1, 0.5], fill_holes=1.0).validate()
+
+
 @pytest.fixture(scope="module")
 def dynamics_file(tmp_path_factory):
     torch.manual_seed(0)
@@ -182,7 +214,8 @@ def test_registered_unprivileged_knowing_nothing_and_refusing_another_maze(dynam
                    horizon=32).rollout_steps is None
     smooth = build_scorer("learned", "umaze", dynamics=str(dynamics_file), contact="smooth",
                           contact_sigma=1.0)
-    assert smooth.step.keywords == {"contact": "smooth", "contact_sigma": 1.0, "contact_level": 0.5}
+    assert smooth.step.keywords == {"contact": "smooth", "contact_sigma": 1.0, "contact_level": 0.5,
+                                    "holes": 0.0}
     wider = build_scorer("learned", "umaze", dynamics=str(dynamics_file), contact="smooth",
                          contact_level=0.1)
     assert wider.step.keywords["contact_level"] == 0.1

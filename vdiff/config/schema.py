@@ -261,6 +261,16 @@ class PlannerConfig:
         0.5, neutral=0.5, help="learned scorer, smooth contact: the blurred grid's level that "
                                "is the learned wall (0.5: a straight edge of the visited grid; "
                                "lower: wider, toward the free space the dataset rarely visits)")
+    contact_levels: list[float] | None = setting(
+        None, neutral=None,
+        help="learned scorer, smooth contact: every candidate rolled out against the learned "
+             "wall at each of these levels and its scores averaged (the wall's place is "
+             "uncertain: the expert keeps off the true walls); default: contact_level alone")
+    fill_holes: float = setting(
+        0.0, neutral=0.0,
+        help="learned scorer, smooth contact: unvisited regions of the map enclosed by visited "
+             "ones and smaller than this area (square maze units) count as free (an open "
+             "room's centre the expert steers round); 0: none")
 
     def validate(self) -> PlannerConfig:
         check_choices(self, "eval.planner.")
@@ -289,6 +299,15 @@ class PlannerConfig:
                self.contact_level)
         _check(self.contact_level == 0.5 or self.contact == "smooth", "eval.planner.contact_level",
                "applies to contact=smooth only", self.contact_level)
+        levels = self.contact_levels
+        _check(levels is None or (len(levels) >= 1 and all(0 < v < 1 for v in levels)),
+               "eval.planner.contact_levels", "must be a non-empty list of levels in (0, 1)",
+               levels)
+        _check(levels is None or self.contact == "smooth", "eval.planner.contact_levels",
+               "applies to contact=smooth only", levels)
+        _check(self.fill_holes >= 0, "eval.planner.fill_holes", "must be >= 0", self.fill_holes)
+        _check(self.fill_holes == 0 or self.contact == "smooth", "eval.planner.fill_holes",
+               "applies to contact=smooth only", self.fill_holes)
         _check(self.temperature >= 0, "eval.planner.temperature", "must be >= 0 (0: argmax)",
                self.temperature)
         for key, value, neutral, scorers in (

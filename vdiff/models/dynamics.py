@@ -116,7 +116,8 @@ class DynamicsEnsemble(nn.Module):
     def fit_support(self, xy: Tensor, cell: float, min_count: int = 1) -> None:
         """The grid cells (side ``cell``) holding at least ``min_count`` of positions
         ``xy [M, 2]``, over their bounding box plus one cell."""
-        self.__dict__.pop("_fields", None)  # the blurred fields of the old grid
+        for cache in ("_fields", "_geodesic"):  # the blurred fields and paths of the old grid
+            self.__dict__.pop(cache, None)
         xy = xy.double()
         lo = xy.min(0).values - cell
         shape = ((xy.max(0).values + cell - lo) / cell).ceil().long()
@@ -155,19 +156,47 @@ class DynamicsEnsemble(nn.Module):
             vel[..., axis] = torch.where(hit, torch.zeros_like(vel[..., axis]), vel[..., axis])
         return torch.cat([pos, vel], dim=-1)
 
-    def support_field(self, sigma: float, dtype: torch.dtype = torch.float64
+    def filled_support(self, holes: float = 0.0) -> Tensor:
+        """The visited grid with its holes filled: every unvisited region that the grid's
+        border cannot reach through unvisited cells (8-connected, as walls touching at a
+        corner block the way) and whose area is under ``holes`` (square position units).
+        An expert that steers by waypoints circles round the centre of an open room and
+        never visits it, though nothing blocks it; a real wall standing free in the maze is
+        an enclosed region too, but a larger one (the threshold tells them apart)."""
+        if holes <= 0 or not self.has_support:
+            return self.support
+        free = ~self.support
+        gx, gy = free.shape
+        ids = torch.arange(1, gx * gy + 1, dtype=torch.float64).reshape(gx, gy)
+        label = torch.where(free, ids, 0.0)
+        for _ in range(gx * gy):  # each pass spreads a region's largest id by one cell
+            spread = F.max_pool2d(label[None, None], 3, stride=1, padding=1)[0, 0]
+            spread = torch.where(free, spread, 0.0)
+            if torch.equal(spread, label):
+                break
+            label = spread
+        label = label.long()
+        border = torch.cat([label[0], label[-1], label[:, 0], label[:, -1]]).unique()
+        area = torch.bincount(label.flatten(), minlength=gx * gy + 1).double() * float(self.support_cell) ** 2
+        small = area < holes
+        small[border] = False
+        small[0] = False  # visited cells
+        return self.support | small[label]
+
+    def support_field(self, sigma: float, dtype: torch.dtype = torch.float64, holes: float = 0.0
                       ) -> tuple[Tensor, Tensor]:
-        """(``[gx, gy]`` the visited grid blurred by a Gaussian of ``sigma`` cells, values in
-        [0, 1] and 0.5 on a straight edge; the grid padded by the blur's reach, ``lo [2]``
-        its corner); computed once per (sigma, dtype, device)."""
-        key = (float(sigma), dtype, self.support.device)
+        """(``[gx, gy]`` the visited grid (its holes under ``holes`` filled,
+        ``filled_support``) blurred by a Gaussian of ``sigma`` cells, values in [0, 1] and 0.5
+        on a straight edge; the grid padded by the blur's reach, ``lo [2]`` its corner);
+        computed once per (sigma, dtype, device, holes)."""
+        key = (float(sigma), dtype, self.support.device, float(holes))
         cache = self.__dict__.setdefault("_fields", {})
         if key not in cache:
             half = int(math.ceil(3 * sigma))
             x = torch.arange(-half, half + 1, dtype=torch.float64, device=self.support.device)
             g = torch.exp(-0.5 * (x / sigma) ** 2)
             g = g / g.sum()
-            grid = F.pad(self.support.double()[None, None], (half, half, half, half))
+            grid = F.pad(self.filled_support(holes).double()[None, None], (half, half, half, half))
             blurred = F.conv2d(F.conv2d(grid, g.view(1, 1, -1, 1), padding=(half, 0)),
                                g.view(1, 1, 1, -1), padding=(0, half))
             lo = self.support_lo.double() - half * self.support_cell.double()
@@ -194,19 +223,19 @@ class DynamicsEnsemble(nn.Module):
         # beyond the padded grid no data was seen: value 0, no gradient
         return torch.where(inside, value, 0.0), torch.where(inside[:, None], grad, 0.0)
 
-    def geodesic_field(self, goal: Tensor, sigma: float, level: float = CONTACT_LEVEL
-                       ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    def geodesic_field(self, goal: Tensor, sigma: float, level: float = CONTACT_LEVEL,
+                       holes: float = 0.0) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """(``[gx, gy]`` the shortest path length, in position units, from each cell of the
         ``support_field`` grid to the cell holding ``goal [2]``, moving through the cells at or
         above ``level`` by the 8 neighbours (inf where none leads); ``lo [2]``; the farthest
         reached distance and the goal cell's centre, for ``geodesic_at``), computed
-        once per (goal cell, sigma, level): distances on the learned map alone."""
-        field, lo = self.support_field(sigma)
+        once per (goal cell, sigma, level, holes): distances on the learned map alone."""
+        field, lo = self.support_field(sigma, holes=holes)
         cell = float(self.support_cell)
         target = ((goal.double().cpu() - lo.cpu()) / cell).floor().long()
         gx, gy = field.shape
         target = (int(target[0].clamp(0, gx - 1)), int(target[1].clamp(0, gy - 1)))
-        key = (target, float(sigma), float(level))
+        key = (target, float(sigma), float(level), float(holes))
         cache = self.__dict__.setdefault("_geodesic", {})
         if key not in cache:
             free = field.cpu() >= level
@@ -279,16 +308,19 @@ class DynamicsEnsemble(nn.Module):
         mean, std = self.in_mean[half:self.state_dim], self.in_std[half:self.state_dim]
         return float(self.tau.abs() * (mean * mean + std * std).sum().sqrt())
 
-    def slide_in_support(self, state: Tensor, nxt: Tensor, sigma: float, level: float = CONTACT_LEVEL,
-                         iterations: int = 4) -> Tensor:
+    def slide_in_support(self, state: Tensor, nxt: Tensor, sigma: float,
+                         level: float | Tensor = CONTACT_LEVEL, iterations: int = 4,
+                         holes: float = 0.0) -> Tensor:
         """``nxt`` kept inside the blurred map's ``level`` set: a position that ends outside
         is moved back along the field's gradient (Newton steps of at most one cell), and the
         velocity loses its outward normal part (an inelastic, frictionless contact). A move
         still outside after that is cancelled with the velocity zeroed. A particle already
-        outside the map (where the data never went) moves freely until it enters it."""
+        outside the map (where the data never went) moves freely until it enters it.
+        ``level`` may be one per row (``[B]``: each rollout against its own wall); ``holes``
+        fills the map's small enclosed holes (``filled_support``)."""
         if not self.has_support or self.state_dim != 4:
             return nxt
-        field = self.support_field(sigma, nxt.dtype)
+        field = self.support_field(sigma, nxt.dtype, holes)
         pos, vel = nxt[..., :2], nxt[..., 2:4]
         cell = float(self.support_cell)
         # a particle where the data never went (field ~0: no edge to hold it) moves freely
@@ -333,7 +365,8 @@ class DynamicsEnsemble(nn.Module):
 
     def step(self, state: Tensor, action: Tensor, use_support: bool = True,
              contact: str = "axis", contact_sigma: float = CONTACT_SIGMA,
-             contact_level: float = CONTACT_LEVEL) -> tuple[Tensor, Tensor]:
+             contact_level: float | Tensor = CONTACT_LEVEL, holes: float = 0.0
+             ) -> tuple[Tensor, Tensor]:
         """(the members' mean next state ``[B, S]``, kept in the support when fitted and
         ``use_support`` by the ``contact`` model, ``axis`` (``stay_in_support``) or ``smooth``
         (``slide_in_support``); their disagreement ``[B]``: the standard deviation over
@@ -346,6 +379,6 @@ class DynamicsEnsemble(nn.Module):
         if use_support and contact == "axis":
             nxt = self.stay_in_support(state, nxt)
         elif use_support:
-            nxt = self.slide_in_support(state, nxt, contact_sigma, contact_level)
+            nxt = self.slide_in_support(state, nxt, contact_sigma, contact_level, holes=holes)
         spread = z.std(0, correction=0).mean(-1) if self.members > 1 else z.new_zeros(z.shape[1])
         return nxt, spread

@@ -69,6 +69,7 @@ def _scorer(p: PlannerConfig, maze: str, horizon: int) -> Scorer:
         kwargs = {"dynamics": p.dynamics, "uncertainty_weight": p.uncertainty_weight,
                   "tie_break": p.tie_break, "terminal": p.terminal, "contact": p.contact,
                   "contact_sigma": p.contact_sigma, "contact_level": p.contact_level,
+                  "contact_levels": p.contact_levels, "fill_holes": p.fill_holes,
                   "rollout_steps": horizon - 1 if p.rollout == "horizon" else None}
     if p.scorer in ROLLOUT_SCORERS:
         kwargs = {"rollout_steps": horizon - 1 if p.rollout == "horizon" else None,

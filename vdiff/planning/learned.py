@@ -24,7 +24,7 @@ in torch.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
 
@@ -53,7 +53,8 @@ class LearnedScorer:
                  rollout_steps: int | None = None, uncertainty_weight: float = 0.0,
                  dtype: torch.dtype | None = None, tie_break: str = "none",
                  contact: str = "axis", contact_sigma: float = CONTACT_SIGMA,
-                 contact_level: float = CONTACT_LEVEL, terminal: str = "none") -> None:
+                 contact_level: float = CONTACT_LEVEL, terminal: str = "none",
+                 contact_levels: Sequence[float] | None = None, fill_holes: float = 0.0) -> None:
         if uncertainty_weight < 0:
             raise ValueError(f"uncertainty_weight must be >= 0, got {uncertainty_weight}")
         if tie_break not in ("none", "closest", "geodesic"):
@@ -74,8 +75,16 @@ class LearnedScorer:
             raise ValueError(f"contact_sigma must be > 0, got {contact_sigma}")
         if not 0 < contact_level < 1:
             raise ValueError(f"contact_level must be in (0, 1), got {contact_level}")
+        self.levels = tuple(float(v) for v in contact_levels) if contact_levels else (contact_level,)
+        if not all(0 < v < 1 for v in self.levels):
+            raise ValueError(f"contact_levels must be in (0, 1), got {list(self.levels)}")
+        if len(self.levels) > 1 and (self.model is None or contact != "smooth"):
+            raise ValueError("contact_levels needs a dynamics model with contact='smooth'")
+        if fill_holes < 0:
+            raise ValueError(f"fill_holes must be >= 0, got {fill_holes}")
+        self.holes = float(fill_holes)
         self.step: StepFn = (partial(step.step, contact=contact, contact_sigma=contact_sigma,
-                                     contact_level=contact_level)
+                                     contact_level=self.levels[0], holes=self.holes)
                              if self.model is not None else step)
         if dtype is None:
             dtype = next(self.model.parameters()).dtype if self.model is not None else torch.float64
@@ -92,6 +101,13 @@ class LearnedScorer:
         left = np.maximum(full if self.rollout_steps is None
                           else np.minimum(full, self.rollout_steps), 1)  # [N]
         plans = torch.as_tensor(np.asarray(states), dtype=self.dtype).reshape(n * k, horizon, -1)
+        # each candidate rolled out once per learned wall (contact_levels), all in one batch:
+        # as k * L candidates whose scores are averaged over their L walls at the end
+        n_levels = len(self.levels)
+        plans = plans.repeat_interleave(n_levels, 0)
+        level = torch.tensor(self.levels, dtype=self.dtype).repeat(n * k)
+        step_fn = partial(self.step, contact_level=level) if n_levels > 1 else self.step
+        k = k * n_levels
         obs = torch.as_tensor(np.asarray(ctx.obs)[:, :4], dtype=self.dtype)
         state = obs.repeat_interleave(k, 0)  # [N*K, 4]
         goal = torch.as_tensor(np.asarray(ctx.goal), dtype=self.dtype).repeat_interleave(k, 0)
@@ -104,7 +120,7 @@ class LearnedScorer:
         with torch.no_grad():
             for step in range(int(left.max())):
                 u = track(plans, t0 + step, state, clip=self.clip)
-                state, spread = self.step(state, u)
+                state, spread = step_fn(state, u)
                 live = step < steps_left
                 near = torch.hypot(state[:, 0] - goal[:, 0], state[:, 1] - goal[:, 1])
                 returns += ((near <= self.goal_radius) & live).double()
@@ -117,7 +133,7 @@ class LearnedScorer:
             scores = scores + self._beyond(state, goal, np.maximum(full - left, 0), k)
         if self.tie_break != "none":
             scores = scores + 0.5 * torch.exp(-closest)
-        return scores.reshape(n, k).numpy()
+        return scores.reshape(n, k // n_levels, n_levels).mean(-1).numpy()
 
     def _geodesics(self, goal: torch.Tensor) -> list[tuple[torch.Tensor, tuple]]:
         """(rows [M] of the batch, the learned map's geodesic field of their goal), one per
@@ -125,7 +141,8 @@ class LearnedScorer:
         out = []
         for g in torch.unique(goal, dim=0):
             rows = (goal == g).all(-1).nonzero()[:, 0]
-            out.append((rows, self.model.geodesic_field(g, self.contact_sigma, self.contact_level)))
+            out.append((rows, self.model.geodesic_field(g, self.contact_sigma, self.contact_level,
+                                                        self.holes)))
         return out
 
     def _path_left(self, paths: list, state: torch.Tensor) -> torch.Tensor:
