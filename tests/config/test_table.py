@@ -28,6 +28,8 @@ def test_the_papers_table_in_its_order_with_its_scores():
     assert table.column("vd").paper_average == 1.272 and table.mazes["umaze"] == "U-Maze"
     learned = table.column("vd_mppi_learned")  # a setting chosen per maze comes after the rest
     assert learned.evaluation("umaze")[-1] == "eval.planner.contact_sigma=2.0"
+    assert learned.evaluation("medium")[-2:] == ("eval.planner.contact_level=0.5",
+                                                 "eval.planner.fill_holes=1.0")
     assert learned.evaluation("large") == learned.evaluate
 
 
@@ -39,7 +41,7 @@ def test_the_papers_table_in_its_order_with_its_scores():
      "column vd_eta05 depends on 'vdd', not a column"),
     (("{key: cql, label: CQL,", "{key: cql, label: CQL, colour: red,"), "columns[1].colour: not a column field"),
     (("evaluate_on: {umaze:", "evaluate_on: {maze9:"), "columns[8].evaluate_on.maze9: not a maze"),
-    (("evaluate_on: {umaze: [eval.planner.contact_sigma=2.0]}", "evaluate_on: {umaze: 2}"),
+    (("evaluate_on: {umaze: [eval.planner.contact_sigma=2.0],", "evaluate_on: {umaze: 2,"),
      "columns[8].evaluate_on.umaze: must be a list"),
 ])
 def test_a_mistake_in_the_table_is_one_line_naming_the_field(tmp_path, edit, says):
