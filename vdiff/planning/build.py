@@ -59,7 +59,7 @@ def _subgoals(p: PlannerConfig, maze: str) -> GeodesicSubgoals | None:
         return None
     model = load_learned_dynamics(maze, p.dynamics, who="subgoal=geodesic")
     return GeodesicSubgoals(model, reach=p.subgoal_reach, sigma=p.contact_sigma,
-                            level=p.contact_level)
+                            level=p.contact_level, holes=p.fill_holes)
 
 
 def _scorer(p: PlannerConfig, maze: str, horizon: int) -> Scorer:

@@ -17,8 +17,11 @@ shorter than the episode, ``rollout_steps``) adds the return the learned map pro
 the rollout: the steps left beyond it less the time to cover the shortest path on the map
 (the blurred grid's ``contact_level`` set) from the rollout's end to the goal radius at the
 dataset's RMS speed; so candidates that do not arrive within the rollout are ranked by the
-progress they make along the maze, not through its walls. All N x K rollouts step together
-in torch.
+progress they make along the maze, not through its walls. ``fill_holes`` counts the map's
+small enclosed unvisited regions as free (an open room's centre, which the expert steers
+round; `DynamicsEnsemble.filled_support`), and ``contact_levels`` rolls every candidate out
+against the wall at each of several levels and averages its scores. All N x K rollouts
+step together in torch.
 """
 
 from __future__ import annotations
@@ -180,12 +183,13 @@ class GeodesicSubgoals:
     knowledge = "none"
 
     def __init__(self, model, reach: float = 1.0, sigma: float = CONTACT_SIGMA,
-                 level: float = CONTACT_LEVEL) -> None:
+                 level: float = CONTACT_LEVEL, holes: float = 0.0) -> None:
         if not getattr(model, "has_support", False):
             raise ValueError("subgoals need a dynamics model with a learned map")
         if reach <= 0:
             raise ValueError(f"reach must be > 0, got {reach}")
         self.model, self.reach, self.sigma, self.level = model, float(reach), sigma, level
+        self.holes = float(holes)  # the map's filled holes, as the scorer's (fill_holes)
 
     def __call__(self, xy, goal, rows_left: int) -> np.ndarray:
         xy = torch.as_tensor(np.asarray(xy, dtype=np.float64)[:, :2])
@@ -194,7 +198,7 @@ class GeodesicSubgoals:
         distance = self.reach * self.model.speed * max(int(rows_left), 1)
         for g in np.unique(goal, axis=0):
             rows = np.flatnonzero((goal == g).all(-1))
-            field = self.model.geodesic_field(torch.as_tensor(g), self.sigma, self.level)
+            field = self.model.geodesic_field(torch.as_tensor(g), self.sigma, self.level, self.holes)
             far = self.model.geodesic_at(field, xy[rows]).numpy() > distance
             point = self.model.geodesic_waypoint(field, xy[rows], distance).numpy()
             out[rows] = np.where(far[:, None], point, g)
