@@ -178,7 +178,12 @@ def test_contact_levels_average_each_candidates_scores_over_its_learned_walls():
     np.testing.assert_allclose(together, np.mean(one, 0), rtol=0, atol=1e-9)
     assert together.shape == (3, 6) and not np.allclose(one[0], one[2])  # the walls differ
     with pytest.raises(ValueError, match="contact_levels needs a dynamics model with contact='smooth'"):
-        LearnedScorer(model, contact="axis", contact_levels=levels)
+        LearnedScorer(model, contact="axis", contact_levels=(0.5,))
+    with pytest.raises(ValueError, match="fill_holes needs a dynamics model with contact='smooth'"):
+        LearnedScorer(model, contact="axis", fill_holes=1.0)
+    with pytest.raises(ConfigError, match="^eval.planner.contact_levels: replaces contact_level"):
+        PlannerConfig(scorer="learned", dynamics="d.safetensors", contact="smooth",
+                      contact_level=0.1, contact_levels=[0.2, 0.4]).validate()
     with pytest.raises(ValueError, match=r"contact_levels must be in \(0, 1\)"):
         LearnedScorer(model, contact="smooth", contact_levels=(0.5, 1.0))
     for key, value, why in (("contact_levels", [0.5], "applies to contact=smooth only"),

@@ -305,6 +305,9 @@ class PlannerConfig:
                levels)
         _check(levels is None or self.contact == "smooth", "eval.planner.contact_levels",
                "applies to contact=smooth only", levels)
+        # the rollouts take contact_levels, paths along the map contact_level: one of the two
+        _check(levels is None or self.contact_level == 0.5, "eval.planner.contact_levels",
+               "replaces contact_level for the rollouts; leave contact_level at 0.5", levels)
         _check(self.fill_holes >= 0, "eval.planner.fill_holes", "must be >= 0", self.fill_holes)
         _check(self.fill_holes == 0 or self.contact == "smooth", "eval.planner.fill_holes",
                "applies to contact=smooth only", self.fill_holes)

@@ -167,7 +167,7 @@ class DynamicsEnsemble(nn.Module):
             return self.support
         free = ~self.support
         gx, gy = free.shape
-        ids = torch.arange(1, gx * gy + 1, dtype=torch.float64).reshape(gx, gy)
+        ids = torch.arange(1, gx * gy + 1, dtype=torch.float64, device=free.device).reshape(gx, gy)
         label = torch.where(free, ids, 0.0)
         for _ in range(gx * gy):  # each pass spreads a region's largest id by one cell
             spread = F.max_pool2d(label[None, None], 3, stride=1, padding=1)[0, 0]

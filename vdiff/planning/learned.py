@@ -81,10 +81,12 @@ class LearnedScorer:
         self.levels = tuple(float(v) for v in contact_levels) if contact_levels else (contact_level,)
         if not all(0 < v < 1 for v in self.levels):
             raise ValueError(f"contact_levels must be in (0, 1), got {list(self.levels)}")
-        if len(self.levels) > 1 and (self.model is None or contact != "smooth"):
+        if contact_levels and (self.model is None or contact != "smooth"):
             raise ValueError("contact_levels needs a dynamics model with contact='smooth'")
         if fill_holes < 0:
             raise ValueError(f"fill_holes must be >= 0, got {fill_holes}")
+        if fill_holes and (self.model is None or contact != "smooth"):
+            raise ValueError("fill_holes needs a dynamics model with contact='smooth'")
         self.holes = float(fill_holes)
         self.step: StepFn = (partial(step.step, contact=contact, contact_sigma=contact_sigma,
                                      contact_level=self.levels[0], holes=self.holes)
