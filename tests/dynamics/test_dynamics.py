@@ -185,6 +185,8 @@ def test_filled_holes_free_a_small_enclosed_unvisited_region_and_leave_walls_and
     cells = model.support_lo + 0.05 * (torch.stack(torch.nonzero(grown, as_tuple=True), -1) + 0.5)
     assert grown.sum() > 0 and ((cells > 0.4) & (cells < 0.8)).all()  # the centre's cells only
     assert torch.equal(model.filled_support(0.0), model.support)
+    areas = sorted(a for a in model.enclosed_regions()[1].tolist() if a > 0)
+    assert len(areas) == 2 and areas[0] < 0.1 < 0.3 < areas[1] < 0.5  # the centre, the wall
     # the smooth contact walls with the filled map: a push along y = 0.6 is held at the
     # unfilled centre's edge and goes straight through the filled one
     state = torch.tensor([[0.3, 0.6, 0.0, 0.0]], dtype=torch.float64)

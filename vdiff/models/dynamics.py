@@ -156,15 +156,11 @@ class DynamicsEnsemble(nn.Module):
             vel[..., axis] = torch.where(hit, torch.zeros_like(vel[..., axis]), vel[..., axis])
         return torch.cat([pos, vel], dim=-1)
 
-    def filled_support(self, holes: float = 0.0) -> Tensor:
-        """The visited grid with its holes filled: every unvisited region that the grid's
-        border cannot reach through unvisited cells (8-connected, as walls touching at a
-        corner block the way) and whose area is under ``holes`` (square position units).
-        An expert that steers by waypoints circles round the centre of an open room and
-        never visits it, though nothing blocks it; a real wall standing free in the maze is
-        an enclosed region too, but a larger one (the threshold tells them apart)."""
-        if holes <= 0 or not self.has_support:
-            return self.support
+    def enclosed_regions(self) -> tuple[Tensor, Tensor]:
+        """(``[gx, gy]`` a label per cell: 0 for visited cells and for the unvisited region the
+        grid's border reaches, else the id of the unvisited region it lies in, 8-connected as
+        walls touching at a corner block the way; ``[L]`` each label's area in square position
+        units, 0 for label 0)."""
         free = ~self.support
         gx, gy = free.shape
         ids = torch.arange(1, gx * gy + 1, dtype=torch.float64, device=free.device).reshape(gx, gy)
@@ -177,10 +173,22 @@ class DynamicsEnsemble(nn.Module):
             label = spread
         label = label.long()
         border = torch.cat([label[0], label[-1], label[:, 0], label[:, -1]]).unique()
+        label = torch.where(torch.isin(label, border), 0, label)
         area = torch.bincount(label.flatten(), minlength=gx * gy + 1).double() * float(self.support_cell) ** 2
+        area[0] = 0.0
+        return label, area
+
+    def filled_support(self, holes: float = 0.0) -> Tensor:
+        """The visited grid with its holes filled: every enclosed unvisited region
+        (``enclosed_regions``) whose area is under ``holes`` (square position units).
+        An expert that steers by waypoints circles round the centre of an open room and
+        never visits it, though nothing blocks it; a real wall standing free in the maze is
+        an enclosed region too, but a larger one (the threshold tells them apart)."""
+        if holes <= 0 or not self.has_support:
+            return self.support
+        label, area = self.enclosed_regions()
         small = area < holes
-        small[border] = False
-        small[0] = False  # visited cells
+        small[0] = False  # visited cells and the border's region
         return self.support | small[label]
 
     def support_field(self, sigma: float, dtype: torch.dtype = torch.float64, holes: float = 0.0
