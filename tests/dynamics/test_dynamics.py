@@ -314,6 +314,13 @@ def test_geodesic_distances_go_round_the_learned_wall_not_through_it():
     # corners cut by diagonal moves), and it is longer from the top than the bottom of that arm
     assert 4.0 < dist[2].item() < 5.2 and dist[2].item() > dist[3].item() > 2.0
     assert model.geodesic_field(goal, 1.5, 0.5) is field  # computed once per goal cell
+    # a hair outside the learned wall (field 0.45 < level 0.5, as a rollout pressed on it
+    # ends): the distance through the map's nearest cell, 0.56 straight to the goal, not
+    # "no path" (the farthest distance plus the straight line, > 5)
+    edge = torch.tensor([[1.06, 2.5]], dtype=torch.float64)
+    assert float(model.field_at(model.support_field(1.5), edge)[0]) < 0.5
+    assert 0.55 <= model.geodesic_at(field, edge).item() < 0.65
+    assert float(model.geodesic_waypoint(field, edge, 0.2)[0, 0]) < 1.0  # back into the arm
     # the dataset's RMS step: tau times the velocities' RMS
     model.tau.fill_(0.01)
     model.in_mean[2:4] = torch.tensor([0.0, 3.0], dtype=torch.float64)

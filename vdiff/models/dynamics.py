@@ -39,6 +39,9 @@ from torch import Tensor, nn
 CONTACTS = ("axis", "smooth")
 CONTACT_SIGMA = 1.5
 CONTACT_LEVEL = 0.5  # the blurred grid's level that is the learned wall (a straight edge's)
+# cells just outside the learned wall that still take a distance along the map: a rollout
+# pressed on the wall ends a hair outside the level set (slide_in_support's tolerance)
+EDGE_CELLS = 3
 
 
 class EnsembleLinear(nn.Module):
@@ -235,7 +238,8 @@ class DynamicsEnsemble(nn.Module):
                        holes: float = 0.0) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """(``[gx, gy]`` the shortest path length, in position units, from each cell of the
         ``support_field`` grid to the cell holding ``goal [2]``, moving through the cells at or
-        above ``level`` by the 8 neighbours (inf where none leads); ``lo [2]``; the farthest
+        above ``level`` by the 8 neighbours, and into the ``EDGE_CELLS`` cells just outside
+        them (inf where none leads); ``lo [2]``; the farthest
         reached distance and the goal cell's centre, for ``geodesic_at``), computed
         once per (goal cell, sigma, level, holes): distances on the learned map alone."""
         field, lo = self.support_field(sigma, holes=holes)
@@ -260,6 +264,14 @@ class DynamicsEnsemble(nn.Module):
                 if torch.equal(best, dist):
                     break
                 dist = best
+            # the band just outside the wall: through the nearest cell of the map (the map's
+            # own distances stay as they are: nothing passes through the band)
+            for _ in range(EDGE_CELLS):
+                padded = F.pad(dist[None, None], (1, 1, 1, 1), value=math.inf)[0, 0]
+                best = dist
+                for dx, dy, cost in moves:
+                    best = torch.minimum(best, padded[1 + dx:1 + dx + gx, 1 + dy:1 + dy + gy] + cost)
+                dist = torch.where(free, dist, best)
             reached = torch.isfinite(dist)
             worst = dist[reached].max() if bool(reached.any()) else torch.zeros((), dtype=dist.dtype)
             centre = lo.cpu() + (torch.tensor(target, dtype=torch.float64) + 0.5) * cell
