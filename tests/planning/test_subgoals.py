@@ -120,5 +120,82 @@ def test_config_needs_a_learned_map_and_reach_only_with_subgoals(tmp_path):
     assert isinstance(built, GeodesicSubgoals) and built.knowledge == "none"
     assert (built.reach, built.sigma, built.level) == (0.75, 1.5, 0.1)
     assert _subgoals(PlannerConfig(), "umaze") is None
+    with pytest.raises(ConfigError, match="^eval.planner.waypoint: needs a learned map"):
+        PlannerConfig(waypoint="sight").validate()
+    alone = _subgoals(PlannerConfig(scorer="learned", dynamics=str(path), waypoint="sight",
+                                    contact="smooth").validate(), "umaze")
+    assert alone.sight and not alone.heading  # waypoints only: the plan keeps its goal
+    far = np.array([[2.5, 2.5]])
+    assert alone(far, np.array([[0.5, 2.5]]), rows_left=10).tolist() == [[0.5, 2.5]]
     with pytest.raises(ValueError, match="learned on 'umaze', planning in 'medium'"):
         _subgoals(p, "medium")
+
+
+def test_sight_adds_the_corner_in_straight_sight_on_the_row_the_dataset_speed_reaches_it():
+    subgoals = GeodesicSubgoals(u_map(), reach=1.0, sigma=1.5, level=0.5, sight=True)
+    xy = np.array([[2.5, 2.5], [0.5, 2.0]])
+    goal = np.array([[0.5, 2.5], [0.5, 2.5]])
+    # 0.05 a row x 200 rows: the goal is within reach of both; the heading is the goal
+    assert subgoals(xy, goal, rows_left=200).tolist() == goal.tolist()
+    points, ahead = subgoals.via(xy, goal, rows_left=200)
+    # from the top of the right arm the goal lies across the wall: the waypoint is the last
+    # point of the path (down the arm, round its foot) before the line from (2.5, 2.5) would
+    # cross the wall: the arm's inner corner (the wall's is (2, 1), the map's edge ~0.05 in)
+    assert 1.8 < points[0, 0] < 2.0 and 1.0 < points[0, 1] < 1.3
+    visible = subgoals.visible(torch.as_tensor(xy[:1]), torch.as_tensor(points[:1]))
+    assert bool(visible[0])
+    # it is reached at the dataset's speed along the path: its distance / 0.05 rows ahead
+    field = subgoals.model.geodesic_field(torch.as_tensor(goal[0]), 1.5, 0.5)
+    walked = (subgoals.model.geodesic_at(field, torch.as_tensor(xy[:1]))
+              - subgoals.model.geodesic_at(field, torch.as_tensor(points[:1])))
+    assert abs(ahead[0] - float(walked[0]) / 0.05) < 0.15 / 0.05  # to three cells
+    assert ahead[1] == 0  # the goal is in sight up its own arm: no waypoint
+    # a waypoint that would fall on the plan's last row is dropped
+    assert subgoals.via(xy, goal, rows_left=int(ahead[0]))[1][0] == 0
+
+
+def test_waypoints_condition_the_position_alone_on_their_row():
+    from vdiff.diffusion.conditioning import Conditioning
+    from vdiff.planning.replanning import add_waypoints
+
+    states = {0: np.zeros((2, 4)), H - 1: np.ones((2, 4))}
+    points = np.array([[5.0, 6.0], [7.0, 8.0]])
+    states = add_waypoints(states, points, np.array([3, 0]), row=2, horizon=H)
+    assert sorted(states) == [0, 5, H - 1]
+    assert states[5][0, :2].tolist() == [5.0, 6.0] and np.isnan(states[5][0, 2:]).all()
+    assert np.isnan(states[5][1]).all()  # the second episode has none
+    # rows already conditioned, or the last, are left as they are
+    same = add_waypoints(dict(states), points, np.array([H - 3, H - 1]), row=2, horizon=H)
+    assert sorted(same) == [0, 5, H - 1]
+    cond = Conditioning.from_states({r: torch.as_tensor(s) for r, s in states.items()}, H,
+                                    action_dim=2)
+    assert cond.mask[0, 5].tolist() == [False, False, True, True, False, False]
+    assert cond.values[0, 5, 2:4].tolist() == [5.0, 6.0] and not cond.mask[1, 5].any()
+    assert cond.mask[:, 0, 2:].all() and not torch.isnan(cond.values).any()
+
+
+class SightStub:
+    """Waypoints at (9, 9) three rows ahead for the first episode, none for the second."""
+
+    sight = True
+
+    def __call__(self, xy, goal, rows_left):
+        return np.asarray(goal, dtype=float)
+
+    def via(self, xy, goal, rows_left):
+        return np.full((len(xy), 2), 9.0), np.array([3, 0])[:len(xy)]
+
+
+def test_a_waypoint_in_sight_is_conditioned_on_its_row_beside_the_goal():
+    planner = RecordingPlanner()
+    policy = PlannerPolicy(planner, MPPI(GoalScorer(), k=2, combine="select"),
+                           build_replanning("receding", H, every=4), clip=None,
+                           subgoals=SightStub())
+    goals = np.array([[1.0, 2.0], [3.0, 1.5]])
+    policy.reset(np.zeros((2, 4)), goals)
+    call = planner.calls[0]
+    assert call["rows"] == [0, 3, H - 1]  # the current state, the waypoint, the goal
+    way = call["states"][3]
+    assert way[0, :2].tolist() == [9.0, 9.0] and np.isnan(way[0, 2:]).all()
+    assert np.isnan(way[1]).all()  # the second episode's row 3 is free
+    assert call["states"][H - 1][:, :2].tolist() == goals.tolist()

@@ -129,6 +129,11 @@ class Subgoal(StrEnum):
     geodesic = "geodesic"
 
 
+class Waypoint(StrEnum):
+    none = "none"
+    sight = "sight"
+
+
 class Contact(StrEnum):
     axis = "axis"
     smooth = "smooth"

@@ -32,6 +32,7 @@ from vdiff.config.choices import (
     ScoreScale,
     Segmentation,
     Subgoal,
+    Waypoint,
     Task,
     Terminal,
     TieBreak,
@@ -248,8 +249,15 @@ class PlannerConfig:
              "subgoal_reach plans' travel, plans are conditioned on the point that far along "
              "that path instead (needs dynamics); the scorer still scores the goal")
     subgoal_reach: float = setting(
-        1.0, neutral=1.0, help="subgoal=geodesic: how far along the path, as a fraction of "
-                               "the distance the dataset's RMS speed covers in the plan's rows")
+        1.0, neutral=1.0, help="subgoal=geodesic, waypoint=sight: how far along the path, as a "
+                               "fraction of the distance the dataset's RMS speed covers in "
+                               "the plan's rows")
+    waypoint: Waypoint = setting(
+        Waypoint.none, neutral="none",
+        help="sight: where the plan's goal (or subgoal) is out of straight sight on the "
+             "learned map, the farthest point of the shortest path to it that is in sight is "
+             "conditioned, its position alone, on the row the dataset's RMS speed reaches it "
+             "(needs dynamics): the model, conditioned on a goal across a wall, plans through it")
     contact: Contact = setting(
         Contact.axis, neutral="axis",
         help="learned scorer: a step leaving the learned map is cancelled axis by axis (axis) "
@@ -289,8 +297,11 @@ class PlannerConfig:
                "needs a learned map: eval.planner.dynamics=PATH", self.subgoal)
         _check(self.subgoal_reach > 0, "eval.planner.subgoal_reach", "must be > 0",
                self.subgoal_reach)
-        _check(self.subgoal_reach == 1.0 or self.subgoal != "none", "eval.planner.subgoal_reach",
-               "applies to subgoal=geodesic only", self.subgoal_reach)
+        _check(self.subgoal_reach == 1.0 or self.subgoal != "none" or self.waypoint != "none",
+               "eval.planner.subgoal_reach", "applies to subgoal=geodesic or waypoint=sight only",
+               self.subgoal_reach)
+        _check(self.waypoint == "none" or bool(self.dynamics), "eval.planner.waypoint",
+               "needs a learned map: eval.planner.dynamics=PATH", self.waypoint)
         _check(self.contact == "axis" or self.scorer == "learned", "eval.planner.contact",
                "applies to the learned scorer only", self.contact)
         _check(self.contact_sigma > 0, "eval.planner.contact_sigma", "must be > 0",

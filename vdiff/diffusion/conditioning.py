@@ -37,7 +37,8 @@ class Conditioning:
         action_dim: int,
         obs_dim: int | None = None,
     ) -> "Conditioning":
-        """{row: states [B, obs_dim]} -> Conditioning; negative rows count from the end."""
+        """{row: states [B, obs_dim]} -> Conditioning; negative rows count from the end; NaN
+        entries stay free."""
         if not states:
             raise ValueError("from_states needs at least one {row: states} entry")
         first = next(iter(states.values()))
@@ -53,8 +54,9 @@ class Conditioning:
                 raise ValueError(
                     f"states for row {row} must be [B={batch}, obs_dim={obs_dim}], got {tuple(s.shape)}"
                 )
-            mask[:, row, action_dim:] = True
-            values[:, row, action_dim:] = s
+            known = ~torch.isnan(s)  # NaN: that dimension left free (a position without a velocity)
+            mask[:, row, action_dim:] = known
+            values[:, row, action_dim:] = torch.where(known, s, torch.zeros_like(s))
         return cls(mask, values)
 
     @classmethod

@@ -54,12 +54,15 @@ def build_policy(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None, seed
 
 
 def _subgoals(p: PlannerConfig, maze: str) -> GeodesicSubgoals | None:
-    """The subgoals ``p.subgoal`` names, on the learned map the scorer walls with."""
-    if p.subgoal == "none":
+    """The subgoals ``p.subgoal`` and waypoints ``p.waypoint`` name, on the learned map the
+    scorer walls with."""
+    if p.subgoal == "none" and p.waypoint == "none":
         return None
-    model = load_learned_dynamics(maze, p.dynamics, who="subgoal=geodesic")
+    who = f"subgoal={p.subgoal}" if p.subgoal != "none" else f"waypoint={p.waypoint}"
+    model = load_learned_dynamics(maze, p.dynamics, who=who)
     return GeodesicSubgoals(model, reach=p.subgoal_reach, sigma=p.contact_sigma,
-                            level=p.contact_level, holes=p.fill_holes)
+                            level=p.contact_level, holes=p.fill_holes,
+                            heading=p.subgoal == "geodesic", sight=p.waypoint == "sight")
 
 
 def _scorer(p: PlannerConfig, maze: str, horizon: int) -> Scorer:

@@ -178,33 +178,104 @@ class GeodesicSubgoals:
     learned map (the blurred visited grid's ``level`` set, ``DynamicsEnsemble.geodesic_field``)
     and the true goal once it lies within it: receding replanning moves the point ahead as
     the particle advances, a hierarchy whose high level is the map the dataset draws.
+
+    ``heading=False`` keeps the goal as the plan's (for waypoints alone).
+    ``sight``: besides that point (or the goal), a waypoint: the farthest of ``SIGHT_POINTS``
+    points along the path to it before the first that the straight line from the particle does not reach
+    inside the learned map, its position (not its velocity) conditioned on the row at which
+    the dataset's RMS speed arrives there along the path (``via``). A goal two cells away
+    round a wall is near in a straight line, and the model, conditioned on it, plans through
+    the wall; the corner seen from the particle is where the plan should pass first.
     Nothing but the dataset and the goal enters. Called as
     ``subgoals(xy [M, 2], goal [M, 2], rows_left) -> [M, 2]``.
     """
 
     knowledge = "none"
+    SIGHT_POINTS = 8  # candidate points along the path, evenly spaced up to the subgoal
+    SIGHT_SAMPLES = 24  # points tested along each straight line
+    # a line that grazes the wall counts as in sight: the path's points are cell centres on
+    # the wall's edge, so the line to one runs along it
+    SIGHT_LEVEL = 0.5  # of the wall's level
 
     def __init__(self, model, reach: float = 1.0, sigma: float = CONTACT_SIGMA,
-                 level: float = CONTACT_LEVEL, holes: float = 0.0) -> None:
+                 level: float = CONTACT_LEVEL, holes: float = 0.0, heading: bool = True,
+                 sight: bool = False) -> None:
         if not getattr(model, "has_support", False):
             raise ValueError("subgoals need a dynamics model with a learned map")
         if reach <= 0:
             raise ValueError(f"reach must be > 0, got {reach}")
         self.model, self.reach, self.sigma, self.level = model, float(reach), sigma, level
         self.holes = float(holes)  # the map's filled holes, as the scorer's (fill_holes)
+        self.heading, self.sight = bool(heading), bool(sight)
 
     def __call__(self, xy, goal, rows_left: int) -> np.ndarray:
         xy = torch.as_tensor(np.asarray(xy, dtype=np.float64)[:, :2])
         goal = np.asarray(goal, dtype=np.float64)
         out = goal.copy()
-        distance = self.reach * self.model.speed * max(int(rows_left), 1)
-        for g in np.unique(goal, axis=0):
-            rows = np.flatnonzero((goal == g).all(-1))
-            field = self.model.geodesic_field(torch.as_tensor(g), self.sigma, self.level, self.holes)
+        if not self.heading:
+            return out
+        distance = self._distance(rows_left)
+        for g, rows, field in self._fields(goal):
             far = self.model.geodesic_at(field, xy[rows]).numpy() > distance
             point = self.model.geodesic_waypoint(field, xy[rows], distance).numpy()
             out[rows] = np.where(far[:, None], point, g)
         return out
+
+    def via(self, xy, goal, rows_left: int) -> tuple[np.ndarray, np.ndarray]:
+        """(``[M, 2]`` the waypoint in sight on the way to ``__call__``'s point, ``[M]`` how
+        many rows ahead the dataset's RMS speed reaches it along the path; 0 where that
+        point itself is in sight, or the waypoint would fall on the plan's last row)."""
+        xy = torch.as_tensor(np.asarray(xy, dtype=np.float64)[:, :2])
+        goal = np.asarray(goal, dtype=np.float64)
+        points, ahead = np.zeros((len(xy), 2)), np.zeros(len(xy), dtype=np.int64)
+        distance = self._distance(rows_left)
+        for _, rows, field in self._fields(goal):
+            point, along = self._in_sight(field, xy[rows], distance)
+            points[rows] = point.numpy()
+            ahead[rows] = np.ceil(along.numpy() / self.model.speed).astype(np.int64)
+        ahead[ahead >= max(int(rows_left), 1)] = 0
+        return points, ahead
+
+    def _distance(self, rows_left: int) -> float:
+        return self.reach * self.model.speed * max(int(rows_left), 1)
+
+    def _fields(self, goal: np.ndarray):
+        for g in np.unique(goal, axis=0):
+            rows = np.flatnonzero((goal == g).all(-1))
+            yield g, rows, self.model.geodesic_field(torch.as_tensor(g), self.sigma, self.level,
+                                                     self.holes)
+
+    def visible(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        """``[B]`` whether the straight line from each of ``a [B, 2]`` to ``b [B, 2]`` stays in
+        the learned map (the blurred grid at or above ``SIGHT_LEVEL`` x ``level``; its end
+        points excepted, which may sit a hair outside it)."""
+        t = torch.linspace(0.0, 1.0, self.SIGHT_SAMPLES + 2, dtype=torch.float64)[1:-1]
+        line = a[:, None] + t[None, :, None] * (b - a)[:, None]  # [B, S, 2]
+        field = self.model.support_field(self.sigma, holes=self.holes)
+        value, _ = self.model.field_at(field, line.reshape(-1, 2))
+        return (value.reshape(line.shape[:2]) >= self.SIGHT_LEVEL * self.level).all(-1)
+
+    def _in_sight(self, field, xy: torch.Tensor, distance: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """(``[B, 2]`` the farthest of ``SIGHT_POINTS`` points along the path, up to
+        ``distance`` or the goal, before the first out of sight, ``[B]`` how far along the
+        path it is; 0 where the last point is in sight or no path on the map leads from
+        ``xy``)."""
+        left = self.model.geodesic_at(field, xy).double()
+        span = torch.clamp(left, max=distance)  # how far along the path the points go
+        n = self.SIGHT_POINTS
+        frac = torch.arange(1, n + 1, dtype=torch.float64) / n
+        reach = (span[:, None] * frac[None]).reshape(-1)  # [B * n]
+        many = xy.double().repeat_interleave(n, dim=0)
+        points = self.model.geodesic_waypoint(field, many, reach).reshape(-1, n, 2)
+        seen = self.visible(many, points.reshape(-1, 2)).reshape(-1, n)
+        # the first point out of sight ends the run: the rest may be seen again past a wall
+        ok = seen.long().cumprod(dim=-1).sum(-1)  # how many from the start are in sight
+        pick = (ok - 1).clamp_min(0)  # none in sight: the first point, the path's next step
+        index = torch.arange(len(xy))
+        along = span * frac[pick]
+        lost = (points[:, -1] == xy.double()).all(-1)  # the waypoint's "no path"
+        along = torch.where((ok == n) | lost, torch.zeros_like(along), along)
+        return points[index, pick], along
 
 
 def load_learned_dynamics(maze: str, dynamics: str | Path | None, who: str = "the learned scorer"):

@@ -201,7 +201,10 @@ class Planner:
             raise ValueError(f"goal_rows must give one row per candidate (k={k}), got {rows.shape}")
         if last not in normed and -1 not in normed:
             raise ValueError("goal_rows moves the goal of row H - 1, and no states were given for it")
-        others = [r % self.horizon for r in normed if r % self.horizon != last]
+        # rows that fix a whole state; a waypoint (a position alone, NaN elsewhere) past a
+        # candidate's goal row is dropped for that candidate (_move_goal)
+        others = [r % self.horizon for r, s in normed.items()
+                  if r % self.horizon != last and not bool(torch.isnan(s).any())]
         low = max(others, default=-1) + 1
         if ((rows < low) | (rows > last)).any():
             raise ValueError(f"goal_rows must lie in [{low}, {last}] (after every other "
@@ -215,7 +218,7 @@ class Planner:
         values = cond.values.clone().view(n, k, self.horizon, -1)
         for j in np.flatnonzero(rows != last):
             g = int(rows[j])
+            mask[:, j, g:] = False  # waypoints it arrives before
             values[:, j, g, a:] = values[:, j, last, a:]
             mask[:, j, g, a:] = True
-            mask[:, j, last] = False
         return Conditioning(mask.view_as(cond.mask), values.view_as(cond.values))

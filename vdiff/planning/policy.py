@@ -19,7 +19,8 @@ import torch
 
 from vdiff.planning.controller import track
 from vdiff.planning.mppi import MPPI, Decision
-from vdiff.planning.replanning import Replanning, WarmStart, plan_conditions, shift_plans
+from vdiff.planning.replanning import (Replanning, WarmStart, add_waypoints, plan_conditions,
+                                      shift_plans)
 from vdiff.planning.scorers import Knowledge, ScoreContext, knowledge_of
 
 
@@ -231,6 +232,9 @@ class PlannerPolicy:
                    else self.subgoals(current[:, :2], self._goals[idx], p.horizon - 1 - row))
         states = plan_conditions(self.replanning, row, self._starts[idx], current,
                                  p.goal_state(heading), p.horizon)
+        if getattr(self.subgoals, "sight", False):
+            points, ahead = self.subgoals.via(current[:, :2], self._goals[idx], p.horizon - 1 - row)
+            states = add_waypoints(states, points, ahead, row, p.horizon)
         previous = self._previous(idx, row) if replan else None
         start = time.perf_counter()
         candidates, steps, warm = self._sample(states, heading, current, previous, row)

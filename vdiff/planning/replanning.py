@@ -100,6 +100,24 @@ def plan_conditions(schedule: Replanning, row: int, start: np.ndarray, obs: np.n
     return states
 
 
+def add_waypoints(states: dict[int, np.ndarray], points: np.ndarray, ahead: np.ndarray,
+                  row: int, horizon: int) -> dict[int, np.ndarray]:
+    """``states`` with each episode's ``points [N, 2]`` (positions; the velocity left free,
+    NaN) on row ``row + ahead [N]``, where ``ahead > 0`` and that row lies strictly between
+    ``row`` and the last one and is not conditioned already."""
+    obs_dim = next(iter(states.values())).shape[-1]
+    at = row + np.asarray(ahead)
+    use = (np.asarray(ahead) > 0) & (at < horizon - 1)
+    for r in np.unique(at[use]):
+        if int(r) in states:
+            continue
+        s = np.full((len(points), obs_dim), np.nan)
+        pick = use & (at == r)
+        s[pick, :2] = np.asarray(points)[pick]
+        states[int(r)] = s
+    return states
+
+
 def shift_plans(plans: np.ndarray, shift: np.ndarray) -> np.ndarray:
     """plans [N, H, D] moved `shift` [N] rows earlier, the last row repeated at the end:
     the previous plan re-timed so that its row `shift` becomes row 0."""
