@@ -32,13 +32,15 @@ columns:
   # (vdiff.dynamics; {dynamics} is the maze's released model); the learned wall is a low level
   # set of the blurred visited grid, along which a simulated move slides; chosen per maze
   # (evaluate_on; docs/usage.md "Where the closed loop loses"): U-Maze's grid is blurred
-  # wider, Medium's open rooms are filled (their centres, which the expert steers round) and
-  # its wall is the grid's straight edge
+  # wider, Medium's open rooms are filled (their centres, which the expert steers round), its
+  # wall is the grid's straight edge, and its plans pass the corner in sight on the way to a
+  # goal round a wall (waypoint=sight), ties going to the rollout nearest along the map
   - {key: vd_mppi_learned, label: VD+MPPI (learned scorer), train: [variant=vd],
      evaluate: [planner=mppi, eval.planner.scorer=learned, "eval.planner.dynamics={dynamics}",
                 eval.planner.contact=smooth, eval.planner.contact_level=0.1],
      evaluate_on: {umaze: [eval.planner.contact_sigma=2.0],
-                   medium: [eval.planner.contact_level=0.5, eval.planner.fill_holes=1.0]},
+                   medium: [eval.planner.contact_level=0.5, eval.planner.fill_holes=1.0,
+                            eval.planner.waypoint=sight, eval.planner.tie_break=geodesic]},
      depends: vd}
   # ours (issue 18), not in the paper: trained on the trips that reach their goal, padded with
   # the arrival at rest (variant=arrive), so a plan takes the time its trip needs; open loop
