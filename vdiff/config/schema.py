@@ -32,11 +32,11 @@ from vdiff.config.choices import (
     ScoreScale,
     Segmentation,
     Subgoal,
-    Waypoint,
     Task,
     Terminal,
     TieBreak,
     TimestepWeighting,
+    Waypoint,
     names,
 )
 from vdiff.config.roles import EVALUATION, LABEL, MACHINE, setting

@@ -19,8 +19,13 @@ import torch
 
 from vdiff.planning.controller import track
 from vdiff.planning.mppi import MPPI, Decision
-from vdiff.planning.replanning import (Replanning, WarmStart, add_waypoints, plan_conditions,
-                                      shift_plans)
+from vdiff.planning.replanning import (
+    Replanning,
+    WarmStart,
+    add_waypoints,
+    plan_conditions,
+    shift_plans,
+)
 from vdiff.planning.scorers import Knowledge, ScoreContext, knowledge_of
 
 
