@@ -31,7 +31,8 @@ def test_the_papers_table_in_its_order_with_its_scores():
     assert learned.evaluation("medium")[-4:] == (
         "eval.planner.contact_level=0.5", "eval.planner.fill_holes=1.0",
         "eval.planner.waypoint=sight", "eval.planner.tie_break=geodesic")
-    assert learned.evaluation("large") == learned.evaluate
+    assert learned.evaluation("large") == (*learned.evaluate,
+        "eval.planner.waypoint=sight", "eval.planner.tie_break=geodesic")
 
 
 @pytest.mark.parametrize("edit, says", [
