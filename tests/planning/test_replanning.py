@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from vdiff.config.schema import ConfigError, PlannerConfig
 from vdiff.diffusion import GaussianDiffusion
 from vdiff.planning import (
     MPPI,
@@ -315,3 +316,27 @@ def test_anchored_replans_when_the_seed_paper_does(horizon):
     seed = t[(t % (horizon // 4) == 0) & (t < horizon)]
     ours = t[build_replanning("anchored", horizon, num_segments=4).due(t, horizon)]
     assert ours.tolist() == seed.tolist() == [horizon // 4, horizon // 2, 3 * horizon // 4]
+
+
+def test_cold_stall_samples_from_noise_only_where_the_particle_left_its_plan():
+    # plans move one unit of x per row; episode 0 keeps up with its plan, episode 1 is pinned
+    planner = RecordingPlanner()
+    policy = PlannerPolicy(planner, replanning=build_replanning("receding", H, every=5),
+                           warm_start=WarmStart(0.5), clip=None, cold_stall=0.5)
+    policy.reset(np.zeros((2, 4)), np.ones((2, 2)))
+    for t in range(6):
+        obs = np.array([[float(t), 0.0, 1.0, 0.0], [0.1 * t, 0.0, 0.0, 0.0]])
+        if t == 5:  # moved 5 and 0.5 of the plan's 5: only episode 1 is below half
+            np.testing.assert_array_equal(policy.stalled(np.arange(2), obs), [False, True])
+        policy.act(obs)
+    warm, cold = planner.calls[1:]
+    assert warm["n"] == cold["n"] == 1 and warm["x_init"] is not None and cold["x_init"] is None
+    assert policy.stats.warm_plans == 1 and policy.stats.episode_plans == 4
+    # the cold plan starts where the pinned particle is, the warm one where the other is
+    np.testing.assert_allclose(cold["start"][0], [0.5, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(warm["states"][0][0], [5.0, 0.0, 1.0, 0.0])
+    with pytest.raises(ValueError, match="cold_stall"):
+        PlannerPolicy(planner, cold_stall=1.0)
+    with pytest.raises(ConfigError, match="^eval.planner.cold_stall: needs eval.planner.warm_start"):
+        PlannerConfig(cold_stall=0.5).validate()
+    PlannerConfig(cold_stall=0.5, warm_start=0.25).validate()

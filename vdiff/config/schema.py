@@ -223,6 +223,12 @@ class PlannerConfig:
         0.0, help="replans re-noise the previous plan to this fraction of T (0: from noise)")
     keep_previous: bool = setting(
         False, help="a replan scores the plan being followed beside the new ones")
+    cold_stall: float = setting(
+        0.0, neutral=0.0,
+        help="with warm_start: a replan samples from noise instead where the particle covered "
+             "less than this fraction of the distance its plan covered since the last plan "
+             "(pinned on a wall, the plan it follows and its re-noised copies have failed); 0: "
+             "never")
     arrival_fractions: list[float] | None = setting(
         None, neutral=None,
         help="candidates that arrive early: with the current state on row r, candidate j "
@@ -337,6 +343,10 @@ class PlannerConfig:
                self.num_segments)
         _check(0 <= self.warm_start <= 1, "eval.planner.warm_start", "must be in [0, 1]",
                self.warm_start)
+        _check(0 <= self.cold_stall < 1, "eval.planner.cold_stall", "must be in [0, 1)",
+               self.cold_stall)
+        _check(self.cold_stall == 0 or self.warm_start > 0, "eval.planner.cold_stall",
+               "needs eval.planner.warm_start > 0 (replans are cold already)", self.cold_stall)
         if self.arrival_fractions is not None:
             fractions = self.arrival_fractions
             _check(isinstance(fractions, list | tuple) and len(fractions) > 0

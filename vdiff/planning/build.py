@@ -48,7 +48,7 @@ def build_policy(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None, seed
     return PlannerPolicy(planner, mppi, replanning, warm, generator=generator,
                          keep_history=keep_history,
                          episode_steps=get_maze(bundle.cfg.maze.name).max_episode_steps,
-                         keep_previous=scored and p.keep_previous,
+                         keep_previous=scored and p.keep_previous, cold_stall=p.cold_stall,
                          arrival_fractions=p.arrival_fractions,
                          subgoals=_subgoals(p, bundle.cfg.maze.name))
 

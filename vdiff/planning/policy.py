@@ -87,6 +87,10 @@ class PlannerPolicy:
     subgoals: where plans head instead of the goal, ``subgoals(xy [M, 2], goal [M, 2],
         rows_left) -> [M, 2]`` (`vdiff.planning.learned.GeodesicSubgoals`); scorers still
         score the goal (None: every plan heads for the goal).
+    cold_stall: with ``warm_start``, a replan samples from noise instead where the particle
+        covered less than this fraction of the distance its plan covered since the last
+        plan (0: never). A particle pinned on a wall has left its plan, and re-noised copies
+        of that plan lead into the same wall.
 
     Every episode due for a plan at a step is planned in one batched sampling call of
     (episodes due) x K trajectories; in `evaluate` the episodes step in lockstep, so all
@@ -109,7 +113,11 @@ class PlannerPolicy:
         keep_previous: bool = False,
         arrival_fractions=None,
         subgoals=None,
+        cold_stall: float = 0.0,
     ):
+        if not 0 <= cold_stall < 1:
+            raise ValueError(f"cold_stall must be in [0, 1), got {cold_stall}")
+        self.cold_stall = float(cold_stall)
         self.planner = planner
         self.subgoals = subgoals
         self.episode_steps = episode_steps
@@ -131,6 +139,7 @@ class PlannerPolicy:
         self.steps = np.zeros(0, dtype=np.int64)  # [N] episode step
         self._plan_row = np.zeros(0, dtype=np.int64)  # [N] row of the current state at plan time
         self._plan_step = np.zeros(0, dtype=np.int64)  # [N] episode step of the last plan
+        self._plan_xy = np.zeros((0, 2))  # [N] the position at the last plan
         self._starts = np.zeros((0, planner.obs_dim))
         self._goals = np.zeros((0, 2))
 
@@ -165,6 +174,7 @@ class PlannerPolicy:
             self.steps = np.zeros(n, dtype=np.int64)
             self._plan_row = np.zeros(n, dtype=np.int64)
             self._plan_step = np.zeros(n, dtype=np.int64)
+            self._plan_xy = np.zeros((n, 2))
             self._starts = np.zeros((n, self.planner.obs_dim))
             self._goals = np.zeros((n, 2))
         if chosen.all():  # episode indices start over: the old history would mix with them
@@ -204,8 +214,26 @@ class PlannerPolicy:
         """Plan episodes `idx`: one batched call per distinct conditioned row (one in lockstep).
         `replan`: the episodes have a previous plan (warm start, keep_previous)."""
         rows = self.replanning.current_row(self.steps[idx])
+        cold = self.stalled(idx, obs) if replan else np.zeros(len(idx), dtype=bool)
         for row in np.unique(rows):
-            self._plan_group(idx[rows == row], int(row), obs, replan)
+            for c in (False, True):
+                group = (rows == row) & (cold == c)
+                if group.any():
+                    self._plan_group(idx[group], int(row), obs, replan, cold=c)
+
+    def stalled(self, idx: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """[M] whether episodes ``idx`` covered less than ``cold_stall`` of the distance
+        their plans covered since the last plan (never with ``cold_stall=0``)."""
+        if not self.cold_stall or self.plans is None:
+            return np.zeros(len(idx), dtype=bool)
+        a, horizon = self.planner.action_dim, self.planner.horizon
+        then = self._plan_row[idx]
+        now = np.minimum(then + self.steps[idx] - self._plan_step[idx], horizon - 1)
+        xy = self.plans[idx, :, a : a + 2]
+        m = np.arange(len(idx))
+        planned = np.linalg.norm(xy[m, now] - xy[m, then], axis=-1)
+        moved = np.linalg.norm(obs[idx, :2] - self._plan_xy[idx], axis=-1)
+        return moved < self.cold_stall * planned
 
     def _previous(self, idx: np.ndarray, row: int) -> np.ndarray:
         """[M, H, D] the followed plans re-timed so that "now" sits on the new plan's row."""
@@ -230,7 +258,8 @@ class PlannerPolicy:
             candidates = p.plan_conditioned(states, k=k, generator=self.generator, **extra)
         return candidates, _denoise_steps(p), False
 
-    def _plan_group(self, idx: np.ndarray, row: int, obs: np.ndarray, replan: bool) -> None:
+    def _plan_group(self, idx: np.ndarray, row: int, obs: np.ndarray, replan: bool,
+                    cold: bool = False) -> None:
         p, k = self.planner, self.mppi.k
         current = obs[idx, : p.obs_dim]
         heading = (self._goals[idx] if self.subgoals is None
@@ -242,7 +271,8 @@ class PlannerPolicy:
             states = add_waypoints(states, points, ahead, row, p.horizon)
         previous = self._previous(idx, row) if replan else None
         start = time.perf_counter()
-        candidates, steps, warm = self._sample(states, heading, current, previous, row)
+        candidates, steps, warm = self._sample(states, heading, current,
+                                               None if cold else previous, row)
         prefer = None
         if previous is not None and self.keep_previous:
             # the plan being followed competes with the new ones: a replan only switches
@@ -265,6 +295,7 @@ class PlannerPolicy:
         self.plans[idx] = decision.plans
         self._plan_row[idx] = row
         self._plan_step[idx] = self.steps[idx]
+        self._plan_xy[idx] = obs[idx, :2]
         if self.keep_history:
             self.history.append((int(self.steps[idx[0]]), idx, decision))
 
