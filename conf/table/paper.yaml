@@ -40,7 +40,8 @@ columns:
                 eval.planner.contact=smooth, eval.planner.contact_level=0.1],
      evaluate_on: {umaze: [eval.planner.contact_sigma=2.0],
                    medium: [eval.planner.contact_level=0.5, eval.planner.fill_holes=1.0,
-                            eval.planner.waypoint=sight, eval.planner.tie_break=geodesic],
+                            eval.planner.waypoint=sight, eval.planner.tie_break=geodesic,
+                            eval.planner.cold_stall=0.5],
                    large: [eval.planner.waypoint=sight, eval.planner.tie_break=geodesic]},
      depends: vd}
   # ours (issue 18), not in the paper: trained on the trips that reach their goal, padded with

@@ -28,9 +28,10 @@ def test_the_papers_table_in_its_order_with_its_scores():
     assert table.column("vd").paper_average == 1.272 and table.mazes["umaze"] == "U-Maze"
     learned = table.column("vd_mppi_learned")  # a setting chosen per maze comes after the rest
     assert learned.evaluation("umaze")[-1] == "eval.planner.contact_sigma=2.0"
-    assert learned.evaluation("medium")[-4:] == (
+    assert learned.evaluation("medium")[-5:] == (
         "eval.planner.contact_level=0.5", "eval.planner.fill_holes=1.0",
-        "eval.planner.waypoint=sight", "eval.planner.tie_break=geodesic")
+        "eval.planner.waypoint=sight", "eval.planner.tie_break=geodesic",
+        "eval.planner.cold_stall=0.5")
     assert learned.evaluation("large") == (*learned.evaluate,
         "eval.planner.waypoint=sight", "eval.planner.tie_break=geodesic")
 
