@@ -464,6 +464,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     vlog.addHandler(handler)
     vlog.setLevel(logging.DEBUG if args.verbose else logging.INFO)
     from vdiff.errors import one_line_errors
+    from vdiff.provenance import git_commit
+
+    # the commit every record of this process names is the code it started with: asked
+    # first at a record's writing, it named the tree as it was then (a later edit's +dirty)
+    git_commit()
 
     try:  # a user's mistake or a refusal: one line (-v for the traceback)
         return one_line_errors("vdiff", args.verbose, lambda: args.func(args))

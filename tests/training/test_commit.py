@@ -20,3 +20,12 @@ def test_a_process_keeps_naming_the_commit_it_started_with(tmp_path):
     _git(tmp_path, "commit", "-qam", "two")  # someone commits while a long run trains
     assert git_commit(tmp_path) == first
     assert git_commit(tmp_path / "nowhere") == "unknown"
+
+
+def test_every_command_pins_the_commit_before_its_work():
+    # a record written after an edit to the tree must still name the code the command ran
+    from vdiff.cli import main
+
+    git_commit.cache_clear()
+    assert main(["eval", "nowhere.safetensors", "eval.planner.k=0"]) != 0  # fails before any work
+    assert git_commit.cache_info().currsize == 1
