@@ -34,7 +34,8 @@ columns:
   # (evaluate_on; docs/usage.md "Where the closed loop loses"): U-Maze's grid is blurred
   # wider, Medium's open rooms are filled (their centres, which the expert steers round), its
   # wall is the grid's straight edge, and its plans pass the corner in sight on the way to a
-  # goal round a wall (waypoint=sight), ties going to the rollout nearest along the map
+  # goal round a wall (waypoint=sight), ties going to the rollout nearest along the map (on
+  # Large too); Medium replans from noise where the particle left its plan (cold_stall)
   - {key: vd_mppi_learned, label: VD+MPPI (learned scorer), train: [variant=vd],
      evaluate: [planner=mppi, eval.planner.scorer=learned, "eval.planner.dynamics={dynamics}",
                 eval.planner.contact=smooth, eval.planner.contact_level=0.1],

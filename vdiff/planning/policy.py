@@ -139,7 +139,7 @@ class PlannerPolicy:
         self.steps = np.zeros(0, dtype=np.int64)  # [N] episode step
         self._plan_row = np.zeros(0, dtype=np.int64)  # [N] row of the current state at plan time
         self._plan_step = np.zeros(0, dtype=np.int64)  # [N] episode step of the last plan
-        self._plan_xy = np.zeros((0, 2))  # [N] the position at the last plan
+        self._plan_xy = np.zeros((0, 2))  # [N, 2] the position at the last plan
         self._starts = np.zeros((0, planner.obs_dim))
         self._goals = np.zeros((0, 2))
 
