@@ -50,8 +50,10 @@ columns:
   - {key: arrive, label: VD arrive (open loop), train: [variant=arrive]}
   # the vdiff planner: that model under MPPI with the learned scorer (the dataset alone), ties
   # between candidates broken by the closest approach to the goal, and the learned wall as the
-  # level set of the blurred visited grid, which a move slides along (contact=smooth)
+  # level set of the blurred visited grid, which a move slides along (contact=smooth); on
+  # Medium it replans from noise where the particle left its plan, as the column above does
   - {key: vdiff, label: vdiff planner, train: [variant=arrive],
      evaluate: [planner=mppi, eval.planner.scorer=learned, "eval.planner.dynamics={dynamics}",
                 eval.planner.tie_break=closest, eval.planner.contact=smooth],
+     evaluate_on: {medium: [eval.planner.cold_stall=0.5]},
      depends: arrive}

@@ -34,6 +34,9 @@ def test_the_papers_table_in_its_order_with_its_scores():
         "eval.planner.cold_stall=0.5")
     assert learned.evaluation("large") == (*learned.evaluate,
         "eval.planner.waypoint=sight", "eval.planner.tie_break=geodesic")
+    vdiff = table.column("vdiff")
+    assert vdiff.evaluation("medium") == (*vdiff.evaluate, "eval.planner.cold_stall=0.5")
+    assert vdiff.evaluation("umaze") == vdiff.evaluate == vdiff.evaluation("large")
 
 
 @pytest.mark.parametrize("edit, says", [
