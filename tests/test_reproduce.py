@@ -315,6 +315,34 @@ def test_a_run_another_process_writes_is_left_alone(tmp_path):
     assert _writer_elsewhere(folder) is None  # its writer is gone: a killed run
 
 
+@pytest.mark.slow
+def test_the_same_table_run_twice_splits_its_cells(tmp_path, monkeypatch):
+    """A cell another process is making is left for after the rest: the other process
+    holds seed 0's lock until seed 1's record exists, which only a runner that moved on
+    to seed 1 can write (one that waited would stall until the holder gives up)."""
+    monkeypatch.setenv("VDIFF_DATA_DIR", str(tmp_path / "data"))
+    opts = _opts(tmp_path, seeds=2)
+    seed0, seed1 = (resolve_cell(_column("vd"), "umaze", s, opts) for s in (0, 1))
+    code = ("import sys, time\nfrom pathlib import Path\nfrom vdiff.locks import exclusive\n"
+            f"with exclusive({str(seed0.cache.with_suffix('.lock'))!r}):\n"
+            "    print('up', flush=True)\n    end = time.time() + 60\n"
+            f"    while not Path({str(seed1.cache)!r}).is_file() and time.time() < end:\n"
+            "        time.sleep(0.2)\n"
+            f"    print('saw seed 1' if Path({str(seed1.cache)!r}).is_file() else 'gave up')\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE,
+                            text=True)
+    try:
+        assert proc.stdout.readline() == "up\n"
+        table = reproduce_table(["umaze"], ["vd"], opts, out_dir=tmp_path / "out")
+        assert proc.wait(timeout=5) == 0 and proc.stdout.read() == "saw seed 1\n"
+    finally:
+        proc.kill()
+    # the holder let go without a record, so seed 0 was made here after seed 1
+    assert seed0.cache.stat().st_mtime > seed1.cache.stat().st_mtime
+    row = next(r for r in table["rows"] if (r["maze"], r["column"]) == ("umaze", "vd"))
+    assert row["status"] == "ok" and row["seeds_done"] == 2
+
+
 def test_gpu_script_stops_at_once_without_a_gpu(tmp_path):
     import torch
 

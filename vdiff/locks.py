@@ -64,11 +64,22 @@ def writer_elsewhere(folder: str | os.PathLike) -> bool:
     return False
 
 
+class LockHeld(RuntimeError):
+    """``exclusive(path, wait=False)``: another process holds the lock now."""
+
+
 @contextlib.contextmanager
-def exclusive(path: str | os.PathLike) -> Iterator[None]:
+def exclusive(path: str | os.PathLike, wait: bool = True) -> Iterator[None]:
     """Hold an exclusive lock on the file ``path`` for the block, waiting for it as long as
     another process holds it (a cell's record, a sweep's model being trained); released when
-    the process ends, however it ends."""
+    the process ends, however it ends. ``wait=False``: LockHeld at once instead."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with FileLock(str(path), timeout=-1, is_singleton=False):
+    lock = FileLock(str(path), timeout=-1 if wait else 0, is_singleton=False)
+    try:
+        lock.acquire()
+    except Timeout:
+        raise LockHeld(str(path)) from None
+    try:
         yield
+    finally:
+        lock.release()

@@ -4,6 +4,7 @@ their records (``from_released``)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -14,7 +15,7 @@ from typing import Any
 
 from vdiff.atomic import write_text_atomic
 from vdiff.config.schema import MAZE_NAMES, ConfigError
-from vdiff.locks import exclusive
+from vdiff.locks import LockHeld, exclusive
 from vdiff.reproduce.cells import (
     BY_KEY,
     COLUMN_KEYS,
@@ -32,6 +33,9 @@ from vdiff.reproduce.format import build_table, default_out_dir, write_table
 from vdiff.reproduce.records import adoptable, cached_record, make_record, newer_record
 
 log = logging.getLogger("vdiff.reproduce")
+
+
+MADE_ELSEWHERE = "being made by another process"
 
 
 class CellBusy(RuntimeError):
@@ -202,10 +206,11 @@ def _dependency(cell: Cell, opts: Options) -> Cell:
 
 
 def obtain(cell: Cell, force: bool = False, opts: Options | None = None,
-           run: bool = True) -> Cell:
+           run: bool = True, wait: bool = True) -> Cell:
     """Fill ``cell.record`` (and ``cell.status``): from the cache, an adoptable eval.json,
     or (``run``) by training / evaluating under the cell's lock (another process making
-    the same cell is waited for). Errors of one cell are kept in its status."""
+    the same cell is waited for; ``wait=False``: the cell is left, status MADE_ELSEWHERE).
+    Errors of one cell are kept in its status."""
     if (newer := newer_record(cell)) is not None:  # an older checkout must not overwrite it
         cell.status = (f"failed: its record is version {newer}, newer than this checkout's "
                        f"{RECORD_VERSION}: update vdiff")
@@ -221,7 +226,13 @@ def obtain(cell: Cell, force: bool = False, opts: Options | None = None,
         if cell.record is None and (busy := _writer_elsewhere(cell.folder)):
             cell.status = f"running elsewhere: {busy}"
         return cell
-    with exclusive(cell.cache.with_suffix(".lock")):
+    lock = contextlib.ExitStack()
+    try:
+        lock.enter_context(exclusive(cell.cache.with_suffix(".lock"), wait=wait))
+    except LockHeld:
+        cell.status = MADE_ELSEWHERE
+        return cell
+    with lock:
         if not force and (record := cached_record(cell)) is not None:  # made meanwhile
             cell.record, cell.status = record, "cached"
             return cell
@@ -325,14 +336,26 @@ def reproduce_table(mazes: Sequence[str] = MAZE_NAMES, columns: Sequence[str] = 
     def table() -> dict[str, Any]:
         return build_table(cells, MAZE_NAMES, opts, command, time.perf_counter() - start)
 
-    for cell in wanted + [c for c in cells if c not in wanted]:
-        asked = cell in wanted
-        obtain(cell, force=force and asked, opts=opts, run=run and asked)
+    def report(cell: Cell) -> None:
         if cell.record is not None:
             log.info("%s: %s, score %.3f ± %.3f", cell.name, cell.status,
                      cell.record["score_mean"], cell.record["score_se"])
         if cell.status == "done":  # a long table shows its progress
             write_table(table(), out)
+
+    # a cell another invocation is making is left for last, so that the same command run
+    # twice (two machines sharing the records, two cores) splits the cells between them
+    later = []
+    for cell in wanted + [c for c in cells if c not in wanted]:
+        asked = cell in wanted
+        obtain(cell, force=force and asked, opts=opts, run=run and asked, wait=False)
+        if cell.status == MADE_ELSEWHERE:
+            log.info("%s: another process is making it; back to it after the rest", cell.name)
+            later.append(cell)
+        else:
+            report(cell)
+    for cell in later:  # its maker's fresh record is served once it lets go
+        report(obtain(cell, force=False, opts=opts, run=run))
     for cell in cells:  # a column not asked for may have been made as a dependency since
         if cell.record is None and (record := cached_record(cell)) is not None:
             cell.record = record
