@@ -51,9 +51,12 @@ columns:
   # the vdiff planner: that model under MPPI with the learned scorer (the dataset alone), ties
   # between candidates broken by the closest approach to the goal, and the learned wall as the
   # level set of the blurred visited grid, which a move slides along (contact=smooth); on
-  # Medium it replans from noise where the particle left its plan, as the column above does
+  # Medium it replans from noise where the particle left its plan, as the column above does,
+  # and on Large it takes the column above's Large settings as well
   - {key: vdiff, label: vdiff planner, train: [variant=arrive],
      evaluate: [planner=mppi, eval.planner.scorer=learned, "eval.planner.dynamics={dynamics}",
                 eval.planner.tie_break=closest, eval.planner.contact=smooth],
-     evaluate_on: {medium: [eval.planner.cold_stall=0.5]},
+     evaluate_on: {medium: [eval.planner.cold_stall=0.5],
+                   large: [eval.planner.contact_level=0.1, eval.planner.waypoint=sight,
+                           eval.planner.tie_break=geodesic, eval.planner.cold_stall=0.5]},
      depends: arrive}

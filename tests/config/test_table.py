@@ -36,7 +36,10 @@ def test_the_papers_table_in_its_order_with_its_scores():
         "eval.planner.waypoint=sight", "eval.planner.tie_break=geodesic")
     vdiff = table.column("vdiff")
     assert vdiff.evaluation("medium") == (*vdiff.evaluate, "eval.planner.cold_stall=0.5")
-    assert vdiff.evaluation("umaze") == vdiff.evaluate == vdiff.evaluation("large")
+    assert vdiff.evaluation("umaze") == vdiff.evaluate
+    assert vdiff.evaluation("large")[-4:] == (  # geodesic ties, not closest: the later one wins
+        "eval.planner.contact_level=0.1", "eval.planner.waypoint=sight",
+        "eval.planner.tie_break=geodesic", "eval.planner.cold_stall=0.5")
 
 
 @pytest.mark.parametrize("edit, says", [
