@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from vdiff.errors import RunBusyError
-from vdiff.locks import LOCK_NAME, LockHeld, writer_elsewhere, writer_lock
+from vdiff.locks import LOCK_NAME, LockHeld, held_elsewhere, writer_elsewhere, writer_lock
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -80,8 +80,10 @@ def test_an_exclusive_lock_waits_for_the_process_that_holds_it(tmp_path):
         assert not done.exists()
         with pytest.raises(LockHeld, match="seed0.lock"), exclusive(path, wait=False):
             pass  # not waiting: refused at once while the holder has it
+        assert held_elsewhere(path) and not held_elsewhere(tmp_path / "no.lock")
         with exclusive(path):
             assert done.exists()  # it got the lock only after the holder's block ended
     finally:
         proc.kill()
         proc.wait()
+    assert path.is_file() and not held_elsewhere(path)  # its file stays, nobody holds it

@@ -333,6 +333,10 @@ def test_the_same_table_run_twice_splits_its_cells(tmp_path, monkeypatch):
                             text=True)
     try:
         assert proc.stdout.readline() == "up\n"
+        from vdiff.reproduce.dryrun import Costs, _plan
+
+        assert _plan(seed0, opts, False, Costs(opts))[0].startswith("being made by another")
+        assert not _plan(seed1, opts, False, Costs(opts))[0].startswith("being made")
         table = reproduce_table(["umaze"], ["vd"], opts, out_dir=tmp_path / "out")
         assert proc.wait(timeout=5) == 0 and proc.stdout.read() == "saw seed 1\n"
     finally:

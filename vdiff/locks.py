@@ -83,3 +83,15 @@ def exclusive(path: str | os.PathLike, wait: bool = True) -> Iterator[None]:
         yield
     finally:
         lock.release()
+
+
+def held_elsewhere(path: str | os.PathLike) -> bool:
+    """Whether another process holds the exclusive lock on ``path`` now (never waits; a
+    missing lock file is not held, and nothing is made)."""
+    if not Path(path).is_file():
+        return False
+    try:
+        with exclusive(path, wait=False):
+            return False
+    except LockHeld:
+        return True

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from vdiff.locks import held_elsewhere
 from vdiff.reproduce.cells import Cell, Options, config_hash, resolve_cells
 from vdiff.reproduce.records import _read_json, adoptable, cached_record
 from vdiff.reproduce.run import _dependency, _writer_elsewhere, require_gpu, usable_release
@@ -23,6 +24,8 @@ def _plan(cell: Cell, opts: Options, force: bool, cost: Costs) -> tuple[str, Est
     if not force and adoptable(cell) is not None:
         return f"adopt {cell.folder / 'eval.json'}", (0.0, 0.0)
     evaluation = cost.eval_minutes(cell)
+    if held_elsewhere(cell.cache.with_suffix(".lock")):
+        return "being made by another process (it holds the cell's lock)", (None, evaluation)
     if cell.column.depends:
         dependency = _dependency(cell, opts)
         text, (training, _) = _plan(dependency, opts, False, cost)
