@@ -324,7 +324,7 @@ def test_the_same_table_run_twice_splits_its_cells(tmp_path, monkeypatch):
     opts = _opts(tmp_path, seeds=2)
     seed0, seed1 = (resolve_cell(_column("vd"), "umaze", s, opts) for s in (0, 1))
     code = ("import sys, time\nfrom pathlib import Path\nfrom vdiff.locks import exclusive\n"
-            f"with exclusive({str(seed0.cache.with_suffix('.lock'))!r}):\n"
+            f"with exclusive({str(seed0.lock)!r}):\n"
             "    print('up', flush=True)\n    end = time.time() + 60\n"
             f"    while not Path({str(seed1.cache)!r}).is_file() and time.time() < end:\n"
             "        time.sleep(0.2)\n"

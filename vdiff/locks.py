@@ -52,16 +52,7 @@ def writer_lock(folder: str | os.PathLike) -> Iterator[Path]:
 
 def writer_elsewhere(folder: str | os.PathLike) -> bool:
     """Whether another process holds ``folder``'s writer lock now (never waits)."""
-    path = Path(folder) / LOCK_NAME
-    if not path.is_file():
-        return False
-    lock = _lock(Path(folder))
-    try:
-        lock.acquire()
-    except Timeout:
-        return True
-    lock.release()
-    return False
+    return held_elsewhere(Path(folder) / LOCK_NAME)
 
 
 class LockHeld(RuntimeError):

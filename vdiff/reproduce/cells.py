@@ -69,6 +69,11 @@ class Cell:
         return f"{self.column.key} {self.maze} seed{self.seed}"
 
     @property
+    def lock(self) -> Path:
+        """Held (``vdiff.locks.exclusive``) by the process making this cell's record."""
+        return self.cache.with_suffix(".lock")
+
+    @property
     def checkpoint(self) -> Path | None:
         """The training checkpoint this cell's model comes from, on the machine that trained."""
         if not self.column.has_model:

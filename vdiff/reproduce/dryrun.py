@@ -10,7 +10,13 @@ from typing import Any
 from vdiff.locks import held_elsewhere
 from vdiff.reproduce.cells import Cell, Options, config_hash, resolve_cells
 from vdiff.reproduce.records import _read_json, adoptable, cached_record
-from vdiff.reproduce.run import _dependency, _writer_elsewhere, require_gpu, usable_release
+from vdiff.reproduce.run import (
+    MADE_ELSEWHERE,
+    _dependency,
+    _writer_elsewhere,
+    require_gpu,
+    usable_release,
+)
 
 Estimate = tuple[float | None, float | None]  # (training, evaluation) minutes; None: unknown
 
@@ -24,8 +30,8 @@ def _plan(cell: Cell, opts: Options, force: bool, cost: Costs) -> tuple[str, Est
     if not force and adoptable(cell) is not None:
         return f"adopt {cell.folder / 'eval.json'}", (0.0, 0.0)
     evaluation = cost.eval_minutes(cell)
-    if held_elsewhere(cell.cache.with_suffix(".lock")):
-        return "being made by another process (it holds the cell's lock)", (None, evaluation)
+    if held_elsewhere(cell.lock):
+        return f"{MADE_ELSEWHERE} (it holds the cell's lock)", (None, evaluation)
     if cell.column.depends:
         dependency = _dependency(cell, opts)
         text, (training, _) = _plan(dependency, opts, False, cost)

@@ -228,7 +228,7 @@ def obtain(cell: Cell, force: bool = False, opts: Options | None = None,
         return cell
     lock = contextlib.ExitStack()
     try:
-        lock.enter_context(exclusive(cell.cache.with_suffix(".lock"), wait=wait))
+        lock.enter_context(exclusive(cell.lock, wait=wait))
     except LockHeld:
         cell.status = MADE_ELSEWHERE
         return cell
@@ -344,7 +344,7 @@ def reproduce_table(mazes: Sequence[str] = MAZE_NAMES, columns: Sequence[str] = 
             write_table(table(), out)
 
     # a cell another invocation is making is left for last, so that the same command run
-    # twice (two machines sharing the records, two cores) splits the cells between them
+    # twice on one machine splits the cells between them
     later = []
     for cell in wanted + [c for c in cells if c not in wanted]:
         asked = cell in wanted
