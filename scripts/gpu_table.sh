@@ -25,12 +25,12 @@ OUT_DIR=${OUT_DIR:-results/gpu}
 JOB_MINUTES=${JOB_MINUTES:-13}
 BUDGET=${GPU_TABLE_BUDGET:-gpu}
 export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
-table() { "$PY" -m vdiff.cli reproduce-table --budget "$BUDGET" --mazes umaze --seeds "$SEEDS" \
-            --run-dir "$RUN_DIR" "$@"; }
+table() { "$PY" -m vdiff.cli reproduce-table budget="$BUDGET" mazes=umaze seeds="$SEEDS" \
+            run_dir="$RUN_DIR" "$@"; }
 
 start=$(date +%s)
 # 1. Fail fast: configs resolve, a CUDA device is there (exit 2 with one line otherwise).
-if ! table --dry-run --out-dir "$OUT_DIR"; then
+if ! table dry_run=true out_dir="$OUT_DIR"; then
   echo "gpu_table.sh: stopped before any work (see the line above)" >&2
   exit 2
 fi
@@ -42,10 +42,10 @@ declare -A jobs=([diffuser]="diffuser" [vd]="vd vd_eta05 vd_mppi"
                  [mppi]="mppi" [cql]="cql" [iql]="iql")
 declare -A pids=()
 for name in "${!jobs[@]}"; do
-  # shellcheck disable=SC2086  # the column list splits on purpose
+  columns=${jobs[$name]// /,}
   timeout --signal=INT --kill-after=30 "${JOB_MINUTES}m" \
-    "$PY" -m vdiff.cli reproduce-table --budget "$BUDGET" --mazes umaze --seeds "$SEEDS" \
-      --run-dir "$RUN_DIR" --out-dir "$OUT_DIR/logs/$name" --quiet --columns ${jobs[$name]} \
+    "$PY" -m vdiff.cli reproduce-table budget="$BUDGET" mazes=umaze seeds="$SEEDS" \
+      run_dir="$RUN_DIR" out_dir="$OUT_DIR/logs/$name" quiet=true columns="$columns" \
       >"$OUT_DIR/logs/$name.log" 2>&1 &
   pids[$name]=$!
 done
@@ -56,6 +56,6 @@ for name in "${!pids[@]}"; do
 done
 
 # 3. The table of every column from the cache (nothing is trained or evaluated here).
-table --table-only --quiet --out-dir "$OUT_DIR"
+table table_only=true quiet=true out_dir="$OUT_DIR"
 echo "gpu_table.sh: $(( ($(date +%s) - start) / 60 )) minutes; table in $OUT_DIR/table.md"
 exit $failed

@@ -26,8 +26,9 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from vdiff.atomic import atomic_path, writable_dir, writable_file, write_text_atomic
-from vdiff.config.choices import VideoBackend, names
+from vdiff.config.choices import VideoBackend, names, privileged
 from vdiff.config.schema import TASKS
+from vdiff.config.words import OneLineParser
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -91,8 +92,8 @@ def _print_eval(report: dict) -> None:
     extra = f", {report['seeds']} training seeds (SE between seeds)" if "seeds" in report else ""
     if "decisions_per_second" in report:
         extra += f", {report['decisions_per_second']:.0f} decisions/s"
-    if report.get("knowledge", "none") != "none":
-        extra += f", knows {report['knowledge']}"
+    if "knowledge" in report:  # "none" too: a learned scorer is told from a simulator's copy
+        extra += f", knows {report['knowledge']} beyond the dataset and the goal"
     if report.get("privileged"):
         extra += " (PRIVILEGED: the scorer used the simulator)"
     print(f"{report['env_id']} ({report['task']} task, {report['episodes']} episodes, "
@@ -195,7 +196,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     if args.num_envs is not None and args.num_envs < 1:
         raise ValueError(f"--num-envs: must be >= 1, got {args.num_envs} (omit it for all)")
 
-    paths, overrides = _split_overrides(args.checkpoint, "eval")
+    paths, overrides = _split_overrides(args.words, "eval")
     if not paths:
         raise ValueError("vdiff eval: no checkpoint given")
     # several checkpoints are pooled as training seeds: refused before evaluating any
@@ -265,10 +266,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             raise ValueError(f"{name} {','.join(f'{v:g}' for v in point[:2])}: not a free "
                              f"position of {spec.env_id} (outside the maze or inside a wall)")
     decision, knowledge = plan_decision(bundle, start, goal, eval_cfg, seed=args.seed)
-    privileged = knowledge == "simulator"
+    is_privileged = privileged(knowledge)
     a = bundle.action_dim
     p = eval_cfg.planner
-    title = (f"{p.name}: k={p.k}, scorer {p.scorer}{' (privileged)' if privileged else ''}, "
+    title = (f"{p.name}: k={p.k}, scorer {p.scorer}{' (privileged)' if is_privileged else ''}, "
              f"{p.combine}, temperature {p.temperature:g}")
     fig = plot_decision(bundle.cfg.maze.name, decision.candidates[0, ..., a:], decision.plans[0, :, a:],
                         decision.weights[0], goal, scores=decision.scores[0], title=title)
@@ -277,7 +278,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     print(json.dumps({"out": args.out, "k": p.k, "scores": decision.scores[0].tolist(),
                       "weights": [round(w, 4) for w in decision.weights[0].tolist()],
                       "chosen": int(decision.chosen[0]), "knowledge": knowledge,
-                      "privileged": privileged}))
+                      "privileged": is_privileged}))
     return 0
 
 
@@ -343,7 +344,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     the PACKAGE_COMMANDS only the one it names (its first word that is not an option)."""
     every = argv is None
     command = next((w for w in argv or () if not w.startswith("-")), None)
-    parser = argparse.ArgumentParser(prog="vdiff", description=__doc__.split("\n\n")[0],
+    parser = OneLineParser(prog="vdiff", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -372,7 +373,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="evaluate a checkpoint in the environment",
                        epilog=_planner_words(), formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("checkpoint", nargs="+", metavar="CHECKPOINT|key=value",
+    p.add_argument("words", nargs="+", metavar="CHECKPOINT|key=value",
                    help="one or more checkpoints or released models (training seeds: several "
                         "are summarized together, the standard error taken between seeds), "
                         "and how to evaluate them: planner=NAME (a preset of conf/planner/, "
@@ -446,7 +447,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args, extra = parser.parse_known_args(argv)
     # key=value words after the options (`vdiff eval CKPT --episodes 50 eval.planner.k=8`):
     # argparse stops filling a positional list at the first option
-    words = {"eval": "checkpoint", "data": "words"}.get(args.command, "overrides")
+    words = {"eval": "words", "data": "words"}.get(args.command, "overrides")
     if extra and all("=" in w and not w.startswith("-") for w in extra) and hasattr(args, words) \
             and isinstance(getattr(args, words), list):
         getattr(args, words).extend(extra)

@@ -45,7 +45,7 @@ columns:
                             eval.planner.cold_stall=0.5],
                    large: [eval.planner.waypoint=sight, eval.planner.tie_break=geodesic]},
      depends: vd}
-  # ours (issue 18), not in the paper: trained on the trips that reach their goal, padded with
+  # ours, not in the paper: trained on the trips that reach their goal, padded with
   # the arrival at rest (variant=arrive), so a plan takes the time its trip needs; open loop
   - {key: arrive, label: VD arrive (open loop), train: [variant=arrive]}
   # the vdiff planner: that model under MPPI with the learned scorer (the dataset alone), ties

@@ -80,3 +80,16 @@ def test_a_command_line_builds_only_its_own_package_command_with_the_same_help()
             "print(sorted(m for m in ('torch', 'mujoco', 'lightning') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_the_printed_result_says_what_the_planner_knew_even_when_nothing(capsys):
+    from vdiff.cli import _print_eval
+
+    report = {"env_id": "maze2d-umaze-v1", "task": "single", "episodes": 2, "planner": "mppi",
+              "return_mean": 150.0, "return_se": 1.0, "score_mean": 1.2, "score_se": 0.01,
+              "success_rate": 1.0, "wall_seconds": 3.0}
+    for knows, says in (("none", "knows none beyond"), ("dynamics+map", "knows dynamics+map"),
+                        ("simulator", "knows simulator")):
+        _print_eval({**report, "knowledge": knows, "privileged": knows == "simulator"})
+        line = capsys.readouterr().out
+        assert says in line and ("PRIVILEGED" in line) == (knows == "simulator"), line

@@ -49,3 +49,33 @@ def test_a_key_that_names_nothing_is_one_line_exit_2(parser, capsys):
     assert main(["migrate", "check=perhaps"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["vdiff: error: check: must be true or false, got 'perhaps'"]
+
+
+def test_commands_whose_positionals_are_paths_refuse_an_unknown_key(parser, capsys):
+    # compare and release take checkpoints only: a key=value word that names none of their
+    # options is a mistaken setting, not a file to look for
+    for words in (["compare", "ck.pt", "bad=1"], ["release", "ck.pt", "bad=1"]):
+        with pytest.raises(ConfigError, match="bad: not a setting of vdiff "):
+            as_flags(parser, words)
+    # eval's positionals are paths and planner overrides: the word reaches its own check
+    assert as_flags(parser, ["eval", "ck.pt", "planner=mppi"]) == ["eval", "ck.pt", "planner=mppi"]
+
+
+def test_an_option_with_an_optional_value_is_the_flag_alone_for_true(parser):
+    # release --index [FOLDER]: index=true is the flag (its default folder), not a folder "true"
+    assert as_flags(parser, ["release", "index=true"]) == ["release", "--index"]
+    assert as_flags(parser, ["release", "index=false"]) == ["release"]
+    assert as_flags(parser, ["release", "index=out/rel"]) == ["release", "--index=out/rel"]
+    assert parser.parse_args(as_flags(parser, ["release", "index=true"])).index == "releases"
+
+
+def test_a_value_argparse_refuses_is_one_line_exit_2(capsys):
+    # argparse's own refusals (a bad int, a bad choice) come as one line too, not its usage
+    for words, says in ((["reproduce-table", "seeds=x"], "argument --seeds: invalid int value"),
+                        (["baseline", "nope", "umaze"], "invalid choice: 'nope' (choose from "
+                                                        "'mppi', 'cql', 'iql')")):
+        with pytest.raises(SystemExit) as exit_:
+            main(words)
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0], err

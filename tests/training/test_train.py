@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import lightning as L
@@ -159,7 +160,10 @@ def test_accumulated_batches_make_one_step_and_schedules_count_steps(tmp_path, d
     printed = capsys.readouterr()  # Lightning's bars write to stdout
     bar = (printed.out + printed.err).replace("\r", "\n").splitlines()
     assert any(line.startswith("train steps: 100%") and "20/20" in line for line in bar), bar[-5:]
-    assert not any("40/" in line or "/-2" in line for line in bar)  # not batches, no epochs
+    # not batches (x/40), no epochs (x/-2); only the bars' own lines, since log lines carry
+    # temporary paths such as pytest-40/
+    bars = [line for line in bar if "%|" in line]
+    assert bars and not any(re.search(r"\d/(40|-2)\b", line) for line in bars), bars[-5:]
     run = Path(metrics["run_dir"])
     assert metrics["global_step"] == 20
     assert count.batches == 40

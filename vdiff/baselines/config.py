@@ -16,7 +16,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from vdiff.config.choices import MazeName, MPPICost, Segmentation, Task
+from vdiff.config.choices import BaselineName, MazeName, MPPICost, Segmentation, Task
 from vdiff.config.identity import folder_config, result_config
 from vdiff.config.loading import (
     compose_layers,
@@ -130,7 +130,7 @@ class BaselineConfig:
     algorithm's section, so one baseline's defaults are no part of another's config or key.
     Roles as the planners' (vdiff.config.roles)."""
 
-    name: str  # each schema's own
+    name: BaselineName  # each schema's own
     maze: MazeName = MazeName.umaze
     budget: str = setting("cpu", role=LABEL)
     seed: int = 0  # training seed (CQL / IQL) or MPPI's sampling seed
@@ -172,13 +172,13 @@ class BaselineConfig:
 
 @dataclass
 class MPPIConfig(BaselineConfig):
-    name: str = "mppi"
+    name: BaselineName = BaselineName.mppi
     mppi: MPPIParams = field(default_factory=MPPIParams)
 
     @property
     def tag(self) -> str:
         """``mppi-dense-<budget>`` for the dense cost (a separate row)."""
-        cost = f"-{self.mppi.cost}" if self.mppi.cost != "sparse" else ""
+        cost = f"-{self.mppi.cost}" if self.mppi.cost != MPPICost.sparse else ""
         return f"mppi{cost}-{self.budget}"
 
     def _validate_params(self) -> None:
@@ -198,13 +198,13 @@ class OfflineConfig(BaselineConfig):
         _check(0 < params.tau <= 1, f"{self.name}.tau", "must be in (0, 1]", params.tau)
         # it learns the relabelled reward of the maze's fixed goal: not goal-conditioned, so
         # a random goal per episode would score a different task
-        _check(self.eval.task == "single", "eval.task",
+        _check(self.eval.task == Task.single, "eval.task",
                f"{self.name} is trained for the maze's fixed goal: only 'single'", self.eval.task)
 
 
 @dataclass
 class CQLConfig(OfflineConfig):
-    name: str = "cql"
+    name: BaselineName = BaselineName.cql
     cql: CQLParams = field(default_factory=CQLParams)
 
     def _validate_params(self) -> None:
@@ -215,7 +215,7 @@ class CQLConfig(OfflineConfig):
 
 @dataclass
 class IQLConfig(OfflineConfig):
-    name: str = "iql"
+    name: BaselineName = BaselineName.iql
     iql: IQLParams = field(default_factory=IQLParams)
 
     def _validate_params(self) -> None:
@@ -225,7 +225,8 @@ class IQLConfig(OfflineConfig):
 
 #: Each baseline's schema: the common settings and its own algorithm's section (named as the
 #: baseline). One entry per name of the registry.
-SCHEMAS: dict[str, type[BaselineConfig]] = {"mppi": MPPIConfig, "cql": CQLConfig, "iql": IQLConfig}
+SCHEMAS: dict[str, type[BaselineConfig]] = {
+    BaselineName.mppi: MPPIConfig, BaselineName.cql: CQLConfig, BaselineName.iql: IQLConfig}
 assert tuple(SCHEMAS) == BASELINE_NAMES
 
 
@@ -251,7 +252,7 @@ def _validate_eval(cfg: BaselineConfig) -> None:
 def _validate_data(d: BaselineDataConfig) -> None:
     _check(d.generate_steps is None or d.generate_steps >= 1000, "data.generate_steps",
            "must be >= 1000", d.generate_steps)
-    _check(d.segmentation != "fixed_goal",
+    _check(d.segmentation != Segmentation.fixed_goal,
            "data.segmentation", "must be 'none' or 'timeouts'", d.segmentation)
 
 

@@ -36,6 +36,8 @@ from vdiff.baselines.config import (
     training_identity,
 )
 from vdiff.checkpoints import BASELINE_CHECKPOINT
+from vdiff.config.choices import BaselineName
+from vdiff.config.registry import OFFLINE_NAMES
 from vdiff.config.schema import ConfigError
 from vdiff.envs.maps import cell_center, get_maze
 from vdiff.envs.maze2d import GOAL_RADIUS
@@ -151,7 +153,9 @@ def iql_config(cfg: IQLConfig):
 
 
 #: d3rlpy configs of the offline baselines, by name.
-ALGORITHMS: dict[str, Callable[[BaselineConfig], Any]] = {"cql": cql_config, "iql": iql_config}
+ALGORITHMS: dict[str, Callable[[BaselineConfig], Any]] = {
+    BaselineName.cql: cql_config, BaselineName.iql: iql_config}
+assert tuple(ALGORITHMS) == OFFLINE_NAMES
 
 
 def build_algo(cfg: BaselineConfig):

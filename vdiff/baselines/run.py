@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,8 @@ from vdiff.baselines.config import (
     baseline_config_to_yaml,
     comparable,
 )
+from vdiff.config.choices import MPPICost, Task
+from vdiff.config.registry import BASELINES
 from vdiff.envs.policies import Policy
 from vdiff.locks import writer_lock
 
@@ -37,7 +38,7 @@ EVAL_FILE = "eval.json"
 def paper_score(cfg: BaselineConfig) -> float | None:
     """The paper's score for this row (its Table I, conf/table/paper.yaml), written beside
     ours; None for rows it does not have (dense MPPI, multi task)."""
-    if cfg.eval.task != "single" or (isinstance(cfg, MPPIConfig) and cfg.mppi.cost != "sparse"):
+    if cfg.eval.task != Task.single or (isinstance(cfg, MPPIConfig) and cfg.mppi.cost != MPPICost.sparse):
         return None
     from vdiff.config.table import load_table
 
@@ -75,12 +76,9 @@ def prepare_offline(cfg: BaselineConfig, out: Path) -> Prepared:
     return Prepared(policy, meta)
 
 
-#: How each baseline gets its policy (training first where it learns).
-BASELINES: dict[str, Callable[[BaselineConfig, Path], Prepared]] = {
-    "mppi": prepare_mppi,
-    "cql": prepare_offline,
-    "iql": prepare_offline,
-}
+def prepare(cfg: BaselineConfig, out: Path) -> Prepared:
+    """The baseline's policy: trained first (resuming) where the registry says it learns."""
+    return (prepare_offline if BASELINES[cfg.name].trains else prepare_mppi)(cfg, out)
 
 
 def _reusable(path: Path, config: dict[str, Any], meta: dict[str, Any]) -> dict[str, Any] | None:
@@ -103,7 +101,7 @@ def run_baseline(cfg: BaselineConfig) -> dict[str, Any]:
     git_commit()  # pins the commit this process records to the code it started with
     out = run_dir(cfg)
     with writer_lock(out):  # one writer per run folder: a second run of it is refused
-        prepared = BASELINES[cfg.name](cfg, out)
+        prepared = prepare(cfg, out)
         write_text_atomic(out / "config.yaml", baseline_config_to_yaml(cfg))
         config = baseline_config_to_dict(cfg)
         result_path = out / EVAL_FILE
@@ -145,7 +143,7 @@ def evaluate_baseline(cfg: BaselineConfig, prepared: Prepared) -> dict[str, Any]
         "vdiff_version": __version__, "commit": git_commit(), "train_seed": cfg.seed,
         "action_dim": 2, "baseline": cfg.name, "budget": cfg.budget,
         # MPPI plans on the true simulator (privileged); CQL and IQL see only the dataset.
-        "privileged": cfg.privileged, "knowledge": "simulator" if cfg.privileged else "none",
+        "privileged": cfg.privileged, "knowledge": BASELINES[cfg.name].knows,
         "paper_score": paper_score(cfg), "run_dir": str(run_dir(cfg)),
         **prepared.meta, "config": baseline_config_to_dict(cfg),
     }

@@ -28,6 +28,29 @@ class Task(StrEnum):
     multi = "multi"  # a random goal cell per episode
 
 
+class Knowledge(StrEnum):
+    """What a planner or baseline uses beyond the dataset and the goal, most first: the
+    true simulator; the point mass's equations and the wall map; the wall map; nothing."""
+
+    simulator = "simulator"
+    dynamics_map = "dynamics+map"
+    map = "map"
+    none = "none"
+
+
+def privileged(knows: str) -> bool:
+    """Whether a result that ``knows`` this is privileged (marked †): it used the simulator."""
+    return knows == Knowledge.simulator
+
+
+class BaselineName(StrEnum):
+    """Names of ``vdiff.config.registry.BASELINES`` (one entry each)."""
+
+    mppi = "mppi"  # plans on the true simulator
+    cql = "cql"
+    iql = "iql"
+
+
 class Parameterization(StrEnum):
     eps = "eps"
     x0 = "x0"

@@ -5,26 +5,29 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from vdiff.config.choices import BaselineName, Knowledge, names, privileged
+
 
 @dataclass(frozen=True)
 class BaselineKind:
-    name: str
+    name: BaselineName
     trains: bool  # it trains a model (a checkpoint, a release); MPPI plans on the simulator
-    knows: str  # what it uses beyond the dataset and the goal (planning.scorers.KNOWLEDGE)
+    knows: Knowledge  # what it uses beyond the dataset and the goal
 
     @property
     def privileged(self) -> bool:
-        return self.knows == "simulator"
+        return privileged(self.knows)
 
     @property
     def needs_dataset(self) -> bool:
         return self.trains  # the offline learners train on it; MPPI never reads it
 
 
-BASELINES: dict[str, BaselineKind] = {
-    "mppi": BaselineKind("mppi", trains=False, knows="simulator"),
-    "cql": BaselineKind("cql", trains=True, knows="none"),
-    "iql": BaselineKind("iql", trains=True, knows="none"),
-}
-BASELINE_NAMES = tuple(BASELINES)
-OFFLINE_NAMES = tuple(n for n, b in BASELINES.items() if b.trains)
+BASELINES: dict[str, BaselineKind] = {kind.name: kind for kind in (
+    BaselineKind(BaselineName.mppi, trains=False, knows=Knowledge.simulator),
+    BaselineKind(BaselineName.cql, trains=True, knows=Knowledge.none),
+    BaselineKind(BaselineName.iql, trains=True, knows=Knowledge.none),
+)}
+assert tuple(BASELINES) == tuple(BaselineName)
+BASELINE_NAMES = names(BaselineName)  # plain strings, for messages and argparse
+OFFLINE_NAMES = tuple(str(n) for n, b in BASELINES.items() if b.trains)

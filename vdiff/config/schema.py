@@ -289,44 +289,44 @@ class PlannerConfig:
     def validate(self) -> PlannerConfig:
         check_choices(self, "eval.planner.")
         _check(self.k >= 1, "eval.planner.k", "must be >= 1", self.k)
-        _check(self.scorer != "learned" or bool(self.dynamics), "eval.planner.dynamics",
+        _check(self.scorer != Scorer.learned or bool(self.dynamics), "eval.planner.dynamics",
                "the learned scorer needs a model file (vdiff dynamics train writes one)",
                self.dynamics)
         _check(self.uncertainty_weight >= 0, "eval.planner.uncertainty_weight", "must be >= 0",
                self.uncertainty_weight)
-        _check(self.tie_break == "none" or self.scorer == "learned", "eval.planner.tie_break",
+        _check(self.tie_break == TieBreak.none or self.scorer == Scorer.learned, "eval.planner.tie_break",
                "applies to the learned scorer only", self.tie_break)
-        _check(self.terminal == "none" or (self.scorer == "learned" and self.rollout == "horizon"),
+        _check(self.terminal == Terminal.none or (self.scorer == Scorer.learned and self.rollout == Rollout.horizon),
                "eval.planner.terminal", "needs scorer=learned and rollout=horizon (a rollout "
                "that ends before the episode)", self.terminal)
-        _check(self.subgoal == "none" or bool(self.dynamics), "eval.planner.subgoal",
+        _check(self.subgoal == Subgoal.none or bool(self.dynamics), "eval.planner.subgoal",
                "needs a learned map: eval.planner.dynamics=PATH", self.subgoal)
         _check(self.subgoal_reach > 0, "eval.planner.subgoal_reach", "must be > 0",
                self.subgoal_reach)
-        _check(self.subgoal_reach == 1.0 or self.subgoal != "none" or self.waypoint != "none",
+        _check(self.subgoal_reach == 1.0 or self.subgoal != Subgoal.none or self.waypoint != Waypoint.none,
                "eval.planner.subgoal_reach", "applies to subgoal=geodesic or waypoint=sight only",
                self.subgoal_reach)
-        _check(self.waypoint == "none" or bool(self.dynamics), "eval.planner.waypoint",
+        _check(self.waypoint == Waypoint.none or bool(self.dynamics), "eval.planner.waypoint",
                "needs a learned map: eval.planner.dynamics=PATH", self.waypoint)
-        _check(self.contact == "axis" or self.scorer == "learned", "eval.planner.contact",
+        _check(self.contact == Contact.axis or self.scorer == Scorer.learned, "eval.planner.contact",
                "applies to the learned scorer only", self.contact)
         _check(self.contact_sigma > 0, "eval.planner.contact_sigma", "must be > 0",
                self.contact_sigma)
         _check(0 < self.contact_level < 1, "eval.planner.contact_level", "must be in (0, 1)",
                self.contact_level)
-        _check(self.contact_level == 0.5 or self.contact == "smooth", "eval.planner.contact_level",
+        _check(self.contact_level == 0.5 or self.contact == Contact.smooth, "eval.planner.contact_level",
                "applies to contact=smooth only", self.contact_level)
         levels = self.contact_levels
         _check(levels is None or (len(levels) >= 1 and all(0 < v < 1 for v in levels)),
                "eval.planner.contact_levels", "must be a non-empty list of levels in (0, 1)",
                levels)
-        _check(levels is None or self.contact == "smooth", "eval.planner.contact_levels",
+        _check(levels is None or self.contact == Contact.smooth, "eval.planner.contact_levels",
                "applies to contact=smooth only", levels)
         # the rollouts take contact_levels, paths along the map contact_level: one of the two
         _check(levels is None or self.contact_level == 0.5, "eval.planner.contact_levels",
                "replaces contact_level for the rollouts; leave contact_level at 0.5", levels)
         _check(self.fill_holes >= 0, "eval.planner.fill_holes", "must be >= 0", self.fill_holes)
-        _check(self.fill_holes == 0 or self.contact == "smooth", "eval.planner.fill_holes",
+        _check(self.fill_holes == 0 or self.contact == Contact.smooth, "eval.planner.fill_holes",
                "applies to contact=smooth only", self.fill_holes)
         _check(self.temperature >= 0, "eval.planner.temperature", "must be >= 0 (0: argmax)",
                self.temperature)
@@ -355,7 +355,7 @@ class PlannerConfig:
                    "eval.planner.arrival_fractions", "must be a non-empty list of fractions in "
                    "(0, 1], or null", fractions)
             # a weighted mean of plans that arrive on different rows neither arrives nor holds
-            _check(self.combine != "mean", "eval.planner.combine",
+            _check(self.combine != Combiner.mean, "eval.planner.combine",
                    "mean averages plans that arrive on different rows: use select or sample "
                    "with eval.planner.arrival_fractions", self.combine)
         return self
@@ -433,7 +433,7 @@ class RunConfig:
                "must be a positive multiple of 8 (GroupNorm uses 8 groups)", self.model.dim)
         _check(len(self.model.dim_mults) >= 1 and all(x >= 1 for x in self.model.dim_mults),
                "model.dim_mults", "must be a non-empty list of positive integers", self.model.dim_mults)
-        _check(self.data.arrival == "none" or self.data.segmentation == "timeouts", "data.arrival",
+        _check(self.data.arrival == Arrival.none or self.data.segmentation == Segmentation.timeouts, "data.arrival",
                "'hold' pads trips, so it needs data.segmentation=timeouts", self.data.arrival)
         _check(0 < self.data.val_fraction < 1, "data.val_fraction", "must be in (0, 1)",
                self.data.val_fraction)

@@ -12,11 +12,12 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
+from vdiff.config.choices import Knowledge, names, privileged
 from vdiff.config.loading import conf_dir
 from vdiff.config.registry import BASELINE_NAMES, BASELINES
 from vdiff.config.schema import MAZE_NAMES, ConfigError
 
-KNOWS = ("simulator", "dynamics+map", "map", "none")
+KNOWS = names(Knowledge)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,7 +44,7 @@ class Column:
     @property
     def heading(self) -> str:
         """The label, with † where the planner uses the simulator."""
-        return self.label + (" †" if self.knows == "simulator" else "")
+        return self.label + (" †" if privileged(self.knows) else "")
 
     @property
     def is_baseline(self) -> bool:
@@ -100,7 +101,7 @@ def _column(i: int, raw: Mapping[str, Any], where: str) -> Column:
     if baseline is not None and baseline not in BASELINE_NAMES:
         raise fail("baseline", f"must be one of {', '.join(BASELINE_NAMES)}")
     if baseline is not None and knows != BASELINES[baseline].knows:
-        raise fail("knows", f"{baseline} knows {BASELINES[baseline].knows!r} "
+        raise fail("knows", f"{baseline} knows '{BASELINES[baseline].knows}' "
                             "(vdiff.config.registry)")
     return Column(key=raw["key"], label=raw["label"],
                   paper={m: (float(paper[m]) if m in paper else None) for m in MAZE_NAMES},

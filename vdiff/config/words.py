@@ -12,12 +12,14 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 from vdiff.config.schema import ConfigError
 
 #: Positional arguments that take a run's ``key=value`` overrides: a ``key=value`` word that
-#: names no option goes there; a command without one refuses it in one line.
-OVERRIDE_DESTS = ("overrides", "checkpoint", "words", "args")
+#: names no option goes there; a command without one (its positionals are paths) refuses it
+#: in one line.
+OVERRIDE_DESTS = ("overrides", "words", "args")
 
 _TRUE = ("true", "yes", "1", "on")
 _FALSE = ("false", "no", "0", "off")
@@ -63,6 +65,18 @@ def _flag(name: str, action: argparse.Action, value: str) -> list[str]:
         if value.strip().lower() not in _TRUE + _FALSE:
             raise ConfigError(f"{name.replace('-', '_')}: must be true or false, got {value!r}")
         return [f"--{name}"] if value.strip().lower() in _TRUE else []
+    if action.nargs == "?" and action.const is not None:  # an optional value: key=true
+        lowered = value.strip().lower()  # is the flag alone (its const), key=false no flag
+        if lowered in _TRUE + _FALSE:
+            return [f"--{name}"] if lowered in _TRUE else []
     if action.nargs in ("+", "*"):  # lists: key=a,b
         return [f"--{name}", *[v for v in value.split(",") if v]]
     return [f"--{name}={value}"]
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose refusals are one line (``prog: error: ...``, exit code 2), as
+    a bad ``key=value`` is: not the usage block first."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (--help for usage)\n")

@@ -19,6 +19,7 @@ import lightning as L
 import numpy as np
 from torch.utils.data import DataLoader
 
+from vdiff.config.choices import Arrival, Segmentation
 from vdiff.config.schema import ARRIVALS
 from vdiff.data.io import load_dataset
 from vdiff.data.normalizers import Normalizer, build_normalizer
@@ -108,7 +109,7 @@ class Maze2DDataModule(L.LightningDataModule):
     # ------------------------------------------------------------------ setup
 
     def _goal_xy(self) -> tuple[float, float] | None:
-        if self.segmentation != "fixed_goal":
+        if self.segmentation != Segmentation.fixed_goal:
             return None
         from vdiff.data.io import infer_maze
         from vdiff.envs.maps import cell_center, get_maze
@@ -138,7 +139,7 @@ class Maze2DDataModule(L.LightningDataModule):
         self.train_episodes, self.val_episodes = split_episodes(self.bounds, self.horizon, self.val_fraction,
                                                                 self.seed, holds_window)
         self.normalizer = build_normalizer(self.normalizer_kind, rows[_rows_of(self.bounds, self.train_episodes)])
-        if self.arrival == "hold":  # one row at rest per episode, after the stream's rows
+        if self.arrival == Arrival.hold:  # one row at rest per episode, after the stream's rows
             rows = np.concatenate([rows, hold_rows(rows, self.bounds, self.action_dim)])
         flat = normalize_rows(rows, self.normalizer)  # [N (+ E), D] float32, shared by both splits
         del rows
@@ -153,7 +154,7 @@ class Maze2DDataModule(L.LightningDataModule):
 
     def _windows(self, data: dict[str, np.ndarray]) -> np.ndarray:
         """``[M, 3]`` (start, stop, episode) of every window of the stream."""
-        if self.arrival == "none":  # no trip pads: every episode gives its full windows only
+        if self.arrival == Arrival.none:  # no trip pads: every episode gives its full windows only
             return arrival_windows(self.bounds, np.zeros(len(self.bounds), dtype=bool), self.horizon)
         if "goals" not in data:
             from vdiff.data.io import DatasetError
@@ -165,7 +166,7 @@ class Maze2DDataModule(L.LightningDataModule):
 
     def _split(self, flat: np.ndarray, windows: np.ndarray, episodes: np.ndarray) -> WindowDataset:
         chosen = windows[np.isin(windows[:, 2], episodes)]
-        if self.arrival == "none":
+        if self.arrival == Arrival.none:
             return WindowDataset(flat, chosen[:, 0], self.horizon)
         n_stream = len(flat) - len(self.bounds)  # the hold rows follow the stream's rows
         return WindowDataset(flat, chosen[:, 0], self.horizon, stops=chosen[:, 1],

@@ -34,6 +34,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, Sampler
 
+from vdiff.config.choices import Segmentation
 from vdiff.config.schema import SEGMENTATIONS
 from vdiff.data.normalizers import Normalizer, build_normalizer
 
@@ -128,13 +129,13 @@ def segment_ends(data: Mapping[str, np.ndarray], segmentation: str = "fixed_goal
     for key in ("terminals", "resets"):
         if key in data:
             ends |= np.asarray(data[key], dtype=bool)
-    if segmentation == "timeouts":
+    if segmentation == Segmentation.timeouts:
         ends |= np.asarray(data["timeouts"], dtype=bool)
-    elif segmentation == "fixed_goal":
+    elif segmentation == Segmentation.fixed_goal:
         if goal_xy is None:
             raise ValueError("segmentation='fixed_goal' needs the maze's goal_xy")
         ends |= fixed_goal_ends(data["observations"], goal_xy)
-    elif segmentation != "none":
+    elif segmentation != Segmentation.none:
         raise ValueError(f"unknown segmentation {segmentation!r}; choose from {SEGMENTATIONS}")
     return ends
 

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from vdiff import __version__
+from vdiff.config.choices import privileged
 from vdiff.config.identity import training_config, training_hash
 from vdiff.config.loading import differences
 from vdiff.config.schema import ConfigError, EvalConfig
@@ -44,7 +45,7 @@ class EvalReport:
 
     @property
     def privileged(self) -> bool:
-        return self.knowledge == "simulator"
+        return privileged(self.knowledge)
 
     def to_json(self) -> dict[str, Any]:
         return {**self.meta, **{k: _plain(v) for k, v in self.summary.items()},

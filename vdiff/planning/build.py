@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from vdiff.config.choices import Replanning, Rollout, RolloutFrom, ScoreScale, Subgoal, Waypoint
+from vdiff.config.choices import Scorer as ScorerName
 from vdiff.config.schema import ROLLOUT_SCORERS, EvalConfig, PlannerConfig, omit_neutral
 from vdiff.envs.maps import get_maze
 from vdiff.planning.bundle import PlannerBundle
@@ -39,11 +41,11 @@ def build_policy(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None, seed
     eval_cfg = (eval_cfg or bundle.cfg.eval).validate(bundle.cfg.diffusion.n_timesteps)
     p = eval_cfg.planner
     planner = build_planner(bundle, eval_cfg)
-    scored = p.k > 1 or (p.keep_previous and p.replan != "none")
+    scored = p.k > 1 or (p.keep_previous and p.replan != Replanning.none)
     scorer = _scorer(p, bundle.cfg.maze.name, bundle.horizon) if scored else None
     mppi = MPPI(scorer, k=p.k, temperature=p.temperature, combine=p.combine, seed=seed)
     replanning = build_replanning(p.replan, bundle.horizon, p.replan_every, p.num_segments)
-    warm = WarmStart(p.warm_start) if p.warm_start > 0 and p.replan != "none" else None
+    warm = WarmStart(p.warm_start) if p.warm_start > 0 and p.replan != Replanning.none else None
     generator = torch.Generator(device=planner.device).manual_seed(seed)
     return PlannerPolicy(planner, mppi, replanning, warm, generator=generator,
                          keep_history=keep_history,
@@ -56,29 +58,29 @@ def build_policy(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None, seed
 def _subgoals(p: PlannerConfig, maze: str) -> GeodesicSubgoals | None:
     """The subgoals ``p.subgoal`` and waypoints ``p.waypoint`` name, on the learned map the
     scorer walls with."""
-    if p.subgoal == "none" and p.waypoint == "none":
+    if p.subgoal == Subgoal.none and p.waypoint == Waypoint.none:
         return None
-    who = f"subgoal={p.subgoal}" if p.subgoal != "none" else f"waypoint={p.waypoint}"
+    who = f"subgoal={p.subgoal}" if p.subgoal != Subgoal.none else f"waypoint={p.waypoint}"
     model = load_learned_dynamics(maze, p.dynamics, who=who)
     return GeodesicSubgoals(model, reach=p.subgoal_reach, sigma=p.contact_sigma,
                             level=p.contact_level, holes=p.fill_holes,
-                            heading=p.subgoal == "geodesic", sight=p.waypoint == "sight")
+                            heading=p.subgoal == Subgoal.geodesic, sight=p.waypoint == Waypoint.sight)
 
 
 def _scorer(p: PlannerConfig, maze: str, horizon: int) -> Scorer:
     """The scorer ``p`` names, with its rollout settings (model / sim) and score scale."""
     kwargs: dict[str, Any] = {}
-    if p.scorer == "learned":
+    if p.scorer == ScorerName.learned:
         kwargs = {"dynamics": p.dynamics, "uncertainty_weight": p.uncertainty_weight,
                   "tie_break": p.tie_break, "terminal": p.terminal, "contact": p.contact,
                   "contact_sigma": p.contact_sigma, "contact_level": p.contact_level,
                   "contact_levels": p.contact_levels, "fill_holes": p.fill_holes,
-                  "rollout_steps": horizon - 1 if p.rollout == "horizon" else None}
+                  "rollout_steps": horizon - 1 if p.rollout == Rollout.horizon else None}
     if p.scorer in ROLLOUT_SCORERS:
-        kwargs = {"rollout_steps": horizon - 1 if p.rollout == "horizon" else None,
-                  "from_start": p.rollout_from == "start"}
+        kwargs = {"rollout_steps": horizon - 1 if p.rollout == Rollout.horizon else None,
+                  "from_start": p.rollout_from == RolloutFrom.start}
     scorer = build_scorer(p.scorer, maze, **kwargs)
-    return D4RLNormalized(scorer, maze) if p.score == "normalized" else scorer
+    return D4RLNormalized(scorer, maze) if p.score == ScoreScale.normalized else scorer
 
 
 def planner_meta(policy: PlannerPolicy, eval_cfg: EvalConfig) -> dict[str, Any]:

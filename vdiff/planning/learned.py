@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from vdiff.config.choices import Contact, Knowledge, Terminal, TieBreak, names
 from vdiff.models.dynamics import CONTACT_LEVEL, CONTACT_SIGMA, CONTACTS
 from vdiff.planning.controller import track
 from vdiff.planning.scorers import GOAL_RADIUS, ScoreContext
@@ -50,7 +51,7 @@ class LearnedScorer:
     """
 
     privileged = False
-    knowledge = "none"  # nothing but the dataset and the goal
+    knowledge = Knowledge.none  # nothing but the dataset and the goal
 
     def __init__(self, step, goal_radius: float = GOAL_RADIUS, clip: float = 1.0,
                  rollout_steps: int | None = None, uncertainty_weight: float = 0.0,
@@ -60,13 +61,13 @@ class LearnedScorer:
                  contact_levels: Sequence[float] | None = None, fill_holes: float = 0.0) -> None:
         if uncertainty_weight < 0:
             raise ValueError(f"uncertainty_weight must be >= 0, got {uncertainty_weight}")
-        if tie_break not in ("none", "closest", "geodesic"):
-            raise ValueError(f"tie_break must be 'none', 'closest' or 'geodesic', got {tie_break!r}")
+        for name, value, choice in (("tie_break", tie_break, TieBreak),
+                                    ("terminal", terminal, Terminal)):
+            if value not in names(choice):
+                raise ValueError(f"{name} must be one of {names(choice)}, got {value!r}")
         self.tie_break = tie_break
-        if terminal not in ("none", "geodesic"):
-            raise ValueError(f"terminal must be 'none' or 'geodesic', got {terminal!r}")
         for name, value in (("terminal", terminal), ("tie_break", tie_break)):
-            if value == "geodesic" and not (isinstance(step, torch.nn.Module)
+            if value == TieBreak.geodesic and not (isinstance(step, torch.nn.Module)
                                             and getattr(step, "has_support", False)):
                 raise ValueError(f"{name}='geodesic' needs a dynamics model with a learned map")
         self.terminal = terminal
@@ -81,11 +82,11 @@ class LearnedScorer:
         self.levels = tuple(float(v) for v in contact_levels) if contact_levels else (contact_level,)
         if not all(0 < v < 1 for v in self.levels):
             raise ValueError(f"contact_levels must be in (0, 1), got {list(self.levels)}")
-        if contact_levels and (self.model is None or contact != "smooth"):
+        if contact_levels and (self.model is None or contact != Contact.smooth):
             raise ValueError("contact_levels needs a dynamics model with contact='smooth'")
         if fill_holes < 0:
             raise ValueError(f"fill_holes must be >= 0, got {fill_holes}")
-        if fill_holes and (self.model is None or contact != "smooth"):
+        if fill_holes and (self.model is None or contact != Contact.smooth):
             raise ValueError("fill_holes needs a dynamics model with contact='smooth'")
         self.holes = float(fill_holes)
         self.step: StepFn = (partial(step.step, contact=contact, contact_sigma=contact_sigma,
@@ -121,7 +122,7 @@ class LearnedScorer:
         returns = torch.zeros(n * k, dtype=torch.float64)
         penalty = torch.zeros(n * k, dtype=torch.float64)
         closest = torch.full((n * k,), math.inf, dtype=torch.float64)
-        paths = self._geodesics(goal) if self.tie_break == "geodesic" else None
+        paths = self._geodesics(goal) if self.tie_break == TieBreak.geodesic else None
         with torch.no_grad():
             for step in range(int(left.max())):
                 u = track(plans, t0 + step, state, clip=self.clip)
@@ -134,9 +135,9 @@ class LearnedScorer:
                 closest = torch.where(live, torch.minimum(closest, near.double()), closest)
                 penalty += torch.where(live, spread.double(), 0.0)
         scores = returns - self.uncertainty_weight * penalty
-        if self.terminal == "geodesic":
+        if self.terminal == Terminal.geodesic:
             scores = scores + self._beyond(state, goal, np.maximum(full - left, 0), k)
-        if self.tie_break != "none":
+        if self.tie_break != TieBreak.none:
             scores = scores + 0.5 * torch.exp(-closest)
         return scores.reshape(n, k // n_levels, n_levels).mean(-1).numpy()
 
@@ -190,7 +191,7 @@ class GeodesicSubgoals:
     ``subgoals(xy [M, 2], goal [M, 2], rows_left) -> [M, 2]``.
     """
 
-    knowledge = "none"
+    knowledge = Knowledge.none
     SIGHT_POINTS = 8  # candidate points along the path, evenly spaced up to the subgoal
     SIGHT_SAMPLES = 24  # points tested along each straight line
     # a line that grazes the wall counts as in sight: the path's points are cell centres on

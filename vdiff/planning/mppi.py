@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vdiff.planning.scorers import Knowledge, ScoreContext, Scorer, knowledge_of
+from vdiff.config.choices import Knowledge, privileged
+from vdiff.planning.scorers import ScoreContext, Scorer, knowledge_of
 
 # (plans [N, K, H, D], weights [N, K], rng, prefer) -> (plan [N, H, D], chosen [N])
 Combiner = Callable[..., tuple[np.ndarray, np.ndarray]]
@@ -128,12 +129,12 @@ class MPPI:
     def knowledge(self) -> Knowledge:
         """What decisions use beyond the dataset and the goal: the scorer's knowledge when
         they are scored (k > 1), else nothing."""
-        return knowledge_of(self.scorer) if self.k > 1 else "none"
+        return knowledge_of(self.scorer) if self.k > 1 else Knowledge.none
 
     @property
     def privileged(self) -> bool:
         """True when decisions use the true simulator."""
-        return self.knowledge == "simulator"
+        return privileged(self.knowledge)
 
     def choose(self, candidates: np.ndarray, ctx: ScoreContext, action_dim: int,
                prefer: int | None = None) -> Decision:

@@ -17,6 +17,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
+from vdiff.config.choices import Knowledge, privileged
 from vdiff.planning.controller import track
 from vdiff.planning.mppi import MPPI, Decision
 from vdiff.planning.replanning import (
@@ -26,7 +27,7 @@ from vdiff.planning.replanning import (
     plan_conditions,
     shift_plans,
 )
-from vdiff.planning.scorers import Knowledge, ScoreContext, knowledge_of
+from vdiff.planning.scorers import ScoreContext, knowledge_of
 
 
 def _reset_inputs(obs, goal, mask, plans):
@@ -148,12 +149,12 @@ class PlannerPolicy:
         """What choosing plans uses beyond the dataset and the goal: the scorer's knowledge
         when plans are scored (k > 1 or keep_previous), else nothing (`KNOWLEDGE`)."""
         scored = self.mppi.k > 1 or self.keep_previous
-        return knowledge_of(self.mppi.scorer) if scored else "none"
+        return knowledge_of(self.mppi.scorer) if scored else Knowledge.none
 
     @property
     def privileged(self) -> bool:
         """True when the true simulator chooses plans."""
-        return self.knowledge == "simulator"
+        return privileged(self.knowledge)
 
     def goal_rows(self, row: int) -> np.ndarray:
         """[K] the candidates' goal rows for a plan with the current state on ``row``:

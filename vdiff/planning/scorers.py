@@ -29,20 +29,19 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, Protocol, get_args
+from typing import Any, Protocol
 
 import numpy as np
 
+from vdiff.config.choices import Knowledge, names
 from vdiff.envs.maps import MazeSpec, get_maze, is_free, normalized_score
 from vdiff.envs.pointmass import PointMassLimits
 from vdiff.planning.controller import track
 
 GOAL_RADIUS = 0.5  # D4RL's sparse-reward threshold (vdiff.envs.maze2d.GOAL_RADIUS; tested)
 
-#: What a scorer (and so a planner) uses beyond the dataset and the goal, most first:
-#: the true simulator; the point mass's equations and the wall map; the wall map; nothing.
-Knowledge = Literal["simulator", "dynamics+map", "map", "none"]
-KNOWLEDGE: tuple[str, ...] = get_args(Knowledge)
+#: What a scorer (and so a planner) may declare it uses beyond the dataset and the goal.
+KNOWLEDGE: tuple[str, ...] = names(Knowledge)
 
 
 def knowledge_of(scorer: Any) -> Knowledge:
@@ -138,8 +137,8 @@ class PlanScorer:
         # the dynamics hinge reads dt, mass, damping, gear and the velocity clip; without
         # walls it would know the dynamics alone, which has no label: say the one above
         if self.dynamics_weight > 0:
-            return "dynamics+map"
-        return "map" if self.wall_weight > 0 else "none"
+            return Knowledge.dynamics_map
+        return Knowledge.map if self.wall_weight > 0 else Knowledge.none
 
     def terms(self, states: np.ndarray, ctx: ScoreContext) -> dict[str, np.ndarray]:
         """The score's parts, each [N, K]: goal_steps, wall_states, dynamics."""
@@ -174,7 +173,7 @@ class ModelScorer(Rollout):
     walls: knowledge "dynamics+map". All N x K rollouts step together in numpy.
     """
 
-    knowledge: Knowledge = "dynamics+map"
+    knowledge: Knowledge = Knowledge.dynamics_map
 
     def __init__(self, maze: str | MazeSpec, goal_radius: float = GOAL_RADIUS, clip: float = 1.0,
                  limits: PointMassLimits | None = None, particle_radius: float = 0.1,
@@ -235,7 +234,7 @@ class SimScorer(Rollout):
     the episode's remainder is well defined.
     """
 
-    knowledge: Knowledge = "simulator"
+    knowledge: Knowledge = Knowledge.simulator
 
     def __init__(self, rollout_steps: int | None = None, goal_radius: float = GOAL_RADIUS,
                  clip: float = 1.0, from_start: bool = False) -> None:

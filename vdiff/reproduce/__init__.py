@@ -40,7 +40,7 @@ training is not repeated; delete its folder to retrain).
 Runs are never written while another process is at work in their folder (a live training
 or baseline run holds the folder's writer lock, ``vdiff.locks``): such a cell is reported
 as running elsewhere and left for a later invocation. Cells this process works on are locked
-(``fcntl.flock``), so several invocations (e.g. one per column, scripts/gpu_table.sh) can
+(``filelock``), so several invocations (e.g. one per column, scripts/gpu_table.sh) can
 share a run dir; a cell another invocation is making is left for after the rest, so the
 same command started twice splits its cells.
 """

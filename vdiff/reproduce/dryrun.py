@@ -13,9 +13,9 @@ from vdiff.reproduce.records import _read_json, adoptable, cached_record
 from vdiff.reproduce.run import (
     MADE_ELSEWHERE,
     _dependency,
-    _writer_elsewhere,
     require_gpu,
     usable_release,
+    writer_elsewhere_says,
 )
 
 Estimate = tuple[float | None, float | None]  # (training, evaluation) minutes; None: unknown
@@ -40,7 +40,7 @@ def _plan(cell: Cell, opts: Options, force: bool, cost: Costs) -> tuple[str, Est
         # the dependency's own evaluation is its own cell's estimate
         return (f"to evaluate with {' '.join(cell.evaluate)}, the model of "
                 f"{dependency.column.key} ({text})"), (training, evaluation)
-    busy = _writer_elsewhere(cell.folder)
+    busy = writer_elsewhere_says(cell.folder)
     if busy:
         return f"running elsewhere ({busy})", (None, evaluation)
     trained_here = cell.checkpoint is not None and cell.checkpoint.is_file()

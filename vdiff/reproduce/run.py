@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from vdiff.atomic import write_text_atomic
+from vdiff.config.choices import Scorer
 from vdiff.config.schema import MAZE_NAMES, ConfigError
 from vdiff.locks import LockHeld, exclusive
 from vdiff.reproduce.cells import (
@@ -44,7 +45,7 @@ class CellBusy(RuntimeError):
 
 
 
-def _writer_elsewhere(folder: Path) -> str | None:
+def writer_elsewhere_says(folder: Path) -> str | None:
     """Why another process is writing ``folder``, or None: a live ``vdiff train`` or baseline
     run holds the folder's writer lock (``vdiff.locks``) for as long as it runs."""
     from vdiff.locks import LOCK_NAME, writer_elsewhere
@@ -57,7 +58,7 @@ def _check_folder(cell: Cell) -> None:
     holding a training of other settings raises ConfigError naming the keys (never
     continued); its evaluation settings may differ: the final evaluation is made again.
     (The baselines' own training refuses a checkpoint of other settings likewise.)"""
-    busy = _writer_elsewhere(cell.folder)
+    busy = writer_elsewhere_says(cell.folder)
     if busy:
         raise CellBusy(busy)
     path = cell.folder / "config.yaml"
@@ -89,7 +90,7 @@ def _train_cell(cell: Cell) -> dict[str, Any]:
 def _evaluate_cell(cell: Cell, dependency: Cell, opts: Options) -> dict[str, Any]:
     """The dependency's trained model (its checkpoint where it trained, else its release)
     evaluated with the column's overrides (planner, eta)."""
-    if cell.evaluated is not None and cell.evaluated.eval.planner.scorer == "learned":
+    if cell.evaluated is not None and cell.evaluated.eval.planner.scorer == Scorer.learned:
         ensure_dynamics(opts, cell.maze)
         # keyed by the dynamics model's content, which exists only now when it was just trained
         from vdiff.config import config_to_dict
@@ -114,16 +115,11 @@ def evaluate_model(cell: Cell, model: Path) -> dict[str, Any]:
     candidates per replan is nearly all of the cost of MPPI); MPPI (``model`` unused) plans
     on the simulator."""
     if cell.column.is_baseline:
-        from vdiff.baselines.run import (
-            BASELINES,
-            evaluate_baseline,
-            prepare_released,
-        )
+        from vdiff.baselines.run import evaluate_baseline, prepare, prepare_released
 
         log.info("%s: evaluating %s", cell.name, model if cell.column.has_model
                  else "MPPI on the simulator")
-        prepared = (BASELINES[cell.column.baseline](cell.cfg, cell.folder)
-                    if not cell.column.has_model
+        prepared = (prepare(cell.cfg, cell.folder) if not cell.column.has_model
                     else prepare_released(cell.cfg, model))
         return evaluate_baseline(cell.cfg, prepared)
     import torch
@@ -223,7 +219,7 @@ def obtain(cell: Cell, force: bool = False, opts: Options | None = None,
         return cell
     if not run:  # reading only: no lock, so a cell in the making elsewhere is not waited for
         _keep(cell, None if force else adoptable(cell), "adopted")
-        if cell.record is None and (busy := _writer_elsewhere(cell.folder)):
+        if cell.record is None and (busy := writer_elsewhere_says(cell.folder)):
             cell.status = f"running elsewhere: {busy}"
         return cell
     lock = contextlib.ExitStack()

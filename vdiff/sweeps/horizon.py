@@ -39,7 +39,7 @@ import optuna
 from vdiff.atomic import writable_dir
 from vdiff.config import ConfigError, load_config
 from vdiff.config.choices import Parameterization, SweepPruner, SweepSampler, names
-from vdiff.config.words import as_flags
+from vdiff.config.words import OneLineParser, as_flags
 from vdiff.errors import one_line_errors
 from vdiff.sweeps.design import (
     FINISHED,
@@ -82,7 +82,7 @@ def _floats(text: str) -> list[float]:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+    p = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("overrides", nargs="*", metavar="key=value",
                    help="vdiff config overrides, e.g. train.max_steps=2000 eval.episodes=10")
@@ -237,12 +237,12 @@ def make_objective(args: argparse.Namespace, space: dict[str, Any]):
     from vdiff.training.sweep import ModelCache, OptunaPruning
 
     cache = ModelCache(args.models_dir)
-    pruning = args.pruner != "none" and not args.multi_objective
+    pruning = args.pruner != SweepPruner.none and not args.multi_objective
     cells = cross_cells(space)
 
     def objective(trial: optuna.Trial):
         values = suggest(trial, space)
-        if args.sampler == "cross":
+        if args.sampler == SweepSampler.cross:
             check_cross_cell(trial.study, trial.number, values, cells)
         cfg = trial_config(args, values)
         episodes = cfg.eval.final_episodes if args.episodes is None else args.episodes
@@ -310,9 +310,9 @@ def run_study(args: argparse.Namespace) -> Path:
         args.trials = {"grid": grid_size,
                        "cross": len(cross_cells(space))}.get(args.sampler, 20)
     todo = args.trials - done
-    if args.sampler == "grid":  # an exhausted grid would only re-run a cell
+    if args.sampler == SweepSampler.grid:  # an exhausted grid would only re-run a cell
         todo = min(todo, grid_size - done)
-    if args.sampler == "cross":
+    if args.sampler == SweepSampler.cross:
         todo = min(todo, enqueue_cross(study, space))
     try:
         if todo > 0:
@@ -323,7 +323,7 @@ def run_study(args: argparse.Namespace) -> Path:
                                callbacks=[optuna.study.MaxTrialsCallback(args.trials,
                                                                          states=FINISHED),
                                           *([stop_when_no_cell_waits]
-                                            if args.sampler == "cross" else [])])
+                                            if args.sampler == SweepSampler.cross else [])])
         else:
             grid = " or a finished grid" if args.sampler in ("grid", "cross") else ""
             log.info("study %s: nothing to run, %d finished trials (--trials %d%s)", args.study,

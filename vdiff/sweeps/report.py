@@ -18,6 +18,7 @@ import optuna
 from optuna.trial import TrialState
 
 from vdiff import markdown
+from vdiff.atomic import write_text_atomic
 from vdiff.sweeps.storage import shown_url
 
 log = logging.getLogger("vdiff.sweeps")
@@ -255,5 +256,5 @@ def write_report(study: optuna.Study, out_dir: Path, url: str) -> Path:
             _plot(rows, space, axis, png)
             lines += [f"![score against {axis}]({png.name})", ""]
     path = out_dir / f"{name}.md"
-    path.write_text("\n".join(lines).rstrip() + "\n")
+    write_text_atomic(path, "\n".join(lines).rstrip() + "\n")  # a lost study is rebuilt from it
     return path
