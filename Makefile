@@ -70,8 +70,11 @@ SAMPLER ?= grid
 sweep: install ## The halved-horizon Optuna study on MAZE/BUDGET (SAMPLER=grid|cross|tpe; resumable; STUDY=name)
 	$(PY) sweeps/horizon.py maze=$(MAZE) budget=$(BUDGET) sampler=$(SAMPLER) study=$(STUDY) $(ARGS)
 
-compare-planners: install ## The planner grid (conf/compare/planners.yaml) on the released VD models of MAZE/BUDGET -> results/planners/MAZE/
-	$(VDIFF) compare releases/$(BUDGET)/$(MAZE)/vd/seed*.safetensors episodes=50 out=results/planners/$(MAZE)
+# the committed results/planners/umaze/ are of VD seeds 0 and 1 (COMPARE_SEEDS="0 1 2" adds seed 2)
+COMPARE_SEEDS ?= 0 1
+compare-planners: install ## The planner grid (conf/compare/planners.yaml) on the released VD models of MAZE/BUDGET (COMPARE_SEEDS) -> results/planners/MAZE/
+	$(VDIFF) compare $(foreach s,$(COMPARE_SEEDS),releases/$(BUDGET)/$(MAZE)/vd/seed$(s).safetensors) \
+	  episodes=50 out=results/planners/$(MAZE)
 
 notebook-strip: install ## Strip outputs from notebooks/*.ipynb before committing
 	$(PY) notebooks/strip_outputs.py

@@ -2,14 +2,14 @@
 
     vdiff train [key=value ...]            train a planner (conf/ + overrides)
     vdiff config [key=value ...]           print the resolved config of a run
-    vdiff data generate ENV [--steps N]    generate a Maze2D dataset (D4RL's procedure)
-    vdiff eval CHECKPOINT [planner=NAME] [eval.KEY=VALUE ...] [--episodes N]
+    vdiff data generate ENV [steps=N]      generate a Maze2D dataset (D4RL's procedure)
+    vdiff eval CHECKPOINT [planner=NAME] [eval.KEY=VALUE ...] [episodes=N]
                                            evaluate a trained planner in the environment
-    vdiff plan CHECKPOINT --start X,Y --goal X,Y --out plan.png [key=value ...]
+    vdiff plan CHECKPOINT start=X,Y goal=X,Y out=plan.png [key=value ...]
                                            draw one MPPI decision
     vdiff refscores MAZE                   random / expert / oracle reference returns
     vdiff dynamics train [key=value ...]   learn the dynamics from the dataset (`learned` scorer)
-    vdiff reproduce-table [--mazes ...]    train and evaluate every column of Table I
+    vdiff reproduce-table [mazes=...]      train and evaluate every column of Table I
     vdiff release CHECKPOINT OUT           export a checkpoint as a released model (safetensors)
 """
 

@@ -100,6 +100,11 @@ def load_grid(name: str, root: Path | None = None) -> list[Row]:
     return rows
 
 
+def write_result(path: Path, data: dict[str, Any]) -> None:
+    """One compared planner's result, as every one is stored."""
+    write_text_atomic(path, json.dumps(data, indent=1))
+
+
 def _result_path(out: Path, row: Row, train_seed: int) -> Path:
     return out / f"{row.key}-seed{train_seed}.json"
 
@@ -123,7 +128,7 @@ def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
              episodes: int, seed: int = 0, force: bool = False, progress: bool = True) -> None:
     """Evaluate every (row, checkpoint) not yet on disk; each result is written at once.
     ``out`` is one model's folder: a checkpoint of another model is refused."""
-    from vdiff.atomic import writable_dir, write_text_atomic
+    from vdiff.atomic import writable_dir
     from vdiff.evaluation.report import evaluate_planner, one_model
     from vdiff.planning.bundle import load_planner
 
@@ -148,7 +153,7 @@ def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
             if planner is not row.planner:  # the settings as the row (and its key) has them
                 data.update(planner_settings=dataclasses.asdict(row.planner),
                             dynamics=planner.dynamics)
-            write_text_atomic(path, json.dumps(data, indent=1))
+            write_result(path, data)
 
 
 def summarize_row(results: list[dict[str, Any]]) -> dict[str, Any]:

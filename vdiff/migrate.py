@@ -24,10 +24,11 @@ DEFAULT_PATHS = ("results/records", "results/planners")
 def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
     """Migrate every keyed result under ``paths``; the changes made (or, with
     ``dry_run``, to be made), one line each."""
-    from vdiff.compare import planner_key
+    from vdiff.compare import planner_key, write_result
     from vdiff.reproduce.records import migrate_record
 
     changes: list[str] = []
+    labels = grid_labels()
     for root in map(Path, paths):
         files = [root] if root.is_file() else sorted(root.rglob("*.json"))
         for path in files:
@@ -38,17 +39,29 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
             if not isinstance(data, dict):
                 continue
             if "column" in data and "config_hash" in data:  # a table record
-                new = migrate_record(data)
-                if new is not data:
+                # recorded before records said what the planner knew
+                known = _known(path, data) if data.get("knowledge") is None else data
+                new = migrate_record(known)
+                if new is not known:
                     changes.append(f"{path}: record version {data.get('record_version', 1)} -> "
                                    f"{new['record_version']} (config hash "
                                    f"{data['config_hash'][:12]} -> {new['config_hash'][:12]})")
+                if known is not data:
+                    changes.append(f"{path}: knowledge None -> {known['knowledge']!r} (its column's)")
+                if new is not data:
                     if not dry_run:
                         write_text_atomic(path, json.dumps(new, indent=2) + "\n")
             elif {"planner_settings", "train_seed", "label"} <= set(data):  # a compared planner
                 # (a plain `vdiff eval` result has no label and keeps the name it was given)
-                target = path.with_name(
-                    f"{planner_key(data['planner_settings'])}-seed{data['train_seed']}.json")
+                key = planner_key(data["planner_settings"])
+                new = _described(data, labels.get(key))
+                if new is not data:
+                    changes.append(f"{path}: " + ", ".join(
+                        f"{field} {data.get(field)!r} -> {new[field]!r}"
+                        for field in ("label", "knowledge") if new[field] != data.get(field)))
+                    if not dry_run:
+                        write_result(path, new)
+                target = path.with_name(f"{key}-seed{data['train_seed']}.json")
                 if target != path:
                     if target.exists():
                         raise FileExistsError(f"{path}: its new name {target.name} is taken")
@@ -56,6 +69,49 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
                     if not dry_run:
                         path.rename(target)
     return changes
+
+
+def _known(path: Path, record: dict) -> dict:
+    """A table record written before records said what the planner knew, with its column's
+    declared knowledge (conf/table, checked against the baselines' registry), which must
+    agree with the record's own ``privileged``."""
+    from vdiff.config.choices import privileged
+    from vdiff.reproduce.cells import BY_KEY
+
+    column = BY_KEY[record["column"]]
+    if privileged(column.knows) != bool(record.get("privileged")):
+        raise ValueError(f"{path}: its column knows {column.knows}, but the record says "
+                         f"privileged={record.get('privileged')}")
+    return dict(record, knowledge=str(column.knows))
+
+
+def grid_labels() -> dict[str, str]:
+    """The label of every row of the planner grids (conf/compare/*.yaml), by its key."""
+    from vdiff.compare import load_grid
+    from vdiff.config.loading import conf_dir
+
+    return {row.key: row.label for grid in sorted((conf_dir() / "compare").glob("*.yaml"))
+            for row in load_grid(grid.stem)}
+
+
+def _described(data: dict, label: str | None) -> dict:
+    """A compared planner's result with its grid row's label (a row relabelled since it was
+    measured) and, written before results declared it, the knowledge its scorer declares
+    (``planning.build.declared_knowledge`` of its stored settings); ``data`` when unchanged."""
+    from vdiff.config.choices import privileged
+    from vdiff.config.schema import PlannerConfig
+    from vdiff.planning.build import declared_knowledge
+
+    new = dict(data)
+    if label is not None:
+        new["label"] = label
+    if data.get("knowledge") is None:
+        planner = PlannerConfig(**data["planner_settings"])
+        new["knowledge"] = str(declared_knowledge(planner, data["maze"]))
+        if privileged(new["knowledge"]) != bool(data.get("privileged")):
+            raise ValueError(f"{data['label']}: its scorer knows {new['knowledge']}, but the "
+                             f"result says privileged={data.get('privileged')}")
+    return data if new == data else new
 
 
 def add_parser(sub: argparse._SubParsersAction, help: str) -> None:

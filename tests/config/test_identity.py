@@ -173,7 +173,8 @@ def test_version_one_records_migrate_to_the_cells_current_key(tmp_path):
                          (None, "resume"), ("eval", "figure")):
         (old_config[section] if section else old_config).pop(key, None)
     v1 = {"record_version": 1, "column": "vd", "maze": "umaze", "seed": 0, "budget": "cpu",
-          "config_hash": config_hash(old_config), "returns": [3.0, 4.0], "config": old_config}
+          "config_hash": config_hash(old_config), "returns": [3.0, 4.0], "config": old_config,
+          "knowledge": "none"}
     assert v1["config_hash"] != cell.config_hash  # the old key: labels, val_batches in it
     cell.cache.parent.mkdir(parents=True)
     cell.cache.write_text(json.dumps(v1))
@@ -193,13 +194,58 @@ def test_compared_planner_results_are_renamed_to_their_new_key(tmp_path):
     planner = load_config(["planner=mppi"]).eval.planner
     settings = dataclasses.asdict(planner)
     old = tmp_path / "model-select-receding-0123456789-seed1.json"
-    old.write_text(json.dumps({"planner_settings": settings, "train_seed": 1, "label": "x"}))
+    old.write_text(json.dumps({"planner_settings": settings, "train_seed": 1, "label": "x",
+                               "maze": "umaze", "knowledge": "dynamics+map"}))
     # a plain `vdiff eval` result (no grid row, no label) keeps the name it was given
     (tmp_path / "my_eval.json").write_text(json.dumps({"planner_settings": settings, "train_seed": 1}))
     assert migrate([tmp_path], dry_run=True) and old.is_file()
     migrate([tmp_path])
     assert (tmp_path / f"{Row('x', planner).key}-seed1.json").is_file() and not old.exists()
     assert (tmp_path / "my_eval.json").is_file()
+
+
+def test_compared_planner_results_get_their_rows_label_and_their_scorers_knowledge(tmp_path):
+    """Results measured before labels said what a scorer knows (and before results did) take
+    their grid row's label and the knowledge their stored settings' scorer declares."""
+    from vdiff.compare import load_grid
+    from vdiff.migrate import migrate
+
+    rows = {row.planner.scorer: row for row in load_grid("planners")
+            if row.planner.k > 1 and row.planner.scorer != "learned"}
+    for scorer, knows, privileged in (("sim", "simulator", True), ("plan", "dynamics+map", False),
+                                      ("model", "dynamics+map", False)):
+        row = rows[scorer]
+        path = tmp_path / f"{row.key}-seed0.json"
+        data = {"planner_settings": dataclasses.asdict(row.planner), "train_seed": 0,
+                "label": "old words", "maze": "umaze", "privileged": privileged}
+        path.write_text(json.dumps(data))
+        migrate([tmp_path])
+        stored = json.loads(path.read_text())
+        assert stored["label"] == row.label and stored["knowledge"] == knows, stored
+        assert stored["label"].endswith(f"{knows})")
+    # a result whose privileged flag contradicts its scorer is refused, not relabelled
+    data["privileged"] = True
+    data.pop("knowledge", None)
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match="its scorer knows dynamics\\+map, but the result says "
+                                         "privileged=True"):
+        migrate([tmp_path])
+
+
+def test_a_table_record_without_knowledge_takes_its_columns(tmp_path):
+    from vdiff.migrate import migrate
+
+    record = tmp_path / "records" / "cpu" / "umaze" / "mppi" / "seed0.json"
+    record.parent.mkdir(parents=True)
+    for privileged, says in ((True, "knowledge None -> 'simulator'"), (False, None)):
+        record.write_text(json.dumps({"column": "mppi", "config_hash": "abc", "record_version":
+                                      99, "privileged": privileged, "knowledge": None}))
+        if says is None:  # MPPI plans on the simulator: a record that says otherwise is wrong
+            with pytest.raises(ValueError, match="its column knows simulator"):
+                migrate([tmp_path / "records"])
+            continue
+        assert any(says in line for line in migrate([tmp_path / "records"]))
+        assert json.loads(record.read_text())["knowledge"] == "simulator"
 
 
 def test_the_committed_results_are_at_the_current_key_version(tmp_path):

@@ -79,3 +79,11 @@ def test_a_value_argparse_refuses_is_one_line_exit_2(capsys):
         assert exit_.value.code == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and says in err[0], err
+
+
+def test_a_list_option_does_not_swallow_the_overrides_after_it(parser):
+    # mazes=a,b is --mazes a b: placed last, so that an override after it stays an override
+    args = parser.parse_args(as_flags(parser, ["reproduce-table", "mazes=umaze,medium",
+                                               "eval.final_episodes=5", "seeds=2"]))
+    assert args.mazes == ["umaze", "medium"] and args.overrides == ["eval.final_episodes=5"]
+    assert args.seeds == 2

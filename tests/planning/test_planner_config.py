@@ -88,3 +88,24 @@ def test_rollout_settings_need_a_scorer_that_rolls_out():
                            + ": applies to the scorers"):
             load_config(["planner=mppi", "eval.planner.scorer=plan", override])
         assert load_config(["planner=mppi", override]).eval.planner.scorer == "model"
+
+
+def test_every_grid_label_ends_with_what_its_scorer_declares_it_knows():
+    """The planner grid's labels are free text: each must end with the knowledge its row's
+    scorer declares (the learned rows on the released U-Maze dynamics model), so that no
+    row reads as knowing less than it does."""
+    import re
+    from pathlib import Path
+
+    from vdiff.compare import load_grid
+    from vdiff.planning.build import declared_knowledge
+
+    repo = Path(__file__).resolve().parents[2]
+    seen = set()
+    for row in load_grid("planners"):
+        planner = row.for_model("cpu", "umaze", releases=repo / "releases")
+        knows = declared_knowledge(planner, "umaze")
+        tag = re.search(r"\((?:.*; )?(?:knows )?([a-z+]+)\)$", row.label)
+        assert tag and tag.group(1) == knows, (row.label, knows)
+        seen.add(str(knows))
+    assert seen == {"none", "dynamics+map", "simulator"}

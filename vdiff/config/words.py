@@ -45,19 +45,21 @@ def as_flags(parser: argparse.ArgumentParser, argv: Sequence[str]) -> list[str]:
                if opt.startswith("--") and opt != "--help"}
     takes_overrides = any(a.dest in OVERRIDE_DESTS for a in parser._actions if not a.option_strings)
     out: list[str] = []
+    lists: list[str] = []  # last: a list option takes every word after it up to the next option
     for word in argv:
         key, eq, value = word.partition("=")
         name = key.strip().replace("_", "-")
         if not eq or word.startswith("-") or "." in key or Path(word).exists():
             out.append(word)
         elif name in options:
-            out += _flag(name, options[name], value)
+            (lists if options[name].nargs in ("+", "*") else out).extend(
+                _flag(name, options[name], value))
         elif takes_overrides:
             out.append(word)
         else:
             known = ", ".join(sorted(o.replace("-", "_") for o in options)) or "none"
             raise ConfigError(f"{key}: not a setting of {parser.prog} (its settings: {known})")
-    return out
+    return out + lists
 
 
 def _flag(name: str, action: argparse.Action, value: str) -> list[str]:

@@ -23,7 +23,7 @@ from vdiff.planning.mppi import MPPI, Decision
 from vdiff.planning.planner import Planner
 from vdiff.planning.policy import PlannerPolicy
 from vdiff.planning.replanning import WarmStart, build_replanning
-from vdiff.planning.scorers import D4RLNormalized, Knowledge, Scorer, build_scorer
+from vdiff.planning.scorers import D4RLNormalized, Knowledge, Scorer, build_scorer, knowledge_of
 
 
 def build_planner(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None) -> Planner:
@@ -41,7 +41,7 @@ def build_policy(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None, seed
     eval_cfg = (eval_cfg or bundle.cfg.eval).validate(bundle.cfg.diffusion.n_timesteps)
     p = eval_cfg.planner
     planner = build_planner(bundle, eval_cfg)
-    scored = p.k > 1 or (p.keep_previous and p.replan != Replanning.none)
+    scored = _scored(p)
     scorer = _scorer(p, bundle.cfg.maze.name, bundle.horizon) if scored else None
     mppi = MPPI(scorer, k=p.k, temperature=p.temperature, combine=p.combine, seed=seed)
     replanning = build_replanning(p.replan, bundle.horizon, p.replan_every, p.num_segments)
@@ -53,6 +53,19 @@ def build_policy(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None, seed
                          keep_previous=scored and p.keep_previous, cold_stall=p.cold_stall,
                          arrival_fractions=p.arrival_fractions,
                          subgoals=_subgoals(p, bundle.cfg.maze.name))
+
+
+def _scored(p: PlannerConfig) -> bool:
+    """Whether plans are scored: several candidates, or the followed plan kept beside a new one."""
+    return p.k > 1 or (p.keep_previous and p.replan != Replanning.none)
+
+
+def declared_knowledge(p: PlannerConfig, maze: str) -> Knowledge:
+    """What a policy built from ``p`` knows beyond the dataset and the goal, from the scorer
+    it builds (as ``PlannerPolicy.knowledge``), without a model: nothing when plans are not
+    scored. Labels and stored results are checked against it."""
+    # the rollout's length (from the model's horizon) does not change what the scorer knows
+    return knowledge_of(_scorer(p, maze, horizon=2)) if _scored(p) else Knowledge.none
 
 
 def _subgoals(p: PlannerConfig, maze: str) -> GeodesicSubgoals | None:

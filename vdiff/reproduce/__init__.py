@@ -1,6 +1,6 @@
 """Table I of the paper, reproduced: every column trained and evaluated by vdiff.
 
-    vdiff reproduce-table [--mazes umaze ...] [--budget cpu] [--seeds 3] [--force] [key=value ...]
+    vdiff reproduce-table [mazes=umaze,...] [budget=cpu] [seeds=3] [force=true] [key=value ...]
     make reproduce-table MAZES=umaze BUDGET=cpu SEEDS=3 FORCE=1
 
 The columns are data, ``conf/table/paper.yaml`` (``vdiff.config.table``): each says how it
@@ -21,11 +21,11 @@ releases), ``format`` (the table's markdown / CSV / JSON), ``dryrun`` and ``cli`
 Each finished cell writes its *record*, ``results/records/<budget>/<maze>/<column>/seed<k>.json``
 (committed): the sha256 of its resolved config (``config_hash``), the config itself, the
 commit, the seeds, every episode's return, wall times, threads and the model it evaluated.
-The table is a function of the records alone, so ``--table-only`` rebuilds it on any
+The table is a function of the records alone, so ``table_only=true`` rebuilds it on any
 machine. Every trained cell's model is *released* to
 ``releases/<budget>/<maze>/<column>/seed<k>.safetensors`` (``vdiff.release``: EMA weights,
 normalizer, config; no optimizer state), committed beside the records: a cell with no record
-but a matching release evaluates it instead of training, and ``--from-released`` evaluates
+but a matching release evaluates it instead of training, and ``from_released=true`` evaluates
 every recorded cell's model again and compares the returns with the record.
 
 A cell whose record has the same hash is served from it; failing that, an ``eval.json``
@@ -34,7 +34,7 @@ adopted when its config resolves the same. The hash is of what the result depend
 the roles the schema declares (``vdiff.config.roles``): the model and its evaluation, not
 labels or where and how fast a run goes (folders, progress bars, thread counts, device,
 logging and checkpoint intervals). Results from another commit are reused and their commit is shown;
-``--force`` evaluates again (training resumes from the run's checkpoint: a finished
+``force=true`` evaluates again (training resumes from the run's checkpoint: a finished
 training is not repeated; delete its folder to retrain).
 
 Runs are never written while another process is at work in their folder (a live training
