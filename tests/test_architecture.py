@@ -23,10 +23,14 @@ def test_the_import_contracts_hold():
 
 
 def test_a_planner_loads_and_plans_without_lightning(tmp_path):
-    """Importing the planner and evaluating one never loads Lightning (a fresh interpreter)."""
-    code = ("import sys; import vdiff.planning, vdiff.evaluation.report; "
-            "assert 'lightning' not in sys.modules and 'd3rlpy' not in sys.modules, "
-            "sorted(m for m in sys.modules if m.startswith(('lightning', 'd3rlpy')))")
+    """Loading a released planner and evaluating it (one episode) never loads Lightning,
+    d3rlpy, Optuna or the trainers (a fresh interpreter)."""
+    code = ("import sys; from vdiff.evaluation.report import evaluate_checkpoint; "
+            "r = evaluate_checkpoint('releases/cpu/umaze/vd/seed0.safetensors', episodes=1, "
+            "progress=False); assert len(r.returns) == 1, r.returns; "
+            "bad = sorted(m for m in sys.modules if m.startswith(('lightning', 'd3rlpy', "
+            "'optuna', 'vdiff.training', 'vdiff.baselines', 'vdiff.dynamics.train'))); "
+            "assert not bad, bad")
     run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          timeout=300)
     assert run.returncode == 0, run.stderr[-3000:]

@@ -82,7 +82,8 @@ def test_data_generate_output_is_checked_before_generating(capsys, a_file, tmp_p
 
 @pytest.mark.parametrize("words,named", [(["umaze", "train.lr=1"], "train.lr"),
                                          (["umaze", "data.seed=x"], "data.seed"),
-                                         (["umaze", "medium"], "one maze"), (["maze=nowhere"], "maze")])
+                                         (["umaze", "medium"], "one maze"), (["maze=nowhere"], "maze"),
+                                         (["umaze", "mazefoo=1"], "mazefoo: not a dataset setting")])
 def test_data_generate_takes_the_dataset_settings_of_a_run_only(capsys, words, named):
     assert named in _one_line_error(capsys, ["data", "generate", *words])
 

@@ -72,7 +72,7 @@ def _cmd_data_generate(args: argparse.Namespace) -> int:
     if len(names) > 1:
         raise ConfigError(f"vdiff data generate: one maze, got {' '.join(names)}")
     for word in overrides:
-        if not word.split("=", 1)[0].startswith(DATA_KEYS):
+        if word.split("=", 1)[0].strip() not in DATA_KEYS:
             raise ConfigError(f"{word.split('=', 1)[0]}: not a dataset setting; vdiff data generate "
                               f"takes {', '.join(DATA_KEYS)}")
     if names:
