@@ -299,7 +299,7 @@ def test_a_folder_with_another_training_is_refused_but_not_another_evaluation(tm
 
 
 def test_a_run_another_process_writes_is_left_alone(tmp_path):
-    from vdiff.reproduce.run import _writer_elsewhere
+    from vdiff.reproduce.run import writer_elsewhere_says
 
     folder = tmp_path / "run"
     code = ("import time\nfrom vdiff.locks import writer_lock\n"
@@ -308,11 +308,11 @@ def test_a_run_another_process_writes_is_left_alone(tmp_path):
                             text=True)
     try:
         assert proc.stdout.readline() == "up\n"  # it holds the folder's writer lock
-        assert "another process holds" in _writer_elsewhere(folder)
+        assert "another process holds" in writer_elsewhere_says(folder)
     finally:
         proc.kill()
         proc.wait()
-    assert _writer_elsewhere(folder) is None  # its writer is gone: a killed run
+    assert writer_elsewhere_says(folder) is None  # its writer is gone: a killed run
 
 
 @pytest.mark.slow

@@ -65,12 +65,13 @@ def test_a_run_that_exists_is_a_refusal_not_a_crash(capsys, tmp_path, monkeypatc
 def test_eval_output_paths_are_checked_before_evaluating(capsys, a_file, tmp_path, out):
     path = out.format(file=a_file, dir=tmp_path)
     err = _one_line_error(capsys, ["eval", str(tmp_path / "missing.ckpt"), "--out", path])
-    assert "--out" in err  # refused for the output, before the checkpoint is even read
+    # refused for the output, before the checkpoint is even read
+    assert err.startswith(f"vdiff: error: out {path.split('/x.json')[0]}") and "missing" not in err
 
 
 def test_eval_num_envs_zero_is_refused(capsys, tmp_path):
     err = _one_line_error(capsys, ["eval", str(tmp_path / "x.ckpt"), "--num-envs", "0"])
-    assert "--num-envs" in err
+    assert "num_envs: must be >= 1" in err
 
 
 @pytest.mark.parametrize("out", ["{file}/x.hdf5", "{dir}"])
@@ -138,7 +139,7 @@ def test_plan_refuses_a_start_outside_the_maze(capsys, tmp_path):
     path = _tiny_checkpoint(tmp_path / "tiny.ckpt")
     err = _one_line_error(capsys, ["plan", str(path), "--start", "100,100", "--goal", "1,1",
                                    "--out", str(tmp_path / "plan.png")])
-    assert "--start 100,100: not a free position of maze2d-umaze-v1" in err
+    assert "start 100,100: not a free position of maze2d-umaze-v1" in err
     assert not (tmp_path / "plan.png").exists()
 
 

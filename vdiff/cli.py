@@ -128,11 +128,11 @@ def _split_overrides(words: Sequence[str], command: str) -> tuple[list[str], lis
 #: ``eval.*`` settings that only the evaluations during training read, and what ``vdiff
 #: eval`` / ``plan`` take instead (their command options).
 TRAINING_TIME_EVAL = {
-    "episodes": "vdiff {} runs episodes=N (--episodes)",
-    "final_episodes": "vdiff {} runs episodes=N (--episodes)",
-    "seed": "vdiff {} takes seed=N (--seed)",
+    "episodes": "vdiff {} runs episodes=N",
+    "final_episodes": "vdiff {} runs episodes=N",
+    "seed": "vdiff {} takes seed=N",
     "enabled": "vdiff {} always evaluates",
-    "figure": "vdiff {} draws with --video (eval) or --out (plan)",
+    "figure": "vdiff {} draws with video=FILE (eval) or out=FILE (plan)",
     "also": "evaluate each preset with its own planner=NAME",
     "also_episodes": "evaluate each preset with its own planner=NAME",
 }
@@ -190,11 +190,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from vdiff.evaluation.report import evaluate_checkpoint, one_model, pool_seeds
     from vdiff.planning.bundle import load_planner
 
-    for flag, value in (("--out", args.out), ("--video", args.video)):
+    for flag, value in (("out", args.out), ("video", args.video)):
         if value:
             writable_file(value, flag)
     if args.num_envs is not None and args.num_envs < 1:
-        raise ValueError(f"--num-envs: must be >= 1, got {args.num_envs} (omit it for all)")
+        raise ValueError(f"num_envs: must be >= 1, got {args.num_envs} (omit it for all)")
 
     paths, overrides = _split_overrides(args.words, "eval")
     if not paths:
@@ -238,7 +238,7 @@ def _parse_point(text: str, sizes: tuple[int, ...], name: str) -> tuple[float, .
     except ValueError:
         values = ()
     if len(values) not in sizes:
-        raise ValueError(f"--{name}: expected {' or '.join(map(str, sizes))} comma-separated "
+        raise ValueError(f"{name}: expected {' or '.join(map(str, sizes))} comma-separated "
                          f"numbers, got {text!r}")
     return values
 
@@ -253,7 +253,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     extra, overrides = _split_overrides(args.overrides, "plan")
     if extra:
         raise ValueError(f"vdiff plan: {extra[0]}: one checkpoint only, then key=value overrides")
-    writable_file(args.out, "--out")
+    writable_file(args.out, "out")
     bundle = load_planner(args.checkpoint)
     eval_cfg = _eval_config("plan", overrides, bundle.cfg.diffusion.n_timesteps)
     import numpy as np
@@ -261,7 +261,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     from vdiff.envs.maps import get_maze, is_free
 
     spec = get_maze(bundle.cfg.maze.name)
-    for name, point in (("--start", start), ("--goal", goal)):
+    for name, point in (("start", start), ("goal", goal)):
         if not bool(is_free(spec, np.asarray(point[:2], dtype=float))):
             raise ValueError(f"{name} {','.join(f'{v:g}' for v in point[:2])}: not a free "
                              f"position of {spec.env_id} (outside the maze or inside a wall)")
@@ -296,7 +296,7 @@ def _cmd_release(args: argparse.Namespace) -> int:
     if args.index:
         print(write_index(args.index))
     if not args.checkpoint and not args.index:
-        raise ValueError("vdiff release: give CHECKPOINT OUT, or --index FOLDER")
+        raise ValueError("vdiff release: give CHECKPOINT OUT, or index=FOLDER")
     return 0
 
 

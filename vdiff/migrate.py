@@ -54,7 +54,7 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
             elif {"planner_settings", "train_seed", "label"} <= set(data):  # a compared planner
                 # (a plain `vdiff eval` result has no label and keeps the name it was given)
                 key = planner_key(data["planner_settings"])
-                new = _described(data, labels.get(key))
+                new = _described(path, data, labels.get(key))
                 if new is not data:
                     changes.append(f"{path}: " + ", ".join(
                         f"{field} {data.get(field)!r} -> {new[field]!r}"
@@ -78,7 +78,10 @@ def _known(path: Path, record: dict) -> dict:
     from vdiff.config.choices import privileged
     from vdiff.reproduce.cells import BY_KEY
 
-    column = BY_KEY[record["column"]]
+    column = BY_KEY.get(str(record.get("column")))
+    if column is None:
+        raise ValueError(f"{path}: says no knowledge, and its column {record.get('column')!r} is "
+                         "not in the table to say it")
     if privileged(column.knows) != bool(record.get("privileged")):
         raise ValueError(f"{path}: its column knows {column.knows}, but the record says "
                          f"privileged={record.get('privileged')}")
@@ -94,7 +97,7 @@ def grid_labels() -> dict[str, str]:
             for row in load_grid(grid.stem)}
 
 
-def _described(data: dict, label: str | None) -> dict:
+def _described(path: Path, data: dict, label: str | None) -> dict:
     """A compared planner's result with its grid row's label (a row relabelled since it was
     measured) and, written before results declared it, the knowledge its scorer declares
     (``planning.build.declared_knowledge`` of its stored settings); ``data`` when unchanged."""
@@ -106,11 +109,15 @@ def _described(data: dict, label: str | None) -> dict:
     if label is not None:
         new["label"] = label
     if data.get("knowledge") is None:
-        planner = PlannerConfig(**data["planner_settings"])
-        new["knowledge"] = str(declared_knowledge(planner, data["maze"]))
+        try:
+            planner = PlannerConfig(**data["planner_settings"])
+            new["knowledge"] = str(declared_knowledge(planner, data["maze"]))
+        except (KeyError, TypeError, ValueError) as err:  # no maze, a retired setting
+            raise ValueError(f"{path}: says no knowledge, and its scorer's cannot be told from "
+                             f"its settings ({type(err).__name__}: {err})") from None
         if privileged(new["knowledge"]) != bool(data.get("privileged")):
-            raise ValueError(f"{data['label']}: its scorer knows {new['knowledge']}, but the "
-                             f"result says privileged={data.get('privileged')}")
+            raise ValueError(f"{path}: its scorer knows {new['knowledge']}, but the result says "
+                             f"privileged={data.get('privileged')}")
     return data if new == data else new
 
 

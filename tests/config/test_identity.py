@@ -232,6 +232,21 @@ def test_compared_planner_results_get_their_rows_label_and_their_scorers_knowled
         migrate([tmp_path])
 
 
+def test_a_result_whose_knowledge_cannot_be_told_is_one_line_naming_it(tmp_path, capsys):
+    from vdiff.cli import main
+
+    grid = tmp_path / "grid.json"  # no maze: its scorer cannot be built to ask
+    grid.write_text(json.dumps({"planner_settings": {"scorer": "sim", "k": 16},
+                                "train_seed": 0, "label": "x"}))
+    record = tmp_path / "record.json"
+    record.write_text(json.dumps({"column": "gone", "config_hash": "abc", "knowledge": None}))
+    for path, says in ((grid, "its scorer's cannot be told from its settings (KeyError"),
+                       (record, "its column 'gone' is not in the table")):
+        assert main(["migrate", str(path), "check=true"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and str(path) in err[0] and says in err[0], err
+
+
 def test_a_table_record_without_knowledge_takes_its_columns(tmp_path):
     from vdiff.migrate import migrate
 

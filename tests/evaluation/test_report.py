@@ -105,8 +105,8 @@ def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
                       (["--sampling-steps", "4"], "eval.sampling_steps=VALUE"),
                       # the evaluations during training's settings are refused, not ignored
                       (["eval.episodes=3"], "eval.episodes: a setting of the evaluations during "
-                                            "training; vdiff eval runs episodes=N (--episodes)"),
-                      (["eval.seed=2"], "vdiff eval takes seed=N (--seed)")):
+                                            "training; vdiff eval runs episodes=N"),
+                      (["eval.seed=2"], "vdiff eval takes seed=N  (-v")):
         assert main(["eval", str(checkpoint), "--episodes", "1", *bad]) == 2, bad
         err = capsys.readouterr().err.strip()
         assert says in err and len(err.splitlines()) == 1, (bad, err)

@@ -161,7 +161,8 @@ assert tuple(ALGORITHMS) == OFFLINE_NAMES
 def build_algo(cfg: BaselineConfig):
     """The d3rlpy algorithm of ``cfg.name`` with its networks built (4-d states, 2-d actions)."""
     if cfg.name not in ALGORITHMS:
-        raise ConfigError(f"name: {cfg.name!r} is not an offline baseline {tuple(ALGORITHMS)}")
+        raise ConfigError(f"name: '{cfg.name}' is not an offline baseline "
+                          f"({', '.join(OFFLINE_NAMES)})")
     algo = ALGORITHMS[cfg.name](cfg).create(device=cfg.train.device)
     algo.create_impl((OBS_DIM,), ACTION_DIM)
     return algo

@@ -67,7 +67,7 @@ class LearnedScorer:
                 raise ValueError(f"{name} must be one of {names(choice)}, got {value!r}")
         self.tie_break = tie_break
         for name, value in (("terminal", terminal), ("tie_break", tie_break)):
-            if value == TieBreak.geodesic and not (isinstance(step, torch.nn.Module)
+            if value == "geodesic" and not (isinstance(step, torch.nn.Module)
                                             and getattr(step, "has_support", False)):
                 raise ValueError(f"{name}='geodesic' needs a dynamics model with a learned map")
         self.terminal = terminal

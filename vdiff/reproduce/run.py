@@ -72,7 +72,7 @@ def _check_folder(cell: Cell) -> None:
     diff = _differences(training_config(stored), training_config(cell.cfg))  # type: ignore[arg-type]
     if diff:
         raise ConfigError(f"{cell.folder} holds a training with other settings "
-                          f"({', '.join(diff[:6])}): use another --run-dir or delete that folder")
+                          f"({', '.join(diff[:6])}): use another run_dir= or delete that folder")
 
 
 def _train_cell(cell: Cell) -> dict[str, Any]:
@@ -384,7 +384,7 @@ def from_released(mazes: Sequence[str], columns: Sequence[str], opts: Options,
         if recorded is None:
             row["status"] = "no record"
         elif not cell.column.has_model and not include_mppi:
-            row["status"] = "no model (plans on the simulator; --columns mppi runs it again)"
+            row["status"] = "no model (plans on the simulator; columns=mppi runs it again)"
         elif model is not None and not model.is_file():
             row["status"] = f"no released model ({model})"
         else:

@@ -1,27 +1,27 @@
 """The halved-horizon study: how few diffusion steps T and how short a horizon H does each
 parameterization (eps, x0, v) need, and what does the posterior variance eta change?
 
-    python sweeps/horizon.py --maze umaze --budget cpu --trials 40
-    python sweeps/horizon.py --maze umaze --budget smoke --trials 4 --study try train.max_steps=30
-    python sweeps/horizon.py --study NAME --report-only      # rewrite the report only
-    python sweeps/horizon.py --study NAME --rebuild-from-report   # a lost storage, from its report
+    python sweeps/horizon.py maze=umaze budget=cpu trials=40
+    python sweeps/horizon.py maze=umaze budget=smoke trials=4 study=try train.max_steps=30
+    python sweeps/horizon.py study=NAME report_only=true        # rewrite the report only
+    python sweeps/horizon.py study=NAME rebuild_from_report=true   # a lost storage, from its report
 
 Each trial draws a parameterization, T (training and sampling), H and eta in [0, 1]
 (optionally a fraction of T to sample with), trains the model those settings describe (or
 reuses it: eta and sampling steps do not change the weights, so models are found by the hash
-of their training config, under ``--models-dir/<hash>/``), evaluates it with vdiff's
-evaluator (``evaluate_system``: normalized score over ``--episodes`` episodes) and times one
-planning decision. The objective is the normalized score; ``--multi-objective`` adds the
+of their training config, under ``models_dir/<hash>/``), evaluates it with vdiff's
+evaluator (``evaluate_system``: normalized score over ``episodes=N`` episodes) and times one
+planning decision. The objective is the normalized score; ``multi_objective=true`` adds the
 planning cost (minimised) and reports the Pareto front. Trials are pruned on the in-training
 evaluation scores (eval/score at each validation) by the median pruner.
 
-The study lives in an RDB: ``sqlite:///sweeps/results/<study>.db`` unless ``--storage`` names
+The study lives in an RDB: ``sqlite:///sweeps/results/<study>.db`` unless ``storage=URL`` names
 another SQLAlchemy URL (PostgreSQL, MySQL) shared by several workers running the same
-command. ``--trials`` is the study's total of finished trials, so rerunning a killed command
+command. ``trials=N`` is the study's total of finished trials, so rerunning a killed command
 continues where it stopped. ``key=value`` arguments go to vdiff's config (as for
 ``vdiff train``). At the end ``sweeps/results/<study>.md`` (and PNG plots beside it) is
 written from the storage, and a SQLite storage is compacted: commit it with the report.
-``--rebuild-from-report`` rebuilds a lost storage from its report. See sweeps/README.md.
+``rebuild_from_report=true`` rebuilds a lost storage from its report. See sweeps/README.md.
 """
 
 from __future__ import annotations
@@ -326,7 +326,7 @@ def run_study(args: argparse.Namespace) -> Path:
                                             if args.sampler == SweepSampler.cross else [])])
         else:
             grid = " or a finished grid" if args.sampler in ("grid", "cross") else ""
-            log.info("study %s: nothing to run, %d finished trials (--trials %d%s)", args.study,
+            log.info("study %s: nothing to run, %d finished trials (trials=%d%s)", args.study,
                      done, args.trials, grid)
     finally:
         path = write_report(study, args.results_dir, storage_url(args))
