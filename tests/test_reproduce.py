@@ -217,7 +217,8 @@ def test_a_learned_cell_is_keyed_by_its_dynamics_release_content(tmp_path):
     first.cache.parent.mkdir(parents=True)
     first.cache.write_text(json.dumps({
         "record_version": 2, "column": "vd_mppi_learned", "maze": "umaze", "seed": 0,
-        "config_hash": config_hash(old_config), "returns": [7.0], "config": old_config}))
+        "config_hash": config_hash(old_config), "returns": [7.0], "config": old_config,
+        "knowledge": "none"}))
     assert cached_record(first)["returns"] == [7.0]
     from vdiff.migrate import migrate
 
