@@ -1,6 +1,6 @@
 """EMA before train.ema_start follows the live weights: a `cpu`-budget checkpoint taken before
-the average starts plans with what training reached (its own file: at ~2 minutes it is the
-suite's longest test, and a worker of its own keeps `make test` short)."""
+the average starts plans with what training reached (its own file: among the suite's longest
+tests, it gets a worker of its own under `make test`'s one-file-per-worker split)."""
 
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ def test_a_step_500_checkpoint_of_the_cpu_budget_plans_like_its_live_weights(tmp
 
     cfg = load_config(["budget=cpu", f"run_dir={tmp_path / 'runs'}", "train.progress=false",
                        "data.generate_steps=20000", "train.max_steps=500", "train.ckpt_every=250",
+                       "train.batch_size=4",  # the budget's network and EMA, 8x cheaper steps
                        "train.val_every=1000", "train.num_threads=1", "eval.enabled=false",
                        "eval.final_episodes=0"])
     assert (cfg.train.ema_start, cfg.train.ema_decay, cfg.model.dim) == (1000, 0.998, 32)
