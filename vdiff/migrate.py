@@ -75,17 +75,24 @@ def _known(path: Path, record: dict) -> dict:
     """A table record written before records said what the planner knew, with its column's
     declared knowledge (conf/table, checked against the baselines' registry), which must
     agree with the record's own ``privileged``."""
-    from vdiff.config.choices import privileged
     from vdiff.reproduce.cells import BY_KEY
 
     column = BY_KEY.get(str(record.get("column")))
     if column is None:
         raise ValueError(f"{path}: says no knowledge, and its column {record.get('column')!r} is "
                          "not in the table to say it")
-    if privileged(column.knows) != bool(record.get("privileged")):
-        raise ValueError(f"{path}: its column knows {column.knows}, but the record says "
-                         f"privileged={record.get('privileged')}")
-    return dict(record, knowledge=str(column.knows))
+    return dict(record, knowledge=_agreeing(path, str(column.knows), "its column", record))
+
+
+def _agreeing(path: Path, knows: str, whose: str, result: dict) -> str:
+    """``knows``, when it agrees with the result's own ``privileged`` flag; else ValueError."""
+    from vdiff.config.choices import privileged
+
+    if privileged(knows) != bool(result.get("privileged")):
+        raise ValueError(f"{path}: {whose} knows {knows}, but the "
+                         f"{'record' if 'column' in result else 'result'} says "
+                         f"privileged={result.get('privileged')}")
+    return knows
 
 
 def grid_labels() -> dict[str, str]:
@@ -101,7 +108,6 @@ def _described(path: Path, data: dict, label: str | None) -> dict:
     """A compared planner's result with its grid row's label (a row relabelled since it was
     measured) and, written before results declared it, the knowledge its scorer declares
     (``planning.build.declared_knowledge`` of its stored settings); ``data`` when unchanged."""
-    from vdiff.config.choices import privileged
     from vdiff.config.schema import PlannerConfig
     from vdiff.planning.build import declared_knowledge
 
@@ -111,13 +117,11 @@ def _described(path: Path, data: dict, label: str | None) -> dict:
     if data.get("knowledge") is None:
         try:
             planner = PlannerConfig(**data["planner_settings"])
-            new["knowledge"] = str(declared_knowledge(planner, data["maze"]))
+            knows = str(declared_knowledge(planner, data["maze"]))
         except (KeyError, TypeError, ValueError) as err:  # no maze, a retired setting
             raise ValueError(f"{path}: says no knowledge, and its scorer's cannot be told from "
                              f"its settings ({type(err).__name__}: {err})") from None
-        if privileged(new["knowledge"]) != bool(data.get("privileged")):
-            raise ValueError(f"{path}: its scorer knows {new['knowledge']}, but the result says "
-                             f"privileged={data.get('privileged')}")
+        new["knowledge"] = _agreeing(path, knows, "its scorer", data)
     return data if new == data else new
 
 
