@@ -33,8 +33,10 @@ from vdiff.config.words import OneLineParser
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from vdiff.config import load_config
+    from vdiff.lineage import resolve_init
 
-    cfg = load_config(args.overrides)  # fails here, in one line, before any work
+    # fails here, in one line, before any work (a start model is read and checked too)
+    cfg = resolve_init(load_config(args.overrides))
     from vdiff.devices import require_device
 
     require_device(cfg.train.accelerator, "train.accelerator")
@@ -50,8 +52,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _cmd_config(args: argparse.Namespace) -> int:
     from vdiff.config import config_to_yaml, load_config
+    from vdiff.lineage import resolve_init
 
-    cfg = load_config(args.overrides)
+    cfg = resolve_init(load_config(args.overrides))  # a start model's sha256 names the folder
     print(f"# run folder: {cfg.run_dir}/{cfg.run_name}")
     print(config_to_yaml(cfg), end="")
     return 0

@@ -16,7 +16,6 @@ release can never run code when loaded.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from collections.abc import Mapping
 from pathlib import Path
@@ -27,17 +26,11 @@ import torch
 from vdiff import markdown
 from vdiff.atomic import atomic_path, write_text_atomic
 from vdiff.checkpoints import BASELINE_CHECKPOINT, BASELINE_FORMAT, DIFFUSION_FORMAT, SUFFIX
+from vdiff.lineage import file_sha256 as sha256
 
 #: Where the table's releases live: ``<RELEASES>/<budget>/<maze>/<column>/seed<k>.safetensors``.
 RELEASES = Path("releases")
 
-
-def sha256(path: str | Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _plain_tensors(state: Mapping[str, torch.Tensor], prefix: str = "") -> dict[str, torch.Tensor]:

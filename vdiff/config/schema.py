@@ -179,6 +179,11 @@ class TrainConfig:
     devices: Any = setting("auto", resumable=True)
     strategy: str = "auto"
     precision: str = "32-true"
+    # Start from another model's planning weights (a release or a checkpoint; vdiff.lineage):
+    # a model grown over several runs. The path is a label; the start's identity is its
+    # sha256, filled in before training (a release replaced at the same path is another start).
+    init_from: str | None = setting(None, role=LABEL, neutral=None)
+    init_sha256: str | None = setting(None, neutral=None)
     # torch intra-op threads on CPU; None: torch's default
     num_threads: int | None = setting(None, role=MACHINE)
     progress: bool = setting(True, role=MACHINE)
@@ -456,6 +461,11 @@ class RunConfig:
                     "val_batches"):
             _check(getattr(t, key) >= 1, f"train.{key}", "must be >= 1", getattr(t, key))
         _check(t.ema_start >= 0, "train.ema_start", "must be >= 0", t.ema_start)
+        _check(t.init_sha256 is None or t.init_from is not None, "train.init_sha256",
+               "names a start model's content: give train.init_from too", t.init_sha256)
+        _check(t.init_sha256 is None or (len(t.init_sha256) == 64 and all(
+            c in "0123456789abcdef" for c in t.init_sha256)), "train.init_sha256",
+            "must be a sha256 (64 lowercase hex digits)", t.init_sha256)
         _check(t.num_threads is None or t.num_threads >= 1, "train.num_threads", "must be >= 1",
                t.num_threads)
         e.validate(d.n_timesteps)

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from vdiff.config.table import Column, load_table
+from vdiff.lineage import resolve_init
 from vdiff.provenance import repo_relative
 from vdiff.release import RELEASES, release_path
 
@@ -149,7 +150,7 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
     overrides = [f"maze={maze}", f"budget={opts.budget}", *column.train, f"seed={seed}",
                  f"run_dir={opts.run_dir}", "resume=true",
                  *(() if opts.progress else ("train.progress=false",)), *opts.overrides]
-    cfg = load_config(overrides)
+    cfg = resolve_init(load_config(overrides))  # a continued model: its start's sha256
     dynamics = dynamics_path(opts, maze)
     if any("{dynamics}" in o for o in column.evaluation(maze)) and not dynamics.is_file():
         from vdiff.dynamics.config import load_dynamics_config
@@ -157,7 +158,7 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
         # a budget the dynamics model has no recipe for: one line now, not after the trainings
         load_dynamics_config([f"maze={maze}", f"budget={opts.budget}"])
     evaluate = [o.format(dynamics=dynamics) for o in column.evaluation(maze)]
-    evaluated = load_config([*overrides, *evaluate]) if evaluate else None
+    evaluated = resolve_init(load_config([*overrides, *evaluate])) if evaluate else None
     if evaluated is not None:
         from vdiff.training.sweep import training_hash
 

@@ -56,6 +56,8 @@ class DiffuserSystem(L.LightningModule):
         self.model = build_model(self.cfg, self.transition_dim)
         self.diffusion = build_diffusion(self.cfg, action_dim)
         self.normalizer = normalizer
+        # the start models behind this run, nearest first (vdiff.lineage; set by train)
+        self.chain: list[dict[str, Any]] = []
         self.val_loss = MeanMetric()  # its states are not persistent: checkpoints are unchanged
         d = self.cfg.diffusion
         self.register_buffer(
@@ -127,3 +129,5 @@ class DiffuserSystem(L.LightningModule):
             "obs_dim": self.obs_dim,
             "normalizer": self.cfg.data.normalizer,
         }
+        if self.chain:
+            checkpoint["vdiff"]["chain"] = self.chain

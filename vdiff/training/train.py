@@ -28,6 +28,7 @@ from vdiff.config.identity import RESUMABLE
 from vdiff.data.datamodule import Maze2DDataModule
 from vdiff.data.io import ensure_dataset
 from vdiff.errors import RunExistsError
+from vdiff.lineage import chain_of, resolve_init, start_weights
 from vdiff.locks import writer_lock
 from vdiff.progress import StepProgressBar
 from vdiff.provenance import git_commit
@@ -151,6 +152,7 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
     ``extra_callbacks`` run after vdiff's own (e.g. a sweep's pruning callback, which reads
     the eval/score that ``PlanningEvalCallback`` logs at each validation)."""
     git_commit()  # pins the commit this process records to the code it started with
+    cfg = resolve_init(cfg)  # the start model's sha256 is part of the run's identity
     out = run_dir(cfg)
     # one writer per run folder, held for the whole run (the OS releases it however the
     # process ends); DDP's other ranks write nothing of their own here
@@ -182,6 +184,12 @@ def _train(cfg: RunConfig, out: Path, extra_callbacks: Sequence[L.Callback]) -> 
     )
     data.setup("fit")
     system = DiffuserSystem.from_run_config(cfg, data.action_dim, data.obs_dim, data.normalizer)
+    if cfg.train.init_from is not None:
+        system.chain = chain_of(cfg.train.init_from)
+        if resume_from is None:  # a resumed run has its own weights in its checkpoint
+            system.model.load_state_dict(start_weights(cfg.train.init_from))
+            log.info("starting from %s (step %s, sha256 %s)", cfg.train.init_from,
+                     system.chain[0]["global_step"], system.chain[0]["sha256"][:12])
 
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "config.yaml", config_to_yaml(cfg))
