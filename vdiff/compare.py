@@ -4,7 +4,8 @@
         [out=results/planners/umaze] [rows=0,3] [force=true]
 
 A grid (``conf/compare/<name>.yaml``) lists rows, each a preset of ``conf/planner/`` with
-field overrides of ``eval.planner``. Every (row, checkpoint) result is a JSON file under
+field overrides of ``eval.planner`` and, where the row says (``eval:``), of how plans are
+sampled (``sampling_steps``, ``sampler``). Every (row, checkpoint) result is a JSON file under
 ``--out/<grid>/`` named by the row's settings and the checkpoint's training seed, written
 as soon as it is measured: a killed comparison resumes where it stopped, and several
 processes (one per checkpoint, say) can fill the same folder. A folder holds the training
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import sys
 from collections.abc import Sequence
@@ -46,16 +48,27 @@ def planner_key(settings: dict[str, Any]) -> str:
            f"{settings.get('replan', 'none')}-{digest(identity, 10)}"
 
 
+#: The ``eval.*`` settings a grid row may give beside its planner: how plans are sampled.
+SAMPLING = ("sampling_steps", "sampler")
+
+
 @dataclasses.dataclass(frozen=True)
 class Row:
     label: str
     planner: PlannerConfig
+    # eval.sampling_steps / eval.sampler of this row; empty: all T steps, DDPM
+    sampling: tuple[tuple[str, Any], ...] = ()
 
     @property
     def key(self) -> str:
         """The settings' ``planner_key`` (the label is free text; a ``{dynamics}`` placeholder
-        is part of it, as the model it names follows from the folder's one model)."""
-        return planner_key(dataclasses.asdict(self.planner))
+        is part of it, as the model it names follows from the folder's one model), and the
+        row's sampling settings when it gives any (rows without keep their keys)."""
+        key = planner_key(dataclasses.asdict(self.planner))
+        return key if not self.sampling else f"{key}-{digest(dict(self.sampling), 8)}"
+
+    def eval_config(self, planner: PlannerConfig) -> EvalConfig:
+        return EvalConfig(planner=planner, **dict(self.sampling))
 
     def for_model(self, budget: str, maze: str, releases: str | Path = "releases") -> PlannerConfig:
         """The planner evaluated on a model of ``budget`` / ``maze``: ``{dynamics}`` becomes
@@ -87,16 +100,22 @@ def load_grid(name: str, root: Path | None = None) -> list[Row]:
         raise ConfigError(f"grid {name!r}: no {path}")
     rows = []
     for i, spec in enumerate(OmegaConf.to_container(OmegaConf.load(path))["rows"]):
-        unknown = set(spec) - {"label", "preset", "set"}
+        unknown = set(spec) - {"label", "preset", "set", "eval"}
+        sampling = spec.get("eval") or {}
+        unknown |= {f"eval.{k}" for k in set(sampling) - set(SAMPLING)}
         if unknown:
             raise ConfigError(f"{path.name} row {i}: unknown keys {sorted(unknown)}")
         words = [f"planner={spec.get('preset', 'open_loop')}",
-                 *(_override(k, v) for k, v in (spec.get("set") or {}).items())]
+                 *(_override(k, v) for k, v in (spec.get("set") or {}).items()),
+                 # the largest T of any maze's model bounds the steps until a model is read
+                 "diffusion.n_timesteps=256",
+                 *(f"eval.{k}={json.dumps(v)}" for k, v in sampling.items())]
         try:
-            planner = load_config(words).eval.planner
+            evaluated = load_config(words).eval
         except ConfigError as err:
             raise ConfigError(f"{path.name} row {i} ({spec.get('label')}): {err}") from None
-        rows.append(Row(str(spec.get("label", planner.name)), planner))
+        rows.append(Row(str(spec.get("label", evaluated.planner.name)), evaluated.planner,
+                        tuple((k, getattr(evaluated, k)) for k in SAMPLING if k in sampling)))
     return rows
 
 
@@ -135,6 +154,11 @@ def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
     bundles = [(ckpt, load_planner(ckpt)) for ckpt in checkpoints]
     model = one_model(bundles)
     _check_one_model(out, model, bundles[0][1].cfg.maze.name, checkpoints[0])
+    for (ckpt, bundle), (i, row) in itertools.product(bundles, enumerate(rows)):
+        steps = dict(row.sampling).get("sampling_steps")  # before any episode
+        if steps is not None and steps > bundle.cfg.diffusion.n_timesteps:
+            raise ConfigError(f"eval.sampling_steps: row {i} ({row.label}) samples {steps} "
+                              f"steps, {ckpt} has T = {bundle.cfg.diffusion.n_timesteps}")
     writable_dir(out, "--out")
     for ckpt, bundle in bundles:
         for i, row in enumerate(rows):
@@ -146,10 +170,12 @@ def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
             print(f"[{i + 1}/{len(rows)}] {row.label} <- {ckpt}", file=sys.stderr, flush=True)
             planner = row.for_model(bundle.cfg.budget.name, bundle.cfg.maze.name)
             report = evaluate_planner(bundle, episodes=episodes, seed=seed, progress=progress,
-                                     eval_cfg=EvalConfig(planner=planner))
+                                     eval_cfg=row.eval_config(planner))
             data = {k: v for k, v in report.to_json().items() if k != "config"}
             data.update(label=row.label, checkpoint=str(ckpt), model=model,
                         checkpoint_step=bundle.meta.get("global_step"))
+            if row.sampling:
+                data.update(sampling=dict(row.sampling))
             if planner is not row.planner:  # the settings as the row (and its key) has them
                 data.update(planner_settings=dataclasses.asdict(row.planner),
                             dynamics=planner.dynamics)

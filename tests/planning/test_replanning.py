@@ -254,6 +254,8 @@ def test_one_batched_model_call_per_denoising_step_and_warm_start_saves_calls(wa
     assert model.batches == [n * k] * (10 + 2 * replan_calls)  # all episodes x K, per step
     assert policy.stats.sample_calls == 3 and policy.stats.trajectories == 3 * n * k
     assert policy.stats.denoise_steps == 10 + 2 * replan_calls
+    # the machine-free cost: every row of every candidate of every episode, per step
+    assert policy.stats.denoiser_rows == n * k * H * (10 + 2 * replan_calls)
     assert policy.stats.warm_plans == (0 if warm is None else 2 * n)
 
 

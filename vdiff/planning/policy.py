@@ -55,6 +55,9 @@ class PlanStats:
     # weighted mean of the candidates (the previous plan among them) keeps no single plan
     kept_previous: int = 0
     denoise_steps: int = 0  # batched model calls (denoising steps) over all sampling calls
+    # rows the denoiser computed: episodes x candidates x denoising steps x H, summed over
+    # the sampling calls (the machine-free cost of planning)
+    denoiser_rows: int = 0
     sample_seconds: float = 0.0
     score_seconds: float = 0.0
 
@@ -290,6 +293,7 @@ class PlannerPolicy:
         self.stats.add(PlanStats(
             sample_calls=1, episode_plans=len(idx), trajectories=len(idx) * k,
             warm_plans=len(idx) if warm else 0, kept_previous=kept, denoise_steps=steps,
+            denoiser_rows=len(idx) * k * steps * p.horizon,
             sample_seconds=sampled - start, score_seconds=time.perf_counter() - sampled))
         if self.plans is None:
             self.plans = np.empty((len(self.steps), *decision.plans.shape[1:]))

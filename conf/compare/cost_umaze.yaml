@@ -1,0 +1,18 @@
+# Planning at a fraction of the cost (U-Maze): the vdiff planner (the table's `vdiff` column
+# on U-Maze: the mppi preset on the learned scorer, closest-approach ties, smooth contact)
+# with fewer denoising steps, fewer candidates or fewer replans. Measured on held-out
+# episodes (evaluation seed 1) of the released arrive models:
+#   vdiff compare releases/cpu/umaze/arrive/seed0.safetensors grid=cost_umaze seed=1 \
+#     episodes=100 out=results/planning_cost/umaze threads=1
+# `eval:` sets how plans are sampled (T = 32 on U-Maze; a warm replan denoises
+# warm_start x sampling_steps of them).
+vdiff: &vdiff {scorer: learned, dynamics: "{dynamics}", tie_break: closest, contact: smooth}
+rows:
+  - {label: "vdiff planner (32 cold / 8 warm steps, replan every 32, K 16)", preset: mppi, set: {<<: *vdiff}}
+  - {label: "16 cold / 4 warm steps", preset: mppi, set: {<<: *vdiff}, eval: {sampling_steps: 16}}
+  - {label: "8 cold / 2 warm steps", preset: mppi, set: {<<: *vdiff}, eval: {sampling_steps: 8}}
+  - {label: "4 cold / 1 warm steps", preset: mppi, set: {<<: *vdiff}, eval: {sampling_steps: 4}}
+  - {label: "8 cold / 2 warm steps, DDIM", preset: mppi, set: {<<: *vdiff}, eval: {sampling_steps: 8, sampler: ddim}}
+  - {label: "8 cold / 1 warm step (warm 0.125)", preset: mppi, set: {<<: *vdiff, warm_start: 0.125}, eval: {sampling_steps: 8}}
+  - {label: "8 cold / 2 warm steps, replan every 64", preset: mppi, set: {<<: *vdiff, replan_every: 64}, eval: {sampling_steps: 8}}
+  - {label: "8 cold / 2 warm steps, K 8", preset: mppi, set: {<<: *vdiff, k: 8}, eval: {sampling_steps: 8}}
