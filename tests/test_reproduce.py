@@ -469,7 +469,8 @@ def test_the_readme_table_is_the_committed_table():
     rows = [stale if r is large else r for r in table["rows"]]
     new = readme_table.refresh(text, {**table, "rows": rows})
     line = next(x for x in new.split("\n") if x.startswith("| **Large** ours |"))
-    assert f"| {stale['score_mean']:.3f} ± {large['score_se']:.3f} (2 seeds) |" in line
+    assert (f"| {stale['score_mean']:.3f} ± {large['score_se']:.3f} / {large['episode_se']:.3f} "
+            "(2 seeds) |") in line
     assert new.count("\n") == text.count("\n") and new != text
     # a cell with no record yet says so instead of failing
     missing = {k: v for k, v in large.items() if k not in ("score_mean", "score_se")}

@@ -77,3 +77,25 @@ def test_summarize_runs_uses_the_between_seed_error_only_with_several_seeds():
     assert two["score_mean"] == pytest.approx(0.5) and two["score_se"] == pytest.approx(0.5)
     with pytest.raises(ValueError):
         summarize_runs([], "umaze")
+
+
+def test_the_episode_se_of_seeds_on_the_same_starts_does_not_shrink_with_seeds():
+    """Three seeds that score every episode alike (episode e: 150 or 50 in turn) differ
+    between seeds by nothing, so the SE between seeds is 0, while the score still rests on
+    ten starts: the SE over episodes is that of one seed's ten returns."""
+    from vdiff.evaluation.scores import episode_se, summarize_runs
+
+    one = np.array([150.0, 50.0] * 5)
+    s = summarize_runs([one, one, one], "umaze")
+    alone = summarize(one, "umaze")
+    assert s["score_se"] == 0.0
+    assert s["episode_se"] == pytest.approx(alone["score_se"]) and alone["score_se"] > 0.1
+    # the pooled SE of 30 episodes would pretend the starts were three times as many
+    assert s["pooled_score_se"] == pytest.approx(alone["score_se"] * np.sqrt(9 / 29))
+    # seeds that differ on one episode only: the per-episode mean over seeds
+    two = one.copy()
+    two[0] = 0.0
+    scores = normalized_score(np.vstack([one, two]), "umaze").mean(axis=0)
+    assert episode_se([one, two], "umaze") == pytest.approx(scores.std(ddof=1) / np.sqrt(10))
+    # a single seed: the SE over episodes is its own
+    assert summarize_runs([one], "umaze")["episode_se"] == pytest.approx(alone["score_se"])

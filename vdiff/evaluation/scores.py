@@ -58,6 +58,7 @@ def summarize_seeds(
     seed_returns = np.array([s["return_mean"] for s in per_seed])
     pooled = summarize(np.concatenate([np.asarray(r, float) for r in returns_per_seed]), spec)
     return {
+        "episode_se": episode_se(returns_per_seed, spec),
         "score_mean": float(seed_scores.mean()),
         "score_se": standard_error(seed_scores),
         "return_mean": float(seed_returns.mean()),
@@ -67,6 +68,21 @@ def summarize_seeds(
         "seeds": len(per_seed),
         "episodes": pooled["episodes"],
     }
+
+
+def episode_se(returns_per_seed: Sequence[np.ndarray | Sequence[float]],
+               spec: MazeSpec | str) -> float | None:
+    """The SE of a cell's score over its episodes: of the per-episode mean over seeds, when
+    every seed played the same episodes (same count; a table's seeds share the evaluation
+    seed's starts), else of the pooled episodes. The SE between seeds says how much another
+    training would move the score; this one how much other starts would: an episode that is
+    hard for one seed is hard for all, so it does not shrink with more seeds."""
+    arrays = [np.asarray(r, dtype=np.float64) for r in returns_per_seed]
+    if {a.size for a in arrays} == {arrays[0].size}:
+        per_episode = np.mean([normalized_score(a, spec) for a in arrays], axis=0)
+    else:
+        per_episode = np.concatenate([normalized_score(a, spec) for a in arrays])
+    return standard_error(per_episode)
 
 
 def summarize_runs(
@@ -79,4 +95,5 @@ def summarize_runs(
         return {**summarize_seeds(returns_per_seed, spec), "se_over": "seeds"}
     if len(returns_per_seed) == 0:
         raise ValueError("summarize_runs needs at least one seed")
-    return {**summarize(returns_per_seed[0], spec), "seeds": 1, "se_over": "episodes"}
+    one = summarize(returns_per_seed[0], spec)
+    return {**one, "seeds": 1, "se_over": "episodes", "episode_se": one["score_se"]}

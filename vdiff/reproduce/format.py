@@ -49,6 +49,7 @@ def summarize_column(maze: str, column: Column, cells: Sequence[Cell], seeds: in
     row.update({
         "status": "ok" if len(done) == seeds else f"{len(done)} of {seeds} seeds",
         "score_mean": s["score_mean"], "score_se": s["score_se"], "se_over": se_over,
+        "episode_se": s["episode_se"],
         "return_mean": s["return_mean"], "success_rate": s["success_rate"],
         "episodes_per_seed": sorted({r["episodes"] for r in done}),
         "budget": sorted({r["budget"] for r in done}),
@@ -73,15 +74,24 @@ def _total(values) -> float | None:
 
 
 def score_text(row: Mapping[str, Any]) -> str:
-    """A cell's score as the table writes it ("mean ± se"), or its status when it has none."""
+    """A cell's score as the table writes it, "mean ± SE between seeds / SE over episodes"
+    ("mean ± SE over episodes" for one seed), or its status when it has none."""
     if "score_mean" not in row:
         return row["status"].split(":")[0]
-    return f"{row['score_mean']:.3f} ± {row['score_se']:.3f}"
+    text = f"{row['score_mean']:.3f} ± {row['score_se']:.3f}"
+    if row.get("se_over") != "episodes" and row.get("episode_se") is not None:
+        text += f" / {row['episode_se']:.3f}"
+    return text
 
 
 def _cell_text(row: Mapping[str, Any]) -> str:
     text = score_text(row)
     return text if "score_mean" not in row or row["status"] == "ok" else f"{text} ({row['status']})"
+
+
+def _se_words(row: Mapping[str, Any]) -> str:
+    both = row.get("se_over") != "episodes" and row.get("episode_se") is not None
+    return f"{row['se_over']} / episodes" if both else row["se_over"]
 
 
 def _paper(row: Mapping[str, Any]) -> str:
@@ -98,9 +108,11 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
     lines = [
         f"# Table I, reproduced: `{budget}` budget, {seeds} seed{'s' if seeds != 1 else ''}",
         "",
-        "Normalized score (1.0 = D4RL's expert), ours as mean ± standard error (between seeds "
-        "when there are several, else over episodes), the paper's Table I beside it. Every "
-        "number is a run of vdiff; a cell we did not run says so.",
+        "Normalized score (1.0 = D4RL's expert), ours as mean ± standard error between seeds / "
+        "over episodes (the seeds of a cell play the same episodes, so the second does not "
+        "shrink with more seeds; one seed: over episodes alone), the paper's Table I beside "
+        "it; a comparison with another system takes the larger. Every number is a run of "
+        "vdiff; a cell we did not run says so.",
         "",
     ]
     by_key = {(r["maze"], r["column"]): r for r in rows}
@@ -109,8 +121,8 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
     avg = {r["column"]: r for r in table.get("average", ())}
     if avg:
         body.append(["Single-task Avg", *(
-            (f"{avg[c.key]['score_mean']:.3f} ± {avg[c.key]['score_se']:.3f}" if "score_mean" in avg[c.key]
-             else avg[c.key]["status"]) + f" (paper {_paper(avg[c.key])})" for c in COLUMNS)])
+            (score_text(avg[c.key]) if "score_mean" in avg[c.key] else avg[c.key]["status"])
+            + f" (paper {_paper(avg[c.key])})" for c in COLUMNS)])
     lines += markdown.table(["maze", *(c.heading for c in COLUMNS)], body)
     every = []
     for r in rows:
@@ -121,7 +133,7 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
         links = ", ".join(f"[seed{s['seed']}]({os.path.relpath(p, out_dir)})"
                           for s, p in zip(r["per_seed"], r["records"], strict=True))
         every.append([
-            r["maze"], r["label"], f"{_cell_text(r)} (SE over {r['se_over']})", _paper(r),
+            r["maze"], r["label"], f"{_cell_text(r)} (SE over {_se_words(r)})", _paper(r),
             f"{r['seeds_done']} of {r['seeds']}", ", ".join(map(str, r["episodes_per_seed"])),
             ", ".join(r["budget"]), ", ".join(r["knowledge"]),
             ", ".join(sorted({str(s) for s in r["checkpoint_steps"] if s is not None})),
@@ -158,7 +170,7 @@ def format_markdown(table: Mapping[str, Any], out_dir: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
-CSV_FIELDS = ("maze", "column", "label", "score_mean", "score_se", "se_over", "paper",
+CSV_FIELDS = ("maze", "column", "label", "score_mean", "score_se", "se_over", "episode_se", "paper",
               "seeds_done", "seeds", "episodes_per_seed", "budget", "privileged", "knowledge", "status",
               "train_seconds", "eval_seconds", "commits", "records")
 
@@ -189,6 +201,8 @@ def average_row(column: Column, rows: Sequence[Mapping[str, Any]]) -> dict[str, 
         "score_se": math.sqrt(sum(r["score_se"] ** 2 for r in rows)) / n,
         "se_over": "mazes",
     })
+    if all(r.get("episode_se") is not None for r in rows):
+        row["episode_se"] = math.sqrt(sum(r["episode_se"] ** 2 for r in rows)) / n
     return row
 
 
