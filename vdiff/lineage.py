@@ -28,7 +28,8 @@ import torch
 from vdiff.checkpoints import load_checkpoint_dict, planning_weights
 from vdiff.config.schema import ConfigError, RunConfig
 
-__all__ = ["chain_of", "file_sha256", "resolve_init", "start_weights", "total_training"]
+__all__ = ["chain_of", "chain_text", "file_sha256", "resolve_init", "start_weights",
+           "total_training"]
 
 #: What a start model must share with the run it starts: the network's shape and the maze.
 _SHAPE = (("maze", "name"), ("model", "dim"), ("model", "dim_mults"))
@@ -108,8 +109,24 @@ def chain_of(path: str | Path) -> list[dict[str, Any]]:
 def total_training(meta: dict[str, Any]) -> tuple[int, float | None]:
     """(steps, seconds) of training behind a model, its chain's included; seconds None when
     a link did not record them."""
-    links = [{"global_step": meta.get("global_step"), "train_seconds": meta.get("train_seconds")},
-             *meta.get("chain", [])]
+    own = {"global_step": meta.get("global_step"), "train_seconds": meta.get("train_seconds")}
+    return _summed([own, *meta.get("chain", [])])
+
+
+def _summed(links: list[dict[str, Any]]) -> tuple[int, float | None]:
     steps = sum(int(link.get("global_step") or 0) for link in links)
     seconds = [link.get("train_seconds") for link in links]
     return steps, None if any(s is None for s in seconds) else round(sum(seconds), 1)
+
+
+def chain_text(chain: list[dict[str, Any]]) -> str:
+    """A chain in words, nearest start first: where each link is, its steps, horizon,
+    parameterization and training minutes, and the total."""
+    def one(link: dict[str, Any]) -> str:
+        minutes = link.get("train_seconds")
+        spent = "" if minutes is None else f", {minutes / 60:.0f} min"
+        return (f"{link['path']} (sha256 {link['sha256'][:12]}, {link.get('global_step')} steps at "
+                f"H = {link['horizon']}, {link['parameterization']}, T = {link['n_timesteps']}{spent})")
+    steps, seconds = _summed(chain)
+    spent = "" if seconds is None else f", {seconds / 60:.0f} min"
+    return f"{' <- '.join(one(link) for link in chain)}; {steps} steps before this run{spent}"

@@ -98,3 +98,19 @@ def test_unreadable_or_missing_starts_are_refused_in_one_line(tmp_path, capsys):
         assert len(err) == 1 and err[0].startswith("vdiff: error: train.init_from:") and says in err[0]
     assert main(["train", "budget=smoke", "train.init_sha256=" + "1" * 64]) == 2
     assert "give train.init_from too" in capsys.readouterr().err
+
+
+def test_the_table_dry_run_shows_a_continued_cell_s_chain(tmp_path, start, capsys):
+    """A table column trained from a start model: the dry run names the start, its steps
+    and horizon, before anything is trained."""
+    from vdiff.lineage import chain_of, chain_text
+
+    text = chain_text(chain_of(start))
+    assert str(start) in text and "60 steps at H = 32, v, T = 8" in text
+    assert text.endswith("min") and "; 60 steps before this run" in text
+    assert main(["reproduce-table", "dry_run=true", "mazes=umaze", "columns=vd", "seeds=1",
+                 "budget=smoke", f"records_dir={tmp_path / 'records'}",
+                 f"releases_dir={tmp_path / 'releases'}", f"run_dir={tmp_path / 'runs'}",
+                 f"train.init_from={start}"]) == 0
+    out = capsys.readouterr().out
+    assert f"  continues {str(start)} (sha256 {file_sha256(start)[:12]}, 60 steps" in out

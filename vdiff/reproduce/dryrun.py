@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from vdiff.lineage import chain_of, chain_text
 from vdiff.locks import held_elsewhere
 from vdiff.reproduce.cells import Cell, Options, config_hash, resolve_cells
 from vdiff.reproduce.records import _read_json, adoptable, cached_record
@@ -160,6 +161,9 @@ def _dry_run(mazes: Sequence[str], columns: Sequence[str], opts: Options, force:
         total += (training or 0.0) + (evaluation or 0.0)
         print(f"{cell.name}: {text}  [train {minutes(training)} min, eval "
               f"{minutes(evaluation)} min; config {cell.config_hash[:12]}]")
+        start = None if cell.column.is_baseline else cell.cfg.train.init_from
+        if start:  # a model grown over several runs: the runs before this one
+            print(f"  continues {chain_text(chain_of(start))}")
     measured = (" and, for a model not trained on its maze yet, its optimizer steps timed now"
                 f"{' on a busy machine' if os.getloadavg()[0] > 1.0 else ''}"
                 if cost.measured else "")
