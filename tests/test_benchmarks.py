@@ -126,3 +126,21 @@ def test_learned_scorer_audit_plays_the_episodes_unchanged_and_finds_no_regret_a
     # key=value may follow the options (argparse would refuse them there, exiting): the one
     # line about the bad --episodes comes back, not a usage error
     assert audit.main([model, dynamics, "--episodes", "0", "eval.planner.k=2"]) == 2
+
+
+def test_bench_planners_times_a_table_column_as_its_cell_evaluates_it(tmp_path, capsys):
+    """One U-Maze column on one episode at a few denoising steps: the row names the
+    release the table's cell plans with and counts the denoiser's rows (K x steps x H per
+    plan: 10 plans of K = 2, one cold of 2 steps, nine warm of 1, at H = 128)."""
+    bench = _load("bench_planners")
+    out = tmp_path / "bench.json"
+    assert bench.main(["mazes=umaze", "columns=vd_mppi_model", "episodes=1", f"out={out}",
+                       "eval.sampling_steps=2", "eval.planner.k=2"]) == 0
+    data = json.loads(out.read_text())
+    (row,) = data["rows"]
+    assert row["release"] == "releases/cpu/umaze/vd/seed0.safetensors" and row["k"] == 2
+    assert row["planning_calls_per_episode"] == 10
+    assert row["denoiser_rows_per_episode"] == 2 * 128 * (2 + 9 * 1)
+    assert row["s_per_100_episodes"] > 0 and row["decision_ms"] > 0 and data["matmul_gflops"] > 0
+    assert bench.main(["columns=mppi"]) == 2  # a baseline is no planner column
+    assert "not planner columns" in capsys.readouterr().err
