@@ -5,6 +5,11 @@ defaults:
   maze: umaze
   param: null  # the variant's parameterization unless param=eps|x0|v is given
   budget: cpu
+  # the planner of `vdiff train`'s evaluations, `vdiff eval` and `vdiff plan` unless
+  # planner=NAME (conf/planner/) is given: Diffuser's open loop needs no file beside the
+  # model and knows nothing beyond the dataset and the goal, so it runs on any model and
+  # its score is never helped by the simulator or a map (docs/usage.md)
+  planner: open_loop
 
 diffusion:
   # T follows the variant's table entry for the chosen maze unless overridden.

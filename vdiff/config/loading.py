@@ -1,10 +1,11 @@
 """Compose ``conf/`` into a validated :class:`RunConfig`.
 
 ``conf/config.yaml`` holds the base values and the default choice of each group
-(``variant``, ``maze``, ``param``, ``budget``; ``planner`` presets of ``eval.planner`` are
-chosen only when asked for, e.g. ``planner=mppi``). A run is the merge, in this order, of the
-schema, the base, the chosen group files and the ``key=value`` overrides; ``maze=medium``
-picks a group file, ``train.lr=1e-3`` sets a value. No Hydra: plain OmegaConf.
+(``variant``, ``maze``, ``param``, ``budget``, and ``planner``, the preset of ``eval.planner``:
+open loop unless e.g. ``planner=vdiff``). A run is the merge, in this order, of the schema,
+the base, the chosen group files, their entries for the run's maze (``per_maze``) and the
+``key=value`` overrides; ``maze=medium`` picks a group file, ``train.lr=1e-3`` sets a value.
+No Hydra: plain OmegaConf.
 """
 
 from __future__ import annotations
@@ -73,19 +74,22 @@ def compose_layers(schema: type, base: DictConfig, groups: Mapping[str, Path | M
                    overrides: Iterable[str] = (), *, record: Iterable[str] = (),
                    fixed: Mapping[str, Any] | None = None, refuse: Mapping[str, str] | None = None,
                    maze_key: str = "maze.name", variant_key: str | None = None,
-                   what: str = "") -> DictConfig:
+                   every_maze: Iterable[str] = (), what: str = "") -> DictConfig:
     """The one composition of every config vdiff has (runs, baselines, dynamics models):
     the ``schema``, its ``base`` values, the chosen option of each group in order, the
     groups' ``per_maze`` entries for the config's maze, their ``per_variant`` entries for
     its variant (``variant_key``) and maze, then the ``key=value`` overrides.
 
     A group's options are the YAML files of a folder (the runs' ``conf/maze/`` ...) or a
-    table of configs (a baseline's ``budgets:``, popped from its base by the caller).
-    ``group=option`` on the command line picks
-    one; otherwise the base's ``defaults:`` entry or, for a table, the base's own value of
-    that key. Groups in ``record`` keep their chosen option's name as that key's value;
-    ``fixed`` values are set after the groups; keys in ``refuse`` may not be overridden
-    (the message says why). Any problem is one ConfigError line naming the key."""
+    table of configs (a baseline's ``budgets:``, popped from its base by the caller); an
+    option's ``extends: <other option>`` merges that one first. ``group=option`` on the
+    command line picks one; otherwise the base's ``defaults:`` entry or, for a table, the
+    base's own value of that key. An option of a group in ``every_maze`` that has a
+    ``per_maze`` table must name the config's maze in it (its settings are chosen per maze:
+    a maze it was not chosen on is refused, not given the base alone). Groups in ``record``
+    keep their chosen option's name as that key's value; ``fixed`` values are set after the
+    groups; keys in ``refuse`` may not be overridden (the message says why). Any problem is
+    one ConfigError line naming the key."""
     refuse = dict(refuse or {})
     choices, dotted = _parse_overrides(overrides, groups, refuse)
     try:
@@ -93,8 +97,8 @@ def compose_layers(schema: type, base: DictConfig, groups: Mapping[str, Path | M
         defaults = dict(base.pop("defaults", {}) or {})
         layers: list[Any] = [_structured(schema)]
         layers.append(base)
-        per_maze: list[Any] = []
-        per_variant: list[Any] = []
+        per_maze: dict[str, Any] = {}
+        per_variant: dict[str, Any] = {}
         chosen: dict[str, str] = {}
         for group, source in groups.items():
             option = choices.get(group, defaults.get(group))
@@ -102,18 +106,12 @@ def compose_layers(schema: type, base: DictConfig, groups: Mapping[str, Path | M
                 option = base.get(group)
             if option is None:
                 continue
-            if isinstance(source, Path):
-                path = source / f"{option}.yaml"
-                options = sorted(p.stem for p in source.glob("*.yaml"))
-                parts = _option_file(path, _stamp(path)) if path.is_file() else None
-            else:
-                options = sorted(source)
-                parts = _split(_table_option(source, option, group)) if option in source else None
-            if parts is None:
-                raise ConfigError(f"{group}: unknown option {option!r}{what}, choose from {options}")
-            layers.append(parts[0])
-            per_maze.append(parts[1])
-            per_variant.append(parts[2])
+            table = _Folder(source) if isinstance(source, Path) else source
+            if option not in table:
+                raise ConfigError(f"{group}: unknown option {option!r}{what}, choose from "
+                                  f"{sorted(table)}")
+            own, per_maze[group], per_variant[group] = _split(_table_option(table, option, group))
+            layers.append(own)
             chosen[group] = option
         # A group's `per_maze: {<maze>: {...}}` holds what it sets differently on one maze (a
         # budget's horizon and step count, measured per maze); it applies after every group
@@ -132,10 +130,15 @@ def compose_layers(schema: type, base: DictConfig, groups: Mapping[str, Path | M
             return OmegaConf.select(layers[0], key) if value is None else value
 
         maze = chosen_value(maze_key)
-        layers += [table[maze] for table in per_maze if maze in table]
+        for group in every_maze:
+            table = per_maze.get(group)
+            if table and maze not in table:
+                raise ConfigError(f"{group}: {chosen[group]} has no per_maze entry for maze "
+                                  f"{maze!r} (it has {', '.join(table)})")
+        layers += [table[maze] for table in per_maze.values() if maze in table]
         variant = chosen_value(variant_key) if variant_key else None
         if variant is not None:
-            layers += [table[variant][maze] for table in per_variant
+            layers += [table[variant][maze] for table in per_variant.values()
                        if maze in (table.get(variant) or {})]
         return OmegaConf.merge(*layers, late, command_line)
     except OmegaConfBaseException as err:
@@ -152,12 +155,31 @@ def _stamp(path: Path) -> tuple[int, int]:
     return stat.st_mtime_ns, stat.st_size
 
 
+class _Folder(Mapping):
+    """A group's folder as the table of its options: ``name`` -> its YAML file's content."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+
+    def __getitem__(self, option: str) -> dict[str, Any]:
+        path = self.folder / f"{option}.yaml"
+        if not path.is_file():
+            raise KeyError(option)
+        return OmegaConf.to_container(_option_file(path, _stamp(path)))
+
+    def __iter__(self):
+        return (p.stem for p in sorted(self.folder.glob("*.yaml")))
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
+
+
 @functools.lru_cache(maxsize=512)
-def _option_file(path: Path, stamp: tuple[int, int]) -> tuple[DictConfig, Any, Any]:
+def _option_file(path: Path, stamp: tuple[int, int]) -> DictConfig:
     """A group's YAML file, parsed once per content stamp (a table composes hundreds of
-    configs from the same few files). Never changed by its users: ``OmegaConf.merge`` copies
-    its inputs, like the cached schema below."""
-    return _split(OmegaConf.load(path))
+    configs from the same few files). Never changed by its users: read as a copy
+    (``_Folder``), like the cached schema below."""
+    return OmegaConf.load(path)
 
 
 @functools.cache
@@ -184,7 +206,7 @@ def plain(obj: Any) -> Any:
 
 def _table_option(table: Mapping[str, Any], option: str, group: str) -> DictConfig:
     """A table's option; ``extends: <other option>`` merges that one first (a GPU budget
-    that is the cpu budget on another device)."""
+    that is the cpu budget on another device, a planner preset built on another)."""
     entry = dict(table[option] or {})
     parent = entry.pop("extends", None)
     if parent is None:
@@ -204,7 +226,7 @@ def compose(overrides: Iterable[str] = (), root: Path | None = None) -> DictConf
     except OmegaConfBaseException as err:
         raise ConfigError(one_line(err)) from None
     return compose_layers(RunConfig, base, {g: root / g for g in GROUPS}, overrides,
-                          variant_key="variant.name")
+                          variant_key="variant.name", every_maze=("planner",))
 
 
 def from_dotlist(dotted: Iterable[str]) -> DictConfig:
@@ -271,12 +293,18 @@ def _load_config(overrides: tuple[str, ...], root: Path, stamps: tuple) -> RunCo
     for name in cfg.eval.also:
         if name not in presets:
             raise ConfigError(f"eval.also: unknown planner preset {name!r}, choose from {presets}")
+        try:  # on this maze (a preset without an entry for it): before any training
+            planner_preset(name, cfg, root)
+        except ConfigError as err:
+            raise ConfigError(f"eval.also: {err}") from None
     return cfg
 
 
-def planner_preset(name: str, root: Path | None = None) -> Any:
-    """The ``PlannerConfig`` of the preset ``conf/planner/<name>.yaml``, validated."""
-    return load_config([f"planner={name}"], root).eval.planner
+def planner_preset(name: str, run: RunConfig | None = None, root: Path | None = None) -> Any:
+    """The ``PlannerConfig`` of the preset ``conf/planner/<name>.yaml`` as ``run`` (its maze
+    and budget; default: the default run's) would evaluate with it, validated."""
+    where = [] if run is None else [f"maze={run.maze.name}", f"budget={run.budget.name}"]
+    return load_config([*where, f"planner={name}", "eval.also=[]"], root).eval.planner
 
 
 def config_to_dict(cfg: RunConfig) -> dict[str, Any]:
