@@ -187,7 +187,7 @@ def test_the_cache_key_ignores_where_and_how_fast_a_run_goes(tmp_path):
     assert learned[0].config_hash == learned[1].config_hash
     assert learned[0].config["eval"]["planner"]["dynamics"] == "releases/smoke/umaze/dynamics/seed0.safetensors"
     assert learned[1].evaluated.eval.planner.dynamics == str(ROOT / "releases/smoke/umaze/dynamics/seed0.safetensors")
-    # a setting the column chooses per maze (evaluate_on) reaches that maze's cell alone
+    # a setting its preset chooses per maze (per_maze) reaches that maze's cell alone
     assert learned[0].evaluated.eval.planner.contact_sigma == 2.0
     medium = resolve_cell(_column("vd_mppi_learned"), "medium", 0, Options(
         budget="smoke", seeds=1, overrides=PLANNER))

@@ -16,6 +16,20 @@ DIFFUSION_FORMAT = "vdiff-release-diffusion/1"
 BASELINE_FORMAT = "vdiff-release-baseline/1"
 BASELINE_CHECKPOINT = "vdiff-baseline/1"  # a CQL / IQL training checkpoint (vdiff.baselines)
 
+#: Where the table's releases live: ``<RELEASES>/<budget>/<maze>/<column>/seed<k>.safetensors``.
+RELEASES = Path("releases")
+
+
+def release_path(budget: str, maze: str, column: str, seed: int,
+                 root: str | Path = RELEASES) -> Path:
+    return Path(root) / budget / maze / column / f"seed{seed}{SUFFIX}"
+
+
+def dynamics_release(budget: str, maze: str, root: str | Path = RELEASES) -> Path:
+    """The released dynamics model of the learned scorer on ``maze`` (one per maze and
+    budget: it depends on the dataset only, not on a training seed)."""
+    return release_path(budget, maze, "dynamics", 0, root)
+
 
 def is_release(path: str | Path) -> bool:
     return str(path).endswith(SUFFIX)

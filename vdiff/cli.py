@@ -5,8 +5,8 @@
     vdiff data generate ENV [steps=N]      generate a Maze2D dataset (D4RL's procedure)
     vdiff eval CHECKPOINT [planner=NAME] [eval.KEY=VALUE ...] [episodes=N]
                                            evaluate a trained planner in the environment
-    vdiff plan CHECKPOINT start=X,Y goal=X,Y out=plan.png [key=value ...]
-                                           draw one MPPI decision
+    vdiff plan CHECKPOINT start=X,Y goal=X,Y out=plan.png [planner=NAME] [key=value ...]
+                                           draw one planning decision
     vdiff refscores MAZE                   random / expert / oracle reference returns
     vdiff dynamics train [key=value ...]   learn the dynamics from the dataset (`learned` scorer)
     vdiff reproduce-table [mazes=...]      train and evaluate every column of Table I
@@ -35,6 +35,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from vdiff.config import load_config
 
     cfg = load_config(args.overrides)  # fails here, in one line, before any work
+    from vdiff.config.loading import planner_preset
+    from vdiff.planning.build import released_dynamics
+
+    for planner in (cfg.eval.planner, *(planner_preset(n, cfg) for n in cfg.eval.also)):
+        # the dynamics model a preset plans with is here
+        released_dynamics(planner, cfg.budget.name, cfg.maze.name, present=True)
     from vdiff.devices import require_device
 
     require_device(cfg.train.accelerator, "train.accelerator")
@@ -137,20 +143,29 @@ TRAINING_TIME_EVAL = {
     "also_episodes": "evaluate each preset with its own planner=NAME",
 }
 
-#: What ``planner=NAME`` is when the command line names none.
-DEFAULT_PRESET = {"eval": "open_loop", "plan": "mppi"}
+#: The commands that evaluate a model with a planner (``planner=NAME``, ``eval.*`` words).
+PLANNER_COMMANDS = ("eval", "plan")
 
 
-def _eval_config(command: str, overrides: Sequence[str] = (), n_timesteps: int | None = None):
-    """EvalConfig from the command's default preset (conf/planner/), then the ``key=value``
-    overrides (``planner=NAME``, ``eval.planner.k=8``, ``eval.sampling_steps=32``), composed
-    and validated like a run's; ``n_timesteps`` is the model's T, which bounds
-    ``eval.sampling_steps`` (without it, the default maze's T would: 32 for a Medium model
-    of T = 128)."""
+def _eval_config(overrides: Sequence[str] = (), model=None):
+    """EvalConfig of the ``key=value`` overrides (``planner=NAME``, ``eval.planner.k=8``,
+    ``eval.sampling_steps=32``; the default planner is conf/config.yaml's), composed and
+    validated like a run's of the evaluated ``model`` (its RunConfig): on its maze, so that
+    a preset's per-maze entry applies, and its budget (the evaluations it sets there: 32
+    denoising steps on Medium at ``cpu``), bounded by its T (not the default maze's: 32 for
+    a Medium model of T = 128); a preset's ``{dynamics}`` is its budget's and maze's
+    released dynamics model, which must exist."""
     from vdiff.config import load_config
+    from vdiff.planning.build import released_dynamics
 
-    model = [] if n_timesteps is None else [f"diffusion.n_timesteps={int(n_timesteps)}"]
-    return load_config([f"planner={DEFAULT_PRESET[command]}", *model, *overrides]).eval
+    if model is None:
+        return load_config(overrides).eval
+    eval_cfg = load_config([f"maze={model.maze.name}", f"budget={model.budget.name}",
+                            f"diffusion.n_timesteps={int(model.diffusion.n_timesteps)}",
+                            *overrides]).eval
+    planner = released_dynamics(eval_cfg.planner, model.budget.name, model.maze.name,
+                                present=True)
+    return dataclasses.replace(eval_cfg, planner=planner)
 
 
 def _planner_words() -> str:
@@ -205,7 +220,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     one_model(bundles)
     # overrides are checked against the model read (its T bounds the sampling steps), a bad
     # one in one line before any episode
-    eval_cfg = _eval_config("eval", overrides, bundles[0][1].cfg.diffusion.n_timesteps)
+    eval_cfg = _eval_config(overrides, bundles[0][1].cfg)
     reports = [evaluate_checkpoint(path, episodes=args.episodes, seed=args.seed, task=args.task,
                                    progress=not args.json, eval_cfg=eval_cfg,
                                    keep_paths=bool(args.video) and i == 0,
@@ -255,7 +270,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         raise ValueError(f"vdiff plan: {extra[0]}: one checkpoint only, then key=value overrides")
     writable_file(args.out, "out")
     bundle = load_planner(args.checkpoint)
-    eval_cfg = _eval_config("plan", overrides, bundle.cfg.diffusion.n_timesteps)
+    eval_cfg = _eval_config(overrides, bundle.cfg)
     import numpy as np
 
     from vdiff.envs.maps import get_maze, is_free
@@ -377,7 +392,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
                    help="one or more checkpoints or released models (training seeds: several "
                         "are summarized together, the standard error taken between seeds), "
                         "and how to evaluate them: planner=NAME (a preset of conf/planner/, "
-                        "default open_loop), eval.KEY=VALUE (e.g. eval.planner.k=8 "
+                        "default open_loop; planner=vdiff: the best), eval.KEY=VALUE (e.g. eval.planner.k=8 "
                         "eval.planner.scorer=learned eval.sampling_steps=32)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0, help="seed of the episodes' starts and goals")
@@ -393,11 +408,12 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
                    help="auto: MuJoCo's offscreen renderer (MUJOCO_GL=egl), else matplotlib")
     p.set_defaults(func=_cmd_eval)
 
-    p = sub.add_parser("plan", help="draw one MPPI decision (candidates and the followed plan)",
+    p = sub.add_parser("plan", help="draw one planning decision (its candidates and the plan followed)",
                        epilog=_planner_words(), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("checkpoint")
     p.add_argument("overrides", nargs="*", metavar="key=value",
-                   help="planner=NAME (default mppi), eval.KEY=VALUE (as for vdiff eval)")
+                   help="planner=NAME (default open_loop: one plan; planner=mppi or vdiff: "
+                        "K candidates), eval.KEY=VALUE (as for vdiff eval)")
     p.add_argument("--start", required=True, help="x,y (at rest) or x,y,vx,vy in D4RL's frame")
     p.add_argument("--goal", required=True, help="x,y")
     p.add_argument("--out", default="plan.png")
@@ -453,7 +469,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         getattr(args, words).extend(extra)
     elif extra:
         retired = next(((w, r) for w in extra if (r := _retired_flag(w))), None)
-        if retired and args.command in DEFAULT_PRESET:
+        if retired and args.command in PLANNER_COMMANDS:
             flag, word = retired[0].split("=", 1)[0], retired[1]
             print(f"vdiff: error: {flag}: the planner's settings are key=value words: {word}",
                   file=sys.stderr)

@@ -28,11 +28,13 @@ from omegaconf import OmegaConf
 
 from vdiff import markdown
 from vdiff.atomic import write_text_atomic
+from vdiff.checkpoints import RELEASES, load_checkpoint_dict
 from vdiff.config import ConfigError, load_config
 from vdiff.config.identity import digest, result_config
 from vdiff.config.loading import conf_dir
 from vdiff.config.schema import EvalConfig, PlannerConfig
 from vdiff.evaluation.scores import summarize, summarize_runs
+from vdiff.planning.build import released_dynamics
 
 
 def planner_key(settings: dict[str, Any]) -> str:
@@ -57,19 +59,10 @@ class Row:
         is part of it, as the model it names follows from the folder's one model)."""
         return planner_key(dataclasses.asdict(self.planner))
 
-    def for_model(self, budget: str, maze: str, releases: str | Path = "releases") -> PlannerConfig:
+    def for_model(self, budget: str, maze: str, releases: str | Path = RELEASES) -> PlannerConfig:
         """The planner evaluated on a model of ``budget`` / ``maze``: ``{dynamics}`` becomes
         that maze's released dynamics model."""
-        if self.planner.dynamics != DYNAMICS:
-            return self.planner
-        from vdiff.release import dynamics_release
-
-        return dataclasses.replace(self.planner, dynamics=str(dynamics_release(budget, maze, releases)))
-
-
-#: In a row's settings, the released dynamics model of the compared checkpoints' maze and
-#: budget (``release.dynamics_release``), as conf/table's columns write it.
-DYNAMICS = "{dynamics}"
+        return released_dynamics(self.planner, budget, maze, releases)
 
 
 def _override(key: str, value: Any) -> str:
@@ -78,10 +71,11 @@ def _override(key: str, value: Any) -> str:
     return f"eval.planner.{key}={json.dumps(value)}"
 
 
-def load_grid(name: str, root: Path | None = None) -> list[Row]:
+def load_grid(name: str, root: Path | None = None, maze: str | None = None) -> list[Row]:
     """The rows of ``conf/compare/<name>.yaml``, each composed like ``vdiff eval``'s config
-    (``planner=PRESET eval.planner.KEY=VALUE ...``) and validated; errors name the row. A
-    ``{dynamics}`` setting stays a placeholder (``Row.for_model`` fills it)."""
+    on a model of ``maze`` (``maze=MAZE planner=PRESET eval.planner.KEY=VALUE ...``: a
+    preset's per-maze entry applies; default: the default maze) and validated; errors name
+    the row. A ``{dynamics}`` setting stays a placeholder (``Row.for_model`` fills it)."""
     path = (root or conf_dir()) / "compare" / f"{name}.yaml"
     if not path.is_file():
         raise ConfigError(f"grid {name!r}: no {path}")
@@ -90,7 +84,8 @@ def load_grid(name: str, root: Path | None = None) -> list[Row]:
         unknown = set(spec) - {"label", "preset", "set"}
         if unknown:
             raise ConfigError(f"{path.name} row {i}: unknown keys {sorted(unknown)}")
-        words = [f"planner={spec.get('preset', 'open_loop')}",
+        words = [*([f"maze={maze}"] if maze else []),
+                 *([f"planner={spec['preset']}"] if "preset" in spec else []),
                  *(_override(k, v) for k, v in (spec.get("set") or {}).items())]
         try:
             planner = load_config(words).eval.planner
@@ -220,19 +215,29 @@ def add_parser(sub: argparse._SubParsersAction, help: str) -> None:
     p.set_defaults(func=_run)
 
 
+def _maze(checkpoints: Sequence[str | Path], out: Path) -> str | None:
+    """The maze the grid's rows are composed for: the first checkpoint's, else that of the
+    results already in ``out`` (a render alone), else None (the default maze)."""
+    if checkpoints:
+        return load_checkpoint_dict(checkpoints[0]).get("vdiff", {}).get("config", {}) \
+            .get("maze", {}).get("name")
+    done = sorted(out.glob("*-seed*.json"))
+    return json.loads(done[0].read_text()).get("maze") if done else None
+
+
 def _run(args: argparse.Namespace) -> int:
     if args.threads:
         import torch
 
         torch.set_num_threads(args.threads)
-    rows = load_grid(args.grid)
+    out = Path(args.out) / args.grid
+    rows = load_grid(args.grid, maze=_maze(args.checkpoint, out))
     chosen = rows
     if args.rows:
         try:
             chosen = [rows[int(i)] for i in args.rows.split(",")]
         except (ValueError, IndexError):
             raise ValueError(f"--rows: indices in 0..{len(rows) - 1}, got {args.rows!r}") from None
-    out = Path(args.out) / args.grid
     if args.checkpoint:  # a missing or broken checkpoint, or another model's: one line
         run_grid(args.checkpoint, chosen, out, episodes=args.episodes, seed=args.seed,
                  force=args.force, progress=not args.no_progress)

@@ -26,10 +26,13 @@ import torch
 
 from vdiff import markdown
 from vdiff.atomic import atomic_path, write_text_atomic
-from vdiff.checkpoints import BASELINE_CHECKPOINT, BASELINE_FORMAT, DIFFUSION_FORMAT, SUFFIX
-
-#: Where the table's releases live: ``<RELEASES>/<budget>/<maze>/<column>/seed<k>.safetensors``.
-RELEASES = Path("releases")
+from vdiff.checkpoints import (
+    BASELINE_CHECKPOINT,
+    BASELINE_FORMAT,
+    DIFFUSION_FORMAT,
+    RELEASES,
+    SUFFIX,
+)
 
 
 def sha256(path: str | Path) -> str:
@@ -93,17 +96,6 @@ def release_checkpoint(src: str | Path, dst: str | Path) -> dict[str, Any]:
     with atomic_path(dst) as tmp:
         save_file(tensors, str(tmp), metadata={"vdiff": json.dumps(meta, sort_keys=True)})
     return {**meta, "sha256": sha256(dst), "bytes": dst.stat().st_size}
-
-
-def release_path(budget: str, maze: str, column: str, seed: int,
-                 root: str | Path = RELEASES) -> Path:
-    return Path(root) / budget / maze / column / f"seed{seed}{SUFFIX}"
-
-
-def dynamics_release(budget: str, maze: str, root: str | Path = RELEASES) -> Path:
-    """The released dynamics model of the learned scorer on ``maze`` (one per maze and
-    budget: it depends on the dataset only, not on a training seed)."""
-    return release_path(budget, maze, "dynamics", 0, root)
 
 
 def write_index(root: str | Path = RELEASES) -> Path:

@@ -1,8 +1,10 @@
 # The same checkpoints and episodes through every planner below (`make compare-planners`):
 #   vdiff compare CHECKPOINT... grid=planners episodes=50
 # Each row is a preset of conf/planner/ and field overrides of eval.planner, composed as
-# `vdiff eval CKPT planner=PRESET eval.planner.KEY=VALUE ...` would; `{dynamics}` is the
-# released dynamics model of the checkpoints' maze and budget. Labels say
+# `vdiff eval CKPT planner=PRESET eval.planner.KEY=VALUE ...` would on the checkpoints'
+# maze (a preset's per-maze entry applies); `{dynamics}` is the released dynamics model of
+# the checkpoints' maze and budget. A row without a preset is the default planner (open
+# loop). Labels say
 # what each scorer knows beyond the dataset and the goal: `sim` rolls candidates out in a
 # copy of the true simulator (simulator: privileged, marked in the table); `model` tracks
 # them on the point mass's equations and the wall map, and `plan` penalises walls and
@@ -42,5 +44,6 @@ rows:
   # the same with the learned wall as the level-0.1 set of the blurred visited grid, which a
   # move slides along: Table I's "VD+MPPI (learned scorer)" column on Medium and Large
   - {label: "learned + select, receding, warm 0.25, arrival, smooth contact at 0.1 (the table's learned scorer on Medium and Large; knows none)", preset: mppi, set: {scorer: learned, dynamics: "{dynamics}", contact: smooth, contact_level: 0.1}}
-  # and with the grid blurred wider (2 cells): that column on U-Maze (conf/table/paper.yaml)
-  - {label: "learned + select, receding, warm 0.25, arrival, smooth contact at 0.1, blur 2 (the table's learned scorer on U-Maze; knows none)", preset: mppi, set: {scorer: learned, dynamics: "{dynamics}", contact: smooth, contact_level: 0.1, contact_sigma: 2.0}}
+  # and with the grid blurred wider (2 cells): the learned preset on U-Maze, that column's
+  # planner there (conf/planner/learned.yaml)
+  - {label: "learned + select, receding, warm 0.25, arrival, smooth contact at 0.1, blur 2 (the table's learned scorer on U-Maze; knows none)", preset: learned}

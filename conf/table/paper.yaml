@@ -2,8 +2,8 @@
 # paper's own scores (its Table I; `average` is its "Single-task Avg" row). `vdiff
 # reproduce-table` fills the cells; a column is added here, not in code.
 #   train:    overrides of the training run (diffusion columns)
-#   evaluate: overrides of how the `depends` column's model is evaluated
-#   evaluate_on: {maze: overrides} added to `evaluate` on that maze only
+#   evaluate: overrides of how the `depends` column's model is evaluated: a planner preset
+#             of conf/planner/ (planner=NAME), which holds what it sets per maze
 #   baseline: a vdiff.baselines algorithm (mppi, cql, iql) instead of a diffusion training
 #   knows:    what the planner uses beyond the dataset and the goal (simulator, dynamics+map,
 #             map, none); `simulator` columns are marked privileged
@@ -29,34 +29,13 @@ columns:
   - {key: vd_mppi_model, label: VD+MPPI (dynamics+map), train: [variant=vd],
      evaluate: [planner=mppi], depends: vd, knows: dynamics+map}
   # ours: the same planner scored on dynamics and a map learned from the dataset alone
-  # (vdiff.dynamics; {dynamics} is the maze's released model); the learned wall is a low level
-  # set of the blurred visited grid, along which a simulated move slides; chosen per maze
-  # (evaluate_on; docs/usage.md "Where the closed loop loses"): U-Maze's grid is blurred
-  # wider, Medium's open rooms are filled (their centres, which the expert steers round), its
-  # wall is the grid's straight edge, and its plans pass the corner in sight on the way to a
-  # goal round a wall (waypoint=sight), ties going to the rollout nearest along the map (on
-  # Large too); Medium replans from noise where the particle left its plan (cold_stall)
+  # (conf/planner/learned.yaml: its settings per maze and why)
   - {key: vd_mppi_learned, label: VD+MPPI (learned scorer), train: [variant=vd],
-     evaluate: [planner=mppi, eval.planner.scorer=learned, "eval.planner.dynamics={dynamics}",
-                eval.planner.contact=smooth, eval.planner.contact_level=0.1],
-     evaluate_on: {umaze: [eval.planner.contact_sigma=2.0],
-                   medium: [eval.planner.contact_level=0.5, eval.planner.fill_holes=1.0,
-                            eval.planner.waypoint=sight, eval.planner.tie_break=geodesic,
-                            eval.planner.cold_stall=0.5],
-                   large: [eval.planner.waypoint=sight, eval.planner.tie_break=geodesic]},
-     depends: vd}
+     evaluate: [planner=learned], depends: vd}
   # ours, not in the paper: trained on the trips that reach their goal, padded with
   # the arrival at rest (variant=arrive), so a plan takes the time its trip needs; open loop
   - {key: arrive, label: VD arrive (open loop), train: [variant=arrive]}
-  # the vdiff planner: that model under MPPI with the learned scorer (the dataset alone), ties
-  # between candidates broken by the closest approach to the goal, and the learned wall as the
-  # level set of the blurred visited grid, which a move slides along (contact=smooth); on
-  # Medium it replans from noise where the particle left its plan, as the column above does,
-  # and on Large it takes the column above's Large settings as well
-  - {key: vdiff, label: vdiff planner, train: [variant=arrive],
-     evaluate: [planner=mppi, eval.planner.scorer=learned, "eval.planner.dynamics={dynamics}",
-                eval.planner.tie_break=closest, eval.planner.contact=smooth],
-     evaluate_on: {medium: [eval.planner.cold_stall=0.5],
-                   large: [eval.planner.contact_level=0.1, eval.planner.waypoint=sight,
-                           eval.planner.tie_break=geodesic, eval.planner.cold_stall=0.5]},
+  # the vdiff planner: that model under MPPI with the learned scorer (the dataset alone;
+  # conf/planner/vdiff.yaml: its settings per maze and why)
+  - {key: vdiff, label: vdiff planner, train: [variant=arrive], evaluate: [planner=vdiff],
      depends: arrive}

@@ -34,25 +34,27 @@ def test_eval_and_plan_compose_the_planner_from_key_value_words():
         assert not {a.dest for a in sub._actions} & {"k", "scorer", "planner", "sampler"}
         # ... and listed in its help, with the schema's choices
         assert "eval.planner.scorer {plan,model,sim,learned}:" in sub.format_help()
-    got = _eval_config("eval", ["planner=mppi", "eval.planner.k=8",
-                                "eval.planner.arrival_fractions=[1,0.5]", "eval.sampler=ddim"])
+    got = _eval_config(["planner=mppi", "eval.planner.k=8",
+                        "eval.planner.arrival_fractions=[1,0.5]", "eval.sampler=ddim"])
     want = load_config(["planner=mppi", "eval.planner.k=8", "eval.planner.arrival_fractions=[1,0.5]",
                         "eval.sampler=ddim"]).eval
     assert got == want and got.planner.k == 8 and got.planner.arrival_fractions == [1.0, 0.5]
-    assert _eval_config("eval").planner.name == "open_loop"
-    assert _eval_config("plan").planner.name == "mppi"  # a decision worth drawing
+    # one default planner for both commands (and training): conf/config.yaml's
+    assert _eval_config().planner == load_config([]).eval.planner
+    assert load_config([]).eval.planner.name == "open_loop"
 
 
 def test_the_sampling_steps_are_bounded_by_the_evaluated_models_T_not_the_default_mazes():
     """A Medium model of T = 128 samples with all 128 steps; the default maze's T (U-Maze: 32)
     does not refuse it, and more steps than the model's T are refused naming the key."""
     from vdiff.cli import _eval_config
-    from vdiff.config import ConfigError
+    from vdiff.config import ConfigError, load_config
 
-    assert _eval_config("eval", ["eval.sampling_steps=128"], n_timesteps=128).sampling_steps == 128
-    assert _eval_config("plan", ["eval.sampling_steps=7"], n_timesteps=8).sampling_steps == 7
+    medium = load_config(["maze=medium"])  # a Medium model of T = 128
+    assert _eval_config(["eval.sampling_steps=128"], medium).sampling_steps == 128
+    assert _eval_config(["eval.sampling_steps=7"], load_config(["diffusion.n_timesteps=8"])).sampling_steps == 7
     with pytest.raises(ConfigError, match=r"eval.sampling_steps: must be in \[1, diffusion.n_timesteps=64\]"):
-        _eval_config("eval", ["eval.sampling_steps=128"], n_timesteps=64)
+        _eval_config(["eval.sampling_steps=128"], load_config(["maze=medium", "diffusion.n_timesteps=64"]))
 
 
 def test_a_command_line_builds_only_its_own_package_command_with_the_same_help():

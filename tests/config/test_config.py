@@ -54,7 +54,7 @@ def test_every_group_option_composes():
     assert seen == {
         "variant": ["arrive", "diffuser", "vd"], "maze": ["large", "medium", "umaze"],
         "param": ["eps", "v", "x0"], "budget": ["cpu", "gpu", "paper", "smoke"],
-        "planner": ["mppi", "open_loop", "paper"],
+        "planner": ["learned", "mppi", "open_loop", "paper", "vdiff"],
     }
     for option in group_options("param"):  # param=... sets the network output
         assert load_config([f"param={option}"]).diffusion.parameterization == option

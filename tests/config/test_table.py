@@ -26,20 +26,10 @@ def test_the_papers_table_in_its_order_with_its_scores():
     assert vd_mppi.heading == "VD+MPPI+Replan †" and vd_mppi.knows == "simulator"
     assert table.column("iql").is_baseline and table.column("iql").paper["large"] == 0.586
     assert table.column("vd").paper_average == 1.272 and table.mazes["umaze"] == "U-Maze"
-    learned = table.column("vd_mppi_learned")  # a setting chosen per maze comes after the rest
-    assert learned.evaluation("umaze")[-1] == "eval.planner.contact_sigma=2.0"
-    assert learned.evaluation("medium")[-5:] == (
-        "eval.planner.contact_level=0.5", "eval.planner.fill_holes=1.0",
-        "eval.planner.waypoint=sight", "eval.planner.tie_break=geodesic",
-        "eval.planner.cold_stall=0.5")
-    assert learned.evaluation("large") == (*learned.evaluate,
-        "eval.planner.waypoint=sight", "eval.planner.tie_break=geodesic")
-    vdiff = table.column("vdiff")
-    assert vdiff.evaluation("medium") == (*vdiff.evaluate, "eval.planner.cold_stall=0.5")
-    assert vdiff.evaluation("umaze") == vdiff.evaluate
-    assert vdiff.evaluation("large")[-4:] == (  # geodesic ties, not closest: the later one wins
-        "eval.planner.contact_level=0.1", "eval.planner.waypoint=sight",
-        "eval.planner.tie_break=geodesic", "eval.planner.cold_stall=0.5")
+    # the columns of our planners name their presets (conf/planner/), which hold what they
+    # set per maze (tests/config/test_presets.py)
+    assert table.column("vdiff").evaluate == ("planner=vdiff",)
+    assert table.column("vd_mppi_learned").evaluate == ("planner=learned",)
 
 
 @pytest.mark.parametrize("edit, says", [
@@ -49,9 +39,9 @@ def test_the_papers_table_in_its_order_with_its_scores():
     (("depends: vd, paper: {umaze: 1.355", "depends: vdd, paper: {umaze: 1.355"),
      "column vd_eta05 depends on 'vdd', not a column"),
     (("{key: cql, label: CQL,", "{key: cql, label: CQL, colour: red,"), "columns[1].colour: not a column field"),
-    (("evaluate_on: {umaze:", "evaluate_on: {maze9:"), "columns[8].evaluate_on.maze9: not a maze"),
-    (("evaluate_on: {umaze: [eval.planner.contact_sigma=2.0],", "evaluate_on: {umaze: 2,"),
-     "columns[8].evaluate_on.umaze: must be a list"),
+    # a maze's settings are the preset's (per_maze), not the column's
+    (("evaluate: [planner=vdiff],", "evaluate: [planner=vdiff], evaluate_on: {medium: []},"),
+     "columns[10].evaluate_on: not a column field"),
 ])
 def test_a_mistake_in_the_table_is_one_line_naming_the_field(tmp_path, edit, says):
     conf = tmp_path / "conf"

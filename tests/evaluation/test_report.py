@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from vdiff.planning.build import build_policy
 from vdiff.planning.bundle import PlannerBundle
 
 SMOKE = ["budget=smoke", "diffusion.n_timesteps=4", "maze.horizon=16"]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def tiny_system(*overrides: str) -> PlannerBundle:
@@ -106,7 +108,12 @@ def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
                       # the evaluations during training's settings are refused, not ignored
                       (["eval.episodes=3"], "eval.episodes: a setting of the evaluations during "
                                             "training; vdiff eval runs episodes=N"),
-                      (["eval.seed=2"], "vdiff eval takes seed=N  (-v")):
+                      (["eval.seed=2"], "vdiff eval takes seed=N  (-v"),
+                      (["planner=nope"], "planner: unknown option 'nope', choose from"),
+                      # a preset's released dynamics model of the model's budget and maze
+                      (["planner=vdiff"], "eval.planner.dynamics: vdiff plans with the released "
+                                          "dynamics model of budget smoke, maze umaze: no "
+                                          "releases/smoke/umaze/dynamics/seed0.safetensors")):
         assert main(["eval", str(checkpoint), "--episodes", "1", *bad]) == 2, bad
         err = capsys.readouterr().err.strip()
         assert says in err and len(err.splitlines()) == 1, (bad, err)
@@ -133,6 +140,20 @@ def test_cli_eval_takes_key_value_overrides_after_the_options(checkpoint, capsys
     assert len(err.strip().splitlines()) == 1
 
 
+def test_cli_eval_runs_the_vdiff_planner_by_name_on_its_models_maze(tmp_path, capsys,
+                                                                     monkeypatch):
+    """planner=vdiff on a cpu-budget U-Maze model: U-Maze's entry, and the committed dynamics
+    model of that budget and maze."""
+    monkeypatch.chdir(ROOT)
+    ckpt = save_checkpoint(tiny_system("budget=cpu"), tmp_path / "cpu.ckpt")
+    assert main(["eval", str(ckpt), "planner=vdiff", "--episodes", "1", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["planner"] == "vdiff" and data["knowledge"] == "none"
+    settings = data["planner_settings"]
+    assert settings["dynamics"] == "releases/cpu/umaze/dynamics/seed0.safetensors"
+    assert settings["tie_break"] == "closest" and "cold_stall" not in settings  # U-Maze's
+
+
 def test_cli_plan_draws_candidates(checkpoint, tmp_path, capsys):
     out = tmp_path / "plan.png"
     rc = main(["plan", str(checkpoint), "--start", "3,1", "--goal", "1,1", "--out", str(out),
@@ -147,6 +168,9 @@ def test_cli_plan_draws_candidates(checkpoint, tmp_path, capsys):
     scores = np.asarray(data["scores"]) / temperature
     softmax = np.exp(scores - scores.max()) / np.exp(scores - scores.max()).sum()
     np.testing.assert_allclose(data["weights"], softmax, atol=1e-4)
+    # the default planner, as vdiff eval's: the one plan open loop follows
+    assert main(["plan", str(checkpoint), "--start", "3,1", "--goal", "1,1", "--out", str(out)]) == 0
+    assert json.loads(capsys.readouterr().out)["weights"] == [1.0]
 
 
 def test_compare_grid_caches_each_result_and_renders_a_table(checkpoint, tmp_path):

@@ -62,7 +62,8 @@ def test_arrival_fractions_are_checked_and_a_grid_error_names_its_row(tmp_path):
 
 
 def test_a_grid_row_is_the_planner_vdiff_eval_composes_from_the_same_words(tmp_path):
-    from vdiff.compare import DYNAMICS, load_grid
+    from vdiff.compare import load_grid
+    from vdiff.planning.build import RELEASED_DYNAMICS as DYNAMICS
 
     (tmp_path / "compare").mkdir()
     (tmp_path / "compare" / "g.yaml").write_text(

@@ -28,18 +28,13 @@ class Column:
     label: str
     paper: Mapping[str, float | None]  # the paper's score per maze (None: the paper has none)
     train: tuple[str, ...] = ()  # overrides of the training run (diffusion columns)
-    evaluate: tuple[str, ...] = ()  # overrides of how ``depends``'s checkpoint is evaluated
+    # overrides of how ``depends``'s checkpoint is evaluated: a planner preset, which holds
+    # what it sets per maze (conf/planner/*.yaml's per_maze), and settings
+    evaluate: tuple[str, ...] = ()
     baseline: str | None = None  # vdiff.baselines name (mppi, cql, iql)
     depends: str | None = None  # the column whose training this one evaluates
     knows: str = "none"  # what its planner knows beyond the dataset and the goal
     paper_average: float | None = None  # the paper's "Single-task Avg" of this column
-    # overrides added to ``evaluate`` on one maze only (a planner setting chosen per maze)
-    evaluate_on: Mapping[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
-
-    def evaluation(self, maze: str) -> tuple[str, ...]:
-        """How ``depends``'s model is evaluated on ``maze``: ``evaluate``, then that maze's
-        ``evaluate_on`` overrides (later ones win)."""
-        return (*self.evaluate, *self.evaluate_on.get(maze, ()))
 
     @property
     def heading(self) -> str:
@@ -86,14 +81,6 @@ def _column(i: int, raw: Mapping[str, Any], where: str) -> Column:
             raise fail(f"paper.{maze}", f"not a maze ({', '.join(MAZE_NAMES)})")
         if not isinstance(value, (int, float)):
             raise fail(f"paper.{maze}", "must be a number")
-    evaluate_on = dict(raw.get("evaluate_on") or {})
-    for maze, extra in evaluate_on.items():
-        if maze not in MAZE_NAMES:
-            raise fail(f"evaluate_on.{maze}", f"not a maze ({', '.join(MAZE_NAMES)})")
-        if not isinstance(extra, list) or not all(isinstance(o, str) for o in extra):
-            raise fail(f"evaluate_on.{maze}", "must be a list of key=value overrides")
-    if evaluate_on and not raw.get("depends"):
-        raise fail("evaluate_on", "only a column that evaluates another's model (depends)")
     knows = raw.get("knows", "none")
     if knows not in KNOWS:
         raise fail("knows", f"must be one of {', '.join(KNOWS)}")
@@ -107,8 +94,7 @@ def _column(i: int, raw: Mapping[str, Any], where: str) -> Column:
                   paper={m: (float(paper[m]) if m in paper else None) for m in MAZE_NAMES},
                   train=tuple(raw.get("train") or ()), evaluate=tuple(raw.get("evaluate") or ()),
                   baseline=baseline, depends=raw.get("depends"), knows=knows,
-                  paper_average=None if average is None else float(average),
-                  evaluate_on={m: tuple(o) for m, o in evaluate_on.items()})
+                  paper_average=None if average is None else float(average))
 
 
 def load_table(name: str = "paper", root: Path | None = None) -> TableSpec:

@@ -18,7 +18,7 @@ from vdiff.config.schema import ConfigError, EvalConfig
 from vdiff.envs.maps import get_maze
 from vdiff.evaluation.runner import evaluate
 from vdiff.evaluation.scores import summarize_seeds
-from vdiff.planning.build import build_policy, planner_meta
+from vdiff.planning.build import build_policy, on_model, planner_meta
 from vdiff.planning.bundle import PlannerBundle, load_planner
 from vdiff.planning.scorers import Knowledge
 from vdiff.provenance import git_commit
@@ -75,7 +75,7 @@ def evaluate_planner(bundle: PlannerBundle, episodes: int, seed: int = 0, task: 
     """Roll the configured planner out (default: Diffuser's open loop) over ``episodes``
     episodes, ``num_envs`` at a time (default: all together); every planning call plans all
     episodes due at once. Plans are kept (``keep_paths``) only when one round plays them all."""
-    eval_cfg = eval_cfg or bundle.cfg.eval
+    eval_cfg = on_model(eval_cfg or bundle.cfg.eval, bundle)  # the results name the file
     maze = bundle.cfg.maze.name
     one_round = num_envs is None or num_envs >= episodes
     policy = build_policy(bundle, eval_cfg, seed=seed, keep_history=keep_paths and one_round)

@@ -7,15 +7,23 @@ from __future__ import annotations
 
 import statistics
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from vdiff.checkpoints import RELEASES, dynamics_release
 from vdiff.config.choices import Replanning, Rollout, RolloutFrom, ScoreScale, Subgoal, Waypoint
 from vdiff.config.choices import Scorer as ScorerName
-from vdiff.config.schema import ROLLOUT_SCORERS, EvalConfig, PlannerConfig, omit_neutral
+from vdiff.config.schema import (
+    ROLLOUT_SCORERS,
+    ConfigError,
+    EvalConfig,
+    PlannerConfig,
+    omit_neutral,
+)
 from vdiff.envs.maps import get_maze
 from vdiff.planning.bundle import PlannerBundle
 from vdiff.planning.learned import GeodesicSubgoals, load_learned_dynamics
@@ -24,6 +32,34 @@ from vdiff.planning.planner import Planner
 from vdiff.planning.policy import PlannerPolicy
 from vdiff.planning.replanning import WarmStart, build_replanning
 from vdiff.planning.scorers import D4RLNormalized, Knowledge, Scorer, build_scorer, knowledge_of
+
+#: ``eval.planner.dynamics`` as a preset writes it (conf/planner/vdiff.yaml, learned.yaml)
+#: and the planner grid's rows: no file but the released dynamics model of the evaluated
+#: model's budget and maze, so that one preset serves every maze and budget. Filled in where
+#: that model is known (``on_model``; the table and the grid with their own releases folder).
+RELEASED_DYNAMICS = "{dynamics}"
+
+
+def released_dynamics(planner: PlannerConfig, budget: str, maze: str,
+                      releases: str | Path = RELEASES, *, present: bool = False) -> PlannerConfig:
+    """``planner`` with ``RELEASED_DYNAMICS`` replaced by ``releases/<budget>/<maze>/``'s
+    dynamics model (``checkpoints.dynamics_release``); any other planner unchanged.
+    ``present``: a file that is not there is refused in one line (before any work)."""
+    if planner.dynamics != RELEASED_DYNAMICS:
+        return planner
+    path = dynamics_release(budget, maze, releases)
+    if present and not path.is_file():
+        raise ConfigError(f"eval.planner.dynamics: {planner.name} plans with the released "
+                          f"dynamics model of budget {budget}, maze {maze}: no {path} here (run "
+                          "from the repository's root, or give eval.planner.dynamics=PATH)")
+    return replace(planner, dynamics=str(path))
+
+
+def on_model(eval_cfg: EvalConfig, bundle: PlannerBundle) -> EvalConfig:
+    """``eval_cfg`` as it evaluates ``bundle``: a preset's ``{dynamics}`` is the released
+    dynamics model of the bundle's budget and maze (under ./releases)."""
+    planner = released_dynamics(eval_cfg.planner, bundle.cfg.budget.name, bundle.cfg.maze.name)
+    return eval_cfg if planner is eval_cfg.planner else replace(eval_cfg, planner=planner)
 
 
 def build_planner(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None) -> Planner:
@@ -36,9 +72,9 @@ def build_planner(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None) -> 
 
 def build_policy(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None, seed: int = 0,
                  keep_history: bool = False) -> PlannerPolicy:
-    """The policy ``eval_cfg.planner`` describes (validated first), sampling with a
-    generator seeded by ``seed`` so that an evaluation repeats."""
-    eval_cfg = (eval_cfg or bundle.cfg.eval).validate(bundle.cfg.diffusion.n_timesteps)
+    """The policy ``eval_cfg.planner`` describes (``on_model``, validated first), sampling
+    with a generator seeded by ``seed`` so that an evaluation repeats."""
+    eval_cfg = on_model(eval_cfg or bundle.cfg.eval, bundle).validate(bundle.cfg.diffusion.n_timesteps)
     p = eval_cfg.planner
     planner = build_planner(bundle, eval_cfg)
     scored = _scored(p)

@@ -11,9 +11,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from vdiff.checkpoints import RELEASES, dynamics_release, release_path
 from vdiff.config.table import Column, load_table
+from vdiff.planning.build import RELEASED_DYNAMICS, released_dynamics
 from vdiff.provenance import repo_relative
-from vdiff.release import RELEASES, release_path
 
 log = logging.getLogger("vdiff.reproduce")
 
@@ -150,21 +151,27 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
                  f"run_dir={opts.run_dir}", "resume=true",
                  *(() if opts.progress else ("train.progress=false",)), *opts.overrides]
     cfg = load_config(overrides)
-    dynamics = dynamics_path(opts, maze)
-    if any("{dynamics}" in o for o in column.evaluation(maze)) and not dynamics.is_file():
-        from vdiff.dynamics.config import load_dynamics_config
-
-        # a budget the dynamics model has no recipe for: one line now, not after the trainings
-        load_dynamics_config([f"maze={maze}", f"budget={opts.budget}"])
-    evaluate = [o.format(dynamics=dynamics) for o in column.evaluation(maze)]
+    evaluate = list(column.evaluate)
     evaluated = load_config([*overrides, *evaluate]) if evaluate else None
     if evaluated is not None:
         from vdiff.training.sweep import training_hash
 
         if training_hash(evaluated) != training_hash(cfg):  # e.g. eta with vlb_term on
-            column = dataclasses.replace(column, train=(*column.train, *column.evaluation(maze)),
-                                         evaluate=(), evaluate_on={}, depends=None)
+            column = dataclasses.replace(column, train=(*column.train, *column.evaluate),
+                                         evaluate=(), depends=None)
             return resolve_cell(column, maze, seed, opts)
+        planner = evaluated.eval.planner
+        if planner.dynamics == RELEASED_DYNAMICS:  # a preset's: this table's release of it
+            dynamics = dynamics_path(opts, maze)
+            if not dynamics.is_file():
+                from vdiff.dynamics.config import load_dynamics_config
+
+                # a budget the dynamics model has no recipe for: one line now, not after
+                # the trainings
+                load_dynamics_config([f"maze={maze}", f"budget={opts.budget}"])
+            evaluated.eval.planner = released_dynamics(planner, opts.budget, maze,
+                                                       opts.releases_dir)
+            evaluate.append(f"eval.planner.dynamics={dynamics}")
     config = comparable(config_to_dict(evaluated or cfg), "planner")
     return Cell(column, maze, seed, cfg, config, config_hash(config),
                 Path(cfg.run_dir) / cfg.run_name, cache, release, evaluated=evaluated,
@@ -174,8 +181,6 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
 def dynamics_path(opts: Options, maze: str) -> Path:
     """The released dynamics model the learned scorer of ``maze`` uses (one per maze: it
     depends on the dataset only, not on a training seed)."""
-    from vdiff.release import dynamics_release
-
     return dynamics_release(opts.budget, maze, opts.releases_dir)
 
 

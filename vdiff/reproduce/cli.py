@@ -7,8 +7,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from vdiff.checkpoints import RELEASES
 from vdiff.config.schema import MAZE_NAMES, ConfigError
-from vdiff.release import RELEASES
 from vdiff.reproduce import __doc__ as _DOC
 from vdiff.reproduce.cells import COLUMN_KEYS, RECORDS, Options
 from vdiff.reproduce.dryrun import _dry_run

@@ -182,6 +182,10 @@ def search_space(args: argparse.Namespace) -> dict[str, Any]:
     each value checked against vdiff's config validation before any trial runs."""
     base = base_overrides(args)
     cfg = load_config(base)
+    from vdiff.planning.build import released_dynamics  # torch: not for --help
+
+    # the dynamics model a preset plans with (planner=vdiff) is here
+    released_dynamics(cfg.eval.planner, args.budget, args.maze, present=True)
     full_t = load_config(["variant=diffuser", *base]).diffusion.n_timesteps  # Diffuser's T
     full_h = cfg.maze.horizon
     t_choices = args.t_choices or sorted({max(1, full_t // 4), max(1, full_t // 2), full_t})

@@ -5,13 +5,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 import lightning as L
 from lightning.pytorch.utilities import rank_zero_only
 
 from vdiff.atomic import write_text_atomic
-from vdiff.config.schema import EvalConfig
+from vdiff.config.loading import planner_preset
+from vdiff.config.schema import EvalConfig, PlannerConfig, RunConfig
 
 
 class PlanningEvalCallback(L.Callback):
@@ -28,10 +30,22 @@ class PlanningEvalCallback(L.Callback):
     runs while those weights are still in place.
     """
 
-    def __init__(self, cfg: EvalConfig, maze: str, task: str = "single") -> None:
+    def __init__(self, cfg: EvalConfig, maze: str, task: str = "single",
+                 also: Mapping[str, PlannerConfig] | None = None) -> None:
+        """``also``: the planner of each preset of ``cfg.also`` on this run's maze and budget
+        (``config.loading.planner_preset``; default: on the default maze)."""
         self.cfg, self.maze, self.task = cfg, maze, task
+        self.also = dict(also) if also is not None else {
+            name: planner_preset(name) for name in cfg.also}
         self.last: dict | None = None
         self._fit_start: float | None = None
+
+    @classmethod
+    def of_run(cls, cfg: RunConfig) -> PlanningEvalCallback:
+        """The callback of a run: its evaluation, and each preset of ``eval.also`` as it
+        evaluates on the run's maze and budget (a preset's per-maze entry applies)."""
+        return cls(cfg.eval, cfg.maze.name, cfg.maze.task,
+                   also={name: planner_preset(name, cfg) for name in cfg.eval.also})
 
     def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         self._fit_start = time.perf_counter()
@@ -41,10 +55,8 @@ class PlanningEvalCallback(L.Callback):
         if trainer.sanity_checking or not self.cfg.enabled:
             return
         self.last = self._evaluate(trainer, pl_module, self.cfg, prefix="eval")
-        for name in self.cfg.also:  # e.g. the mppi preset beside open loop
-            from vdiff.config.loading import planner_preset
-
-            also = dataclasses.replace(self.cfg, planner=planner_preset(name),
+        for name, planner in self.also.items():  # e.g. the mppi preset beside open loop
+            also = dataclasses.replace(self.cfg, planner=planner,
                                        episodes=self.cfg.also_episodes, figure=False)
             self._evaluate(trainer, pl_module, also, prefix=f"eval/{name}")
 

@@ -194,7 +194,7 @@ def _train(cfg: RunConfig, out: Path, extra_callbacks: Sequence[L.Callback]) -> 
                                     enable_version_counter=False)
     callbacks: list[L.Callback] = [
         # Before the EMA callback: it must see the EMA weights swapped in for validation.
-        PlanningEvalCallback(cfg.eval, cfg.maze.name, cfg.maze.task),
+        PlanningEvalCallback.of_run(cfg),
         _ema_callback(cfg),
         checkpointing,
         LearningRateMonitor(logging_interval="step"),
