@@ -157,6 +157,16 @@ def test_a_dataset_of_another_maze_is_refused(capsys, tmp_path, monkeypatch):
     err = _one_line_error(capsys, ["train", "budget=smoke", "maze=medium", f"data.path={path}",
                                    f"run_dir={tmp_path / 'runs'}"])
     assert "a umaze dataset, but the run is maze=medium" in err
+    assert not (tmp_path / "runs").exists()  # refused before its run folder was made
+
+
+def test_an_unreadable_dataset_leaves_no_run_folder(capsys, tmp_path):
+    bad = tmp_path / "bad.hdf5"
+    bad.write_text("not HDF5\n")
+    err = _one_line_error(capsys, ["train", "budget=smoke", f"data.path={bad}",
+                                   f"run_dir={tmp_path / 'runs' / 'deeper'}"])
+    assert f"{bad}: not a readable HDF5 file" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.hdf5"]
 
 
 def test_a_checkpoint_that_would_run_code_is_refused_naming_the_global(capsys, tmp_path):
@@ -283,3 +293,118 @@ def test_data_generate_removes_a_killed_runs_partial_file_first(tmp_path, monkey
     with pytest.raises(Rollout) as seen:
         main(["data", "generate", "umaze", "--steps", "2000", "--out", str(out), "--quiet"])
     assert seen.value.args[0] == sorted([running.name, other.name])
+
+
+def _tiny_release(folder: Path, rel: str = "smoke/umaze/vd/seed0.safetensors",
+                  index: bool = True) -> Path:
+    """``_tiny_checkpoint`` released to ``folder/rel``, listed (``index``) in ``folder``'s
+    release index as the table's releases are."""
+    from vdiff.release import release_checkpoint, write_index
+
+    folder.mkdir(parents=True, exist_ok=True)
+    ckpt = _tiny_checkpoint(folder / "tiny.ckpt", built=True)
+    out = folder / rel
+    release_checkpoint(ckpt, out)
+    ckpt.unlink()
+    if index:
+        write_index(folder)
+    return out
+
+
+def _bad_release(kind: str, tmp_path: Path) -> tuple[Path, str]:
+    """A ``.safetensors`` file that is not a release: (path, what its one line says)."""
+    path = tmp_path / "bad" / "seed0.safetensors"
+    path.parent.mkdir()
+    if kind == "random":
+        path.write_bytes(bytes(range(256)) * 8)
+        return path, "not a readable safetensors file (truncated, or another kind of file: "
+    if kind == "truncated":
+        whole = _tiny_release(tmp_path / "made", index=False).read_bytes()
+        path.write_bytes(whole[: len(whole) // 2])
+        return path, "not a readable safetensors file (truncated, or another kind of file: "
+    _tiny_checkpoint(path)  # a training checkpoint renamed
+    return path, "not a readable safetensors file (a PyTorch checkpoint under a release's name: "
+
+
+RELEASE_COMMANDS = {
+    "eval": lambda bad, tmp: ["eval", bad, "--episodes", "1"],
+    "plan": lambda bad, tmp: ["plan", bad, "--start", "1,1", "--goal", "3,1",
+                              "--out", str(tmp / "out" / "plan.png")],
+    "release": lambda bad, tmp: ["release", bad, str(tmp / "out" / "again.safetensors")],
+    "compare": lambda bad, tmp: ["compare", bad, "episodes=1", f"out={tmp / 'out'}"],
+}
+
+
+@pytest.mark.parametrize("kind", ["random", "truncated", "checkpoint"])
+@pytest.mark.parametrize("command", sorted(RELEASE_COMMANDS))
+def test_a_bad_release_is_one_line_in_every_command(capsys, tmp_path, kind, command):
+    path, says = _bad_release(kind, tmp_path)
+    err = _one_line_error(capsys, RELEASE_COMMANDS[command](str(path), tmp_path))
+    assert f"{path}: {says}" in err
+    assert not (tmp_path / "out").exists()  # nothing written before the file was read
+
+
+@pytest.mark.parametrize("command", sorted(RELEASE_COMMANDS))
+def test_a_release_whose_sha256_disagrees_with_its_index_is_refused(capsys, tmp_path, command):
+    """The index is found from the file's own folder: no flag names it."""
+    from vdiff.release import sha256
+
+    path = _tiny_release(tmp_path / "releases")
+    listed = sha256(path)
+    raw = bytearray(path.read_bytes())
+    raw[-1] ^= 1  # one bit of one weight
+    path.write_bytes(bytes(raw))
+    err = _one_line_error(capsys, RELEASE_COMMANDS[command](str(path), tmp_path))
+    assert (f"{path}: its sha256 {sha256(path)[:12]}... is not the {listed[:12]}... "
+            f"{tmp_path / 'releases' / 'README.md'} lists for it") in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_indexed_release_as_released_loads_and_an_unindexed_one_too(tmp_path):
+    from vdiff.checkpoints import indexed_sha256
+    from vdiff.planning.bundle import load_planner
+    from vdiff.release import sha256
+
+    path = _tiny_release(tmp_path / "releases")
+    assert indexed_sha256(path) == (tmp_path / "releases" / "README.md", sha256(path))
+    assert load_planner(path).meta["global_step"] == 1
+    loose = _tiny_release(tmp_path / "loose", index=False)  # not released into an index yet
+    assert indexed_sha256(loose) is None and load_planner(loose).meta["global_step"] == 1
+
+
+@pytest.mark.parametrize("make", ["random", "plain pickle", "release"])
+def test_an_unloadable_checkpoint_never_repeats_torchs_advice(capsys, tmp_path, make):
+    import pickle
+
+    path = tmp_path / "model.ckpt"
+    if make == "random":
+        path.write_bytes(bytes(range(256)) * 8)
+    elif make == "plain pickle":
+        path.write_bytes(pickle.dumps({"state_dict": {}}, protocol=4))
+    else:
+        path.write_bytes(_tiny_release(tmp_path / "made", index=False).read_bytes())
+    err = _one_line_error(capsys, ["eval", str(path), "--episodes", "1"])  # torch's warning too
+    assert "weights_only" not in err and "trusted source" not in err
+    assert err.startswith(f"vdiff: error: {path}: " + (
+        "a release (safetensors) under a checkpoint's name" if make == "release"
+        else "not a loadable vdiff checkpoint (truncated, or not a PyTorch checkpoint: "
+             "UnpicklingError: Unsupported operand "))
+
+
+@pytest.mark.parametrize("folder", ["missing", "empty", "repository"])
+def test_release_index_of_a_folder_that_is_not_one_of_releases_is_refused(capsys, tmp_path, folder):
+    root = tmp_path / "releases"
+    if folder == "empty":
+        root.mkdir()
+    if folder == "repository":  # `--index .` in a checkout: its README is no index
+        _tiny_release(root, index=False)
+        (root / "README.md").write_text("# vdiff\n\nthe project's page\n")
+    err = _one_line_error(capsys, ["release", "--index", str(root)])
+    assert err.startswith({"missing": f"vdiff: error: index {root}: no such folder of releases",
+                           "empty": f"vdiff: error: index {root}: holds no release (*.safetensors)",
+                           "repository": f"vdiff: error: index {root / 'README.md'}: not a "
+                                         "release index"}[folder])
+    if folder == "missing":
+        assert not root.exists()
+    if folder == "repository":
+        assert (root / "README.md").read_text() == "# vdiff\n\nthe project's page\n"

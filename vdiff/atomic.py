@@ -83,19 +83,31 @@ def remove_leftovers(folder: Path) -> list[Path]:
 
 
 def writable_file(path: str | os.PathLike, what: str) -> Path:
-    """``path`` as a file this process can write, checked before any work: its folder is
-    made, and a path under a file, naming a folder, or in a folder that cannot be written
-    raises one line naming ``what``."""
+    """``path`` as a file this process can write, checked before any work (its folder is
+    made when the file is written: a refused command leaves no folder behind); a path
+    under a file, naming a folder, or in a folder that cannot be written raises one line
+    naming ``what``."""
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{what} {path}: is a directory, expected a file path")
-    writable_dir(path.parent, what)
+    writable_dir(path.parent, what, make=False)
     return path
 
 
-def writable_dir(path: str | os.PathLike, what: str) -> Path:
-    """``path`` as a folder this process can write in (made if missing), checked before work."""
+def writable_dir(path: str | os.PathLike, what: str, make: bool = True) -> Path:
+    """``path`` as a folder this process can write in, checked before work: made if missing,
+    or with ``make=False`` only known to be makeable (its nearest existing folder writable),
+    for whoever writes in it later to make, so that nothing is left when the work is
+    refused afterwards."""
     path = Path(path)
+    if not make:
+        existing = next(p for p in (path, *path.parents) if p.exists() or p == Path(p.anchor))
+        if not existing.is_dir():
+            raise ValueError(f"{what} {path}: a file stands where a folder is needed")
+        if not os.access(existing, os.W_OK | os.X_OK):
+            raise ValueError(f"{what} {path}: " + ("not writable" if existing == path
+                                                   else f"cannot create it in {existing}"))
+        return path
     try:
         path.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):

@@ -38,7 +38,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from vdiff.devices import require_device
 
     require_device(cfg.train.accelerator, "train.accelerator")
-    writable_dir(cfg.run_dir, "run_dir")
+    writable_dir(cfg.run_dir, "run_dir", make=False)  # made by the run, once its inputs are good
     from vdiff.training.train import train
 
     metrics = train(cfg)

@@ -16,7 +16,6 @@ release can never run code when loaded.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from collections.abc import Mapping
 from pathlib import Path
@@ -26,18 +25,16 @@ import torch
 
 from vdiff import markdown
 from vdiff.atomic import atomic_path, write_text_atomic
-from vdiff.checkpoints import BASELINE_CHECKPOINT, BASELINE_FORMAT, DIFFUSION_FORMAT, SUFFIX
+from vdiff.checkpoints import (
+    BASELINE_CHECKPOINT,
+    BASELINE_FORMAT,
+    DIFFUSION_FORMAT,
+    SUFFIX,
+    sha256,
+)
 
 #: Where the table's releases live: ``<RELEASES>/<budget>/<maze>/<column>/seed<k>.safetensors``.
 RELEASES = Path("releases")
-
-
-def sha256(path: str | Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _plain_tensors(state: Mapping[str, torch.Tensor], prefix: str = "") -> dict[str, torch.Tensor]:
@@ -107,10 +104,25 @@ def dynamics_release(budget: str, maze: str, root: str | Path = RELEASES) -> Pat
 
 
 def write_index(root: str | Path = RELEASES) -> Path:
-    """``<root>/README.md``: every release under ``root``, its cell, step, size and sha256."""
-    out = Path(root) / "README.md"
+    """``<root>/README.md``: every release under ``root``, its cell, step, size and sha256.
+    Refused, in one line, for a folder that is missing (never made here), holds no release,
+    or whose README.md is some other page (``vdiff release --index .`` must not replace the
+    repository's README)."""
+    root = Path(root)
+    out = root / "README.md"
+    if not root.is_dir():
+        raise ValueError(f"index {root}: no such folder of releases")
+    if not any(root.rglob(f"*{SUFFIX}")):
+        raise ValueError(f"index {root}: holds no release (*{SUFFIX})")
+    if out.is_file() and not out.read_text(errors="replace").startswith(INDEX_TITLE):
+        raise ValueError(f"index {out}: not a release index (it does not begin with "
+                         f"{INDEX_TITLE!r}); left as it is")
     write_text_atomic(out, index_text(root))
     return out
+
+
+#: The first line of a release index (a README.md that is anything else is never overwritten).
+INDEX_TITLE = "# Released models"
 
 
 def index_text(root: str | Path = RELEASES) -> str:
@@ -129,7 +141,7 @@ def index_text(root: str | Path = RELEASES) -> str:
         rows.append([f"[{rel}]({rel})", cell, step, f"{size / 1e6:.2f}", str(meta.get("commit", ""))[:12],
                      f"`{sha256(path)}`"])
     text = "\n".join([
-        "# Released models",
+        INDEX_TITLE,
         "",
         "The final EMA weights, normalizer and resolved config of every trained cell of the "
         "table (diffusion models), the policy network of CQL / IQL, and the learned "
@@ -159,8 +171,8 @@ def index_text(root: str | Path = RELEASES) -> str:
 
 
 def read_meta(path: str | Path) -> dict[str, Any]:
-    """A release's metadata without loading its tensors."""
-    from safetensors import safe_open
+    """A release's metadata without loading its tensors (readable, nothing more: the index
+    is written from it; loading a release checks it, ``checkpoints.check_release``)."""
+    from vdiff.checkpoints import release_meta
 
-    with safe_open(str(path), framework="pt", device="cpu") as fh:
-        return json.loads((fh.metadata() or {}).get("vdiff", "{}"))
+    return release_meta(path)

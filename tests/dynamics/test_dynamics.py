@@ -257,7 +257,7 @@ def test_load_refuses_missing_and_foreign_files_in_one_line(tmp_path):
         load_dynamics(tmp_path / "none.safetensors")
     junk = tmp_path / "junk.safetensors"
     junk.write_bytes(b"not a model")
-    with pytest.raises(ValueError, match="not a safetensors file"):
+    with pytest.raises(ValueError, match="not a readable safetensors file"):
         load_dynamics(junk)
     from safetensors.torch import save_file
 

@@ -13,9 +13,10 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from vdiff.atomic import atomic_path
+from vdiff.checkpoints import DYNAMICS_FORMAT, check_release
 from vdiff.models.dynamics import DynamicsEnsemble
 
-FORMAT = "vdiff-dynamics"
+FORMAT = DYNAMICS_FORMAT
 FORMAT_VERSION = 1
 _META_KEY = "vdiff"
 
@@ -35,21 +36,10 @@ def save_dynamics(path: str | Path, model: DynamicsEnsemble, meta: dict[str, Any
 
 
 def read_dynamics_meta(path: str | Path) -> dict[str, Any]:
-    """The JSON metadata of a model file, without loading its tensors."""
-    from safetensors import safe_open
-
-    path = _existing(path)
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            raw = (f.metadata() or {}).get(_META_KEY)
-    except (SafetensorError, OSError) as err:
-        raise ValueError(f"{path}: not a safetensors file ({str(err).splitlines()[0]})") from None
-    if raw is None:
-        raise ValueError(f"{path}: not a vdiff dynamics model (no '{_META_KEY}' metadata)")
-    meta = json.loads(raw)
-    if meta.get("format") != FORMAT:
-        raise ValueError(f"{path}: not a vdiff dynamics model (format {meta.get('format')!r})")
-    return meta
+    """The JSON metadata of a model file, without loading its tensors, once the file is known
+    to be a dynamics model (readable, its sha256 the one its release index lists:
+    ``checkpoints.check_release``)."""
+    return check_release(_existing(path), formats=(FORMAT,), what="vdiff dynamics model")
 
 
 def load_dynamics(path: str | Path, map_location: str = "cpu") -> DynamicsEnsemble:
