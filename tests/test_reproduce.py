@@ -215,10 +215,12 @@ def test_a_learned_cell_is_keyed_by_its_dynamics_release_content(tmp_path):
     old = {k: v for k, v in planner.items() if k != "dynamics_sha256"}
     old_config = {**first.config, "eval": {**first.config["eval"], "planner": old}}
     first.cache.parent.mkdir(parents=True)
+    from vdiff.evaluation.scores import summarize
+
     first.cache.write_text(json.dumps({
         "record_version": 2, "column": "vd_mppi_learned", "maze": "umaze", "seed": 0,
-        "config_hash": config_hash(old_config), "returns": [7.0], "config": old_config,
-        "knowledge": "none"}))
+        "budget": "smoke", "config_hash": config_hash(old_config), "returns": [7.0],
+        **summarize([7.0], "umaze"), "config": old_config, "knowledge": "none"}))
     assert cached_record(first)["returns"] == [7.0]
     from vdiff.migrate import migrate
 
@@ -364,6 +366,7 @@ def test_gpu_script_stops_at_once_without_a_gpu(tmp_path):
 
 def test_the_cpu_table_links_its_notes_from_anywhere(tmp_path):
     out = tmp_path / "elsewhere"
+    (tmp_path / "rec").mkdir()  # no records yet (a missing folder is refused)
     table = reproduce_table(["umaze"], ["vd"], Options(budget="cpu", seeds=1,
                             run_dir=str(tmp_path / "runs"), records_dir=str(tmp_path / "rec"),
                             progress=False),

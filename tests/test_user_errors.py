@@ -114,17 +114,25 @@ def test_data_generate_key_value_makes_the_dataset_train_would_use(tmp_path, mon
 def _tiny_checkpoint(path: Path, *described: str, built: bool = False) -> Path:
     """An untrained smoke system saved as a checkpoint whose config says ``described``
     (``built``: the system is built from that config, so its weights fit it)."""
+    from vdiff.config import load_config
+
+    return _checkpoint_of(load_config(["budget=smoke", *(described if built else ())]), path,
+                          load_config(["budget=smoke", *described]))
+
+
+def _checkpoint_of(cfg, path: Path, described=None) -> Path:
+    """An untrained system of the run config ``cfg`` saved as a checkpoint whose config
+    says ``described`` (default: ``cfg``)."""
     import torch
 
-    from vdiff.config import config_to_dict, load_config
+    from vdiff.config import config_to_dict
     from vdiff.data.normalizers import LimitsNormalizer
     from vdiff.training.system import DiffuserSystem
 
-    cfg = load_config(["budget=smoke", *(described if built else ())])
     norm = LimitsNormalizer(6).fit(torch.stack([torch.zeros(6), torch.ones(6)]))
     system = DiffuserSystem(config_to_dict(cfg), 2, 4, norm)
-    meta = {"config": config_to_dict(load_config(["budget=smoke", *described])),
-            "action_dim": 2, "obs_dim": 4, "normalizer": cfg.data.normalizer}
+    meta = {"config": config_to_dict(described or cfg), "action_dim": 2, "obs_dim": 4,
+            "normalizer": cfg.data.normalizer}
     torch.save({"state_dict": system.state_dict(), "vdiff": meta, "global_step": 1}, path)
     return path
 
@@ -400,7 +408,7 @@ def test_release_index_of_a_folder_that_is_not_one_of_releases_is_refused(capsys
         _tiny_release(root, index=False)
         (root / "README.md").write_text("# vdiff\n\nthe project's page\n")
     err = _one_line_error(capsys, ["release", "--index", str(root)])
-    assert err.startswith({"missing": f"vdiff: error: index {root}: no such folder of releases",
+    assert err.startswith({"missing": f"vdiff: error: index {root}: no such folder",
                            "empty": f"vdiff: error: index {root}: holds no release (*.safetensors)",
                            "repository": f"vdiff: error: index {root / 'README.md'}: not a "
                                          "release index"}[folder])
@@ -408,3 +416,176 @@ def test_release_index_of_a_folder_that_is_not_one_of_releases_is_refused(capsys
         assert not root.exists()
     if folder == "repository":
         assert (root / "README.md").read_text() == "# vdiff\n\nthe project's page\n"
+
+
+# --- the table's inputs: records and releases, checked before any work -------------------
+
+def _table_opts(tmp_path: Path):
+    from vdiff.reproduce import Options
+
+    return Options(budget="smoke", seeds=1, run_dir=str(tmp_path / "runs"),
+                   records_dir=str(tmp_path / "records"), releases_dir=str(tmp_path / "releases"),
+                   progress=False)
+
+
+def _record_of(cell, returns=(190.0, 0.0, 201.0)) -> dict:
+    """A whole record of ``cell`` (what ``make_record`` keeps that the table reads)."""
+    from vdiff.evaluation.scores import summarize
+    from vdiff.reproduce.cells import RECORD_VERSION
+
+    return {"record_version": RECORD_VERSION, "column": cell.column.key, "label": cell.column.label,
+            "maze": cell.maze, "seed": cell.seed, "budget": "smoke",
+            "config_hash": cell.config_hash, "config": cell.config, "returns": list(returns),
+            "privileged": False, "knowledge": "none", **summarize(returns, cell.maze)}
+
+
+@pytest.fixture
+def recorded_vd(tmp_path):
+    """VD eta=0's U-Maze seed-0 cell of a smoke table in tmp_path, with its record."""
+    import json
+
+    from vdiff.reproduce import resolve_cell
+    from vdiff.reproduce.cells import BY_KEY
+
+    cell = resolve_cell(BY_KEY["vd"], "umaze", 0, _table_opts(tmp_path))
+    cell.cache.parent.mkdir(parents=True)
+    cell.cache.write_text(json.dumps(_record_of(cell)))
+    return cell
+
+
+def _spoil(cell, how: str) -> tuple[Path, str]:
+    """The cell's record (or one beside it) made bad in one way: (file, what its line says)."""
+    import json
+
+    from vdiff.reproduce.cells import RECORD_VERSION
+
+    record = json.loads(cell.cache.read_text())
+    path, text = cell.cache, None
+    if how == "truncated":
+        text = cell.cache.read_text()[:200]
+        says = "not a record (invalid JSON: "
+    elif how == "a list":
+        text, says = json.dumps([record]), "not a record (a JSON list, not an object)"
+    elif how == "summary":
+        record["score_mean"] += 0.1
+        says = f"its score_mean {record['score_mean']!r} is not that of its own returns"
+    elif how == "fewer returns":
+        record["returns"] = record["returns"][:-1]
+        says = "2 returns for 3 episodes"
+    elif how == "no returns":
+        del record["returns"]
+        says = "not a whole record (no 'returns')"
+    elif how == "future version":
+        record["record_version"] = RECORD_VERSION + 1
+        says = f"record version {RECORD_VERSION + 1} is newer than this checkout's {RECORD_VERSION}"
+    elif how == "unknown column":
+        path = cell.cache.parents[1] / "vd_retired" / "seed0.json"
+        path.parent.mkdir()
+        record["column"] = "vd_retired"
+        says = "its column 'vd_retired' is not a column of the table"
+    else:  # another seed's record put in this one's place
+        record["seed"] = 1
+        says = "the record of vd umaze 1 smoke, in the place of vd umaze 0 smoke"
+    path.write_text(text if text is not None else json.dumps(record))
+    return path, says
+
+
+SPOILED = ["truncated", "a list", "summary", "fewer returns", "no returns", "future version",
+           "unknown column", "another seed"]
+
+
+@pytest.mark.parametrize("how", SPOILED)
+def test_a_bad_record_is_named_never_dropped_or_used(recorded_vd, how):
+    from vdiff.reproduce.records import cached_record, check_records
+
+    assert cached_record(recorded_vd)["returns"] == [190.0, 0.0, 201.0]  # whole, it is served
+    path, says = _spoil(recorded_vd, how)
+    with pytest.raises(ValueError) as err:
+        check_records([recorded_vd], recorded_vd.cache.parents[3], "smoke")
+    assert str(err.value).startswith(f"{path}: {says}"), err.value
+    assert len(str(err.value).splitlines()) == 1
+
+
+def test_table_only_with_a_bad_record_writes_no_table(capsys, tmp_path, recorded_vd):
+    path, says = _spoil(recorded_vd, "fewer returns")
+    err = _one_line_error(capsys, ["reproduce-table", "table_only=true", "budget=smoke", "seeds=1",
+                                   f"records_dir={tmp_path / 'records'}",
+                                   f"out_dir={tmp_path / 'out'}"])
+    assert f"{path}: {says}" in err and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("switch", ["table_only", "from_released"])
+def test_a_mistyped_records_or_releases_dir_is_an_error_not_an_empty_table(capsys, tmp_path,
+                                                                          switch):
+    folder = "releases_dir" if switch == "from_released" else "records_dir"
+    (tmp_path / "records").mkdir()
+    err = _one_line_error(capsys, [
+        "reproduce-table", f"{switch}=true", "budget=smoke", "seeds=1", "mazes=umaze",
+        "columns=vd", f"records_dir={tmp_path / 'records'}", f"run_dir={tmp_path / 'runs'}",
+        f"{folder}={tmp_path / 'relesaes'}", f"out_dir={tmp_path / 'out'}"])
+    assert err.startswith(f"vdiff: error: {folder} {tmp_path / 'relesaes'}: no such folder")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["records"]
+
+
+@pytest.mark.parametrize("a, b", [("table_only", "from_released"), ("table_only", "force"),
+                                  ("from_released", "force"), ("dry_run", "from_released"),
+                                  ("dry_run", "table_only")])
+def test_contradictory_table_switches_are_refused(capsys, tmp_path, a, b):
+    err = _one_line_error(capsys, ["reproduce-table", f"{a}=true", f"{b}=true",
+                                   f"run_dir={tmp_path / 'runs'}", f"out_dir={tmp_path / 'out'}"])
+    assert f"{a}=true and {b}=true contradict each other: " in err
+    assert not any(tmp_path.iterdir())
+
+
+def _released_table(tmp_path, cell, release: str) -> Path:
+    """A smoke table folder whose recorded cell ``cell`` has the release ``release`` in its
+    place: its own model, one of another maze, or none (and then its record)."""
+    import json
+
+    from vdiff.config import load_config
+    from vdiff.release import release_checkpoint, sha256, write_index
+
+    (tmp_path / "releases").mkdir()
+    if release != "missing":
+        maze = "medium" if release == "another maze" else cell.maze
+        cfg = load_config([f"maze={maze}", "budget=smoke", "variant=vd", "seed=0"])
+        ckpt = _checkpoint_of(cfg, tmp_path / "model.ckpt")
+        release_checkpoint(ckpt, cell.release)
+        ckpt.unlink()
+        write_index(tmp_path / "releases")
+        record = json.loads(cell.cache.read_text())
+        cell.cache.write_text(json.dumps({**record, "model_sha256": sha256(cell.release)}))
+    return cell.release
+
+
+@pytest.mark.parametrize("release", ["missing", "another maze", "changed since recorded",
+                                     "truncated"])
+def test_from_released_refuses_a_bad_release_before_evaluating(capsys, tmp_path, monkeypatch,
+                                                              recorded_vd, release):
+    import vdiff.evaluation.report as report
+
+    def no_episodes(*args, **kwargs):
+        raise AssertionError("evaluated before every release was checked")
+
+    monkeypatch.setattr(report, "evaluate_planner", no_episodes)
+    path = _released_table(tmp_path, recorded_vd, release)
+    says = {"missing": f"no such release, and {recorded_vd.cache} was made with it",
+            "another maze": "its metadata is of another model than vd umaze seed0 asks for: "
+                            "maze.name='medium' (not 'umaze')",
+            "changed since recorded": f"is not the {{}}... {recorded_vd.cache} was made with",
+            "truncated": "not a readable safetensors file (truncated"}[release]
+    if release in ("changed since recorded", "truncated"):
+        from vdiff.release import sha256, write_index
+
+        recorded = sha256(path)
+        whole = path.read_bytes()
+        path.write_bytes(whole[: len(whole) // 2] if release == "truncated" else whole[:-1] + b"\0")
+        if release != "truncated":  # re-indexed: only its record still names the old file
+            write_index(tmp_path / "releases")
+        says = says.format(recorded[:12])
+    err = _one_line_error(capsys, [
+        "reproduce-table", "from_released=true", "budget=smoke", "seeds=1", "mazes=umaze",
+        "columns=vd", f"records_dir={tmp_path / 'records'}", f"releases_dir={tmp_path / 'releases'}",
+        f"run_dir={tmp_path / 'runs'}", f"out_dir={tmp_path / 'out'}"])
+    assert err.startswith(f"vdiff: error: {path}: ") and says in err, err
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "out").exists()

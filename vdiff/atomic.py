@@ -82,6 +82,16 @@ def remove_leftovers(folder: Path) -> list[Path]:
     return found
 
 
+def existing_dir(path: str | os.PathLike, what: str) -> Path:
+    """``path`` as a folder given as input (what a command reads from): one line naming
+    ``what`` when it is missing or a file, instead of an empty result."""
+    path = Path(path)
+    if not path.is_dir():
+        raise ValueError(f"{what} {path}: " + ("a file, not a folder" if path.exists()
+                                               else "no such folder"))
+    return path
+
+
 def writable_file(path: str | os.PathLike, what: str) -> Path:
     """``path`` as a file this process can write, checked before any work (its folder is
     made when the file is written: a refused command leaves no folder behind); a path

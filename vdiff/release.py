@@ -24,7 +24,7 @@ from typing import Any
 import torch
 
 from vdiff import markdown
-from vdiff.atomic import atomic_path, write_text_atomic
+from vdiff.atomic import atomic_path, existing_dir, write_text_atomic
 from vdiff.checkpoints import (
     BASELINE_CHECKPOINT,
     BASELINE_FORMAT,
@@ -110,8 +110,7 @@ def write_index(root: str | Path = RELEASES) -> Path:
     repository's README)."""
     root = Path(root)
     out = root / "README.md"
-    if not root.is_dir():
-        raise ValueError(f"index {root}: no such folder of releases")
+    existing_dir(root, "index")
     if not any(root.rglob(f"*{SUFFIX}")):
         raise ValueError(f"index {root}: holds no release (*{SUFFIX})")
     if out.is_file() and not out.read_text(errors="replace").startswith(INDEX_TITLE):

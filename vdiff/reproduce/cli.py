@@ -52,7 +52,24 @@ def _split(values: Sequence[str]) -> list[str]:
     return [v for item in values for v in item.replace(",", " ").split()]
 
 
+#: Switches that cannot both be meant, and why (refused before anything is read or run).
+CONTRADICTIONS = {
+    ("table_only", "from_released"): "table_only evaluates nothing, from_released evaluates "
+                                     "every released model again",
+    ("table_only", "force"): "table_only evaluates nothing, force evaluates every cell again",
+    ("from_released", "force"): "from_released evaluates every released model again anyway "
+                                "and never trains; force would retrain nothing",
+    ("dry_run", "from_released"): "dry_run prints what a table run would train and evaluate, "
+                                  "not what from_released re-evaluates",
+    ("dry_run", "table_only"): "dry_run prints what a table run would train and evaluate; "
+                               "table_only runs nothing",
+}
+
+
 def _cmd(args: argparse.Namespace) -> int:
+    for (a, b), why in CONTRADICTIONS.items():
+        if getattr(args, a) and getattr(args, b):
+            raise ConfigError(f"{a}=true and {b}=true contradict each other: {why}")
     overrides = [o for o in args.overrides if not o.startswith("baseline.")]
     baseline = [o.removeprefix("baseline.") for o in args.overrides if o.startswith("baseline.")]
     opts = Options(budget=args.budget, seeds=args.seeds, run_dir=args.run_dir,

@@ -5,12 +5,14 @@ the ``eval.json`` a finished run left in its folder."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import socket
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from vdiff.config.schema import MAZE_NAMES
 from vdiff.provenance import repo_relative
 from vdiff.reproduce.cells import BY_KEY, RECORD_VERSION, Cell, comparable, config_hash
 
@@ -21,6 +23,77 @@ def _read_json(path: Path) -> dict[str, Any] | None:
     except (OSError, json.JSONDecodeError):
         return None
 
+
+#: What every record holds, whatever its version: its cell, its key and what it scored.
+_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "column": str, "maze": str, "seed": int, "budget": str, "config_hash": str,
+    "config": dict, "returns": list, "episodes": int, "score_mean": (int, float),
+    "score_se": (int, float), "return_mean": (int, float), "return_se": (int, float),
+    "success_rate": (int, float)}
+
+
+def read_record(path: Path, cell: Cell | None = None) -> dict[str, Any]:
+    """The record at ``path``, once it is known to be a whole record of a known version and
+    column whose summary is that of its own per-episode returns (and, given ``cell``,
+    the record of that cell); else ValueError naming the file and what is wrong: a bad
+    record is never dropped (its cell would silently lose a seed) nor used as it is."""
+    try:
+        record = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not a record (invalid JSON: {err})") from None
+    if not isinstance(record, dict):
+        raise ValueError(f"{path}: not a record (a JSON {type(record).__name__}, not an object)")
+    version = record.get("record_version", 1)
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise ValueError(f"{path}: not a known record version ({version!r})")
+    if version > RECORD_VERSION:
+        raise ValueError(f"{path}: record version {version} is newer than this checkout's "
+                         f"{RECORD_VERSION}: update vdiff")
+    for key, kind in _FIELDS.items():
+        if key not in record:
+            raise ValueError(f"{path}: not a whole record (no {key!r})")
+        if not isinstance(record[key], kind) or isinstance(record[key], bool):
+            raise ValueError(f"{path}: {key} is {record[key]!r}, not a record's")
+    if record["column"] not in BY_KEY:
+        raise ValueError(f"{path}: its column {record['column']!r} is not a column of the "
+                         f"table ({', '.join(BY_KEY)})")
+    if record["maze"] not in MAZE_NAMES:
+        raise ValueError(f"{path}: its maze {record['maze']!r} is not one of {', '.join(MAZE_NAMES)}")
+    returns = record["returns"]
+    if not all(isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r)
+               for r in returns):
+        raise ValueError(f"{path}: returns holds a value that is not a finite number")
+    if len(returns) != record["episodes"]:
+        raise ValueError(f"{path}: {len(returns)} returns for {record['episodes']} episodes")
+    from vdiff.evaluation.scores import summarize
+
+    summary = summarize(returns, record["maze"]) if returns else {}
+    for key in ("return_mean", "return_se", "score_mean", "score_se", "success_rate"):
+        if key not in summary or not math.isclose(record[key], summary[key], rel_tol=1e-9,
+                                                  abs_tol=1e-12):
+            raise ValueError(f"{path}: its {key} {record[key]!r} is not that of its own "
+                             f"returns ({summary.get(key, 'none')!r})")
+    if cell is not None:
+        where = (cell.column.key, cell.maze, cell.seed, _budget(cell))
+        says = tuple(record[k] for k in ("column", "maze", "seed", "budget"))
+        if says != where:
+            raise ValueError(f"{path}: the record of {' '.join(map(str, says))}, in the place "
+                             f"of {' '.join(map(str, where))}")
+    return record
+
+
+def _budget(cell: Cell) -> str:
+    """The budget's name (a baseline's config names it, a planner's holds its section)."""
+    return cell.cfg.budget if cell.column.is_baseline else cell.cfg.budget.name
+
+
+def check_records(cells: Sequence[Cell], records_dir: str | Path, budget: str) -> None:
+    """Every record the table reads, read once before any work (``read_record``): the
+    cells' own and any other under ``records_dir/budget`` (one of a column the table does
+    not have, say), so that a bad one is named instead of left out."""
+    own = {cell.cache: cell for cell in cells}
+    for path in sorted(Path(records_dir, budget).glob("*/*/*.json")):
+        read_record(path, own.get(path))
 
 
 def migrate_record(record: dict[str, Any]) -> dict[str, Any]:
@@ -51,8 +124,8 @@ def newer_record(cell: Cell) -> int | None:
 
 def cached_record(cell: Cell) -> dict[str, Any] | None:
     """The cell's cached result when it was made with the same resolved config (records of
-    an older version are migrated first)."""
-    record = _read_json(cell.cache) if cell.cache.is_file() else None
+    an older version are migrated first; a bad record file is a ValueError, ``read_record``)."""
+    record = read_record(cell.cache, cell) if cell.cache.is_file() else None
     record = migrate_record(record) if record is not None else None
     if record is not None and record.get("config_hash") == cell.config_hash:
         return record
@@ -82,8 +155,7 @@ def make_record(cell: Cell, data: Mapping[str, Any], source: str) -> dict[str, A
 
     from vdiff.training.steptime import machine_probe_seconds
 
-    cfg = cell.cfg
-    budget = cfg.budget if cell.column.is_baseline else cfg.budget.name
+    budget = _budget(cell)
     if cell.column.is_baseline:
         train_seconds = data.get("train_wall_seconds")
     elif cell.column.depends:  # an evaluation of another column's training has none of its own

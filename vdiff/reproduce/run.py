@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from vdiff.atomic import write_text_atomic
+from vdiff.atomic import existing_dir, write_text_atomic
 from vdiff.config.choices import Scorer
 from vdiff.config.schema import MAZE_NAMES, ConfigError
 from vdiff.locks import LockHeld, exclusive
@@ -31,7 +31,13 @@ from vdiff.reproduce.cells import (
     resolve_cells,
 )
 from vdiff.reproduce.format import build_table, default_out_dir, write_table
-from vdiff.reproduce.records import adoptable, cached_record, make_record, newer_record
+from vdiff.reproduce.records import (
+    adoptable,
+    cached_record,
+    check_records,
+    make_record,
+    newer_record,
+)
 
 log = logging.getLogger("vdiff.reproduce")
 
@@ -152,17 +158,28 @@ def usable_release(cell: Cell) -> Path | None:
         return None
     from vdiff.release import read_meta
 
-    meta = read_meta(cell.release)
+    return cell.release if release_differs(cell, read_meta(cell.release)) is None else None
+
+
+def release_differs(cell: Cell, meta: Mapping[str, Any]) -> str | None:
+    """What a release's own metadata says differently from the training ``cell`` asks for
+    (a release of another maze, network or seed put in its place), or None."""
+    from vdiff.config import differences
+
     if cell.column.is_baseline:
         from vdiff.baselines.config import training_identity
 
-        same = meta.get("identity") == json.loads(json.dumps(training_identity(cell.cfg)))
+        diff = differences(meta.get("identity") or {},
+                           json.loads(json.dumps(training_identity(cell.cfg))))
     else:
         from vdiff.config.identity import training_config
 
-        same = not _differences(training_config(meta.get("config", {})),
-                                training_config(cell.cfg))
-    return cell.release if same else None
+        diff = differences(training_config(meta.get("config") or {}), training_config(cell.cfg))
+    if not diff:
+        return None
+    diff.sort(key=lambda d: "maze" not in d[0])  # the maze first: the likeliest mix-up
+    said = ", ".join(f"{key}={a!r} (not {b!r})" for key, a, b in diff[:4])
+    return f"its metadata is of another model than {cell.name} asks for: {said}"
 
 
 def _release(cell: Cell) -> None:
@@ -321,7 +338,10 @@ def reproduce_table(mazes: Sequence[str] = MAZE_NAMES, columns: Sequence[str] = 
     if opts.seeds < 1:
         raise ConfigError(f"seeds: must be >= 1, got {opts.seeds}")
     start = time.perf_counter()
+    if not run:  # the table from the records alone: a mistyped folder is no table of "not run"
+        existing_dir(opts.records_dir, "records_dir")
     cells = resolve_cells(MAZE_NAMES, COLUMN_KEYS, opts)  # every config checked before any work
+    check_records(cells, opts.records_dir, opts.budget)  # and every record
     wanted = [c for c in cells if c.column.key in columns and c.maze in mazes]
     if run:
         require_gpu(opts.budget)
@@ -374,28 +394,30 @@ def from_released(mazes: Sequence[str], columns: Sequence[str], opts: Options,
     New records go to ``<run_dir>/released/records``, their table to ``out_dir`` (default
     ``<run_dir>/released``); the committed records are only read."""
     start = time.perf_counter()
+    existing_dir(opts.records_dir, "records_dir")
+    existing_dir(opts.releases_dir, "releases_dir")
     cells = resolve_cells(mazes, columns, opts)
+    check_records(cells, opts.records_dir, opts.budget)
+    recorded = {cell.name: cached_record(cell) for cell in cells}
+    for cell in cells:  # every model checked before the first evaluation
+        if recorded[cell.name] is not None and cell.column.has_model:
+            _check_released(cell, recorded[cell.name], opts)
     check = Path(opts.run_dir) / "released"
     checks: list[dict[str, Any]] = []
     for cell in cells:
-        recorded = cached_record(cell)
         row: dict[str, Any] = {"cell": cell.name}
         model = cell.release if cell.column.has_model else None
-        if recorded is None:
+        if recorded[cell.name] is None:
             row["status"] = "no record"
         elif not cell.column.has_model and not include_mppi:
             row["status"] = "no model (plans on the simulator; columns=mppi runs it again)"
-        elif model is not None and not model.is_file():
-            row["status"] = f"no released model ({model})"
         else:
-            if model is not None and recorded.get("model_sha256") not in (None, _sha(model)):
-                log.warning("%s: %s is not the file the record was made with", cell.name, model)
             data = evaluate_model(cell, model) if model is not None else evaluate_model(
                 cell, Path("simulator"))
             cell.cache = check / "records" / cell.cache.relative_to(opts.records_dir)
             fresh = make_record(cell, data, source=str(model or "simulator"))
             _keep(cell, fresh, "re-evaluated")
-            row.update(compare_records(recorded, fresh))
+            row.update(compare_records(recorded[cell.name], fresh))
         checks.append(row)
         log.info("%s: %s", cell.name, row["status"])
     table = build_table(cells, MAZE_NAMES, opts, command, time.perf_counter() - start)
@@ -404,10 +426,21 @@ def from_released(mazes: Sequence[str], columns: Sequence[str], opts: Options,
     return table
 
 
-def _sha(path: Path) -> str:
-    from vdiff.release import sha256
+def _check_released(cell: Cell, recorded: Mapping[str, Any], opts: Options) -> None:
+    """Refuse, in one line before any evaluation, a recorded cell's release that is missing,
+    unreadable, not what its index lists, not the file its record was made with, or of
+    another model than the cell's (``checkpoints.check_release``)."""
+    from vdiff.checkpoints import check_release, sha256
 
-    return sha256(path)
+    model = cell.release
+    assert model is not None  # a column with a model has a release path
+    if not model.is_file():
+        raise FileNotFoundError(f"{model}: no such release, and {cell.cache} was made with it")
+    trained = _dependency(cell, opts) if cell.column.depends else cell
+    check_release(model, expect=lambda meta: release_differs(trained, meta))
+    if recorded.get("model_sha256") not in (None, got := sha256(model)):
+        raise ValueError(f"{model}: its sha256 {got[:12]}... is not the "
+                         f"{recorded['model_sha256'][:12]}... {cell.cache} was made with: refused")
 
 
 def compare_records(recorded: Mapping[str, Any], fresh: Mapping[str, Any]) -> dict[str, Any]:
