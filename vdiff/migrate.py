@@ -15,7 +15,7 @@ import json
 from collections.abc import Iterable
 from pathlib import Path
 
-from vdiff.atomic import write_text_atomic
+from vdiff.atomic import existing_dir, write_text_atomic
 
 #: Where the repository keeps keyed results (the planner grids under results/planners/MAZE/).
 DEFAULT_PATHS = ("results/records", "results/planners")
@@ -25,20 +25,21 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
     """Migrate every keyed result under ``paths``; the changes made (or, with
     ``dry_run``, to be made), one line each."""
     from vdiff.compare import planner_key, write_result
-    from vdiff.reproduce.records import migrate_record
+    from vdiff.reproduce.records import migrate_record, read_json_object, read_record
 
     changes: list[str] = []
     labels = grid_labels()
-    for root in map(Path, paths):
+    roots = [Path(root) for root in paths]
+    for root in roots:  # every path before any file is rewritten
+        if not root.is_file():
+            existing_dir(root, "migrate")
+    for root in roots:
         files = [root] if root.is_file() else sorted(root.rglob("*.json"))
         for path in files:
-            try:
-                data = json.loads(path.read_text())
-            except (OSError, json.JSONDecodeError):
-                continue
-            if not isinstance(data, dict):
-                continue
+            # a file that is not a result is named, never skipped: it may be a damaged one
+            data = read_json_object(path, "result")
             if "column" in data and "config_hash" in data:  # a table record
+                data = read_record(path)  # whole, of a version this checkout knows
                 # recorded before records said what the planner knew
                 known = _known(path, data) if data.get("knowledge") is None else data
                 new = migrate_record(known)
@@ -68,6 +69,8 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
                     changes.append(f"{path} -> {target.name}")
                     if not dry_run:
                         path.rename(target)
+            elif "planner_settings" not in data:  # (a plain `vdiff eval` result has them)
+                raise ValueError(f"{path}: neither a table record nor a planner result")
     return changes
 
 
@@ -77,10 +80,7 @@ def _known(path: Path, record: dict) -> dict:
     agree with the record's own ``privileged``."""
     from vdiff.reproduce.cells import BY_KEY
 
-    column = BY_KEY.get(str(record.get("column")))
-    if column is None:
-        raise ValueError(f"{path}: says no knowledge, and its column {record.get('column')!r} is "
-                         "not in the table to say it")
+    column = BY_KEY[record["column"]]  # a known column: read_record checked it
     return dict(record, knowledge=_agreeing(path, str(column.knows), "its column", record))
 
 

@@ -172,9 +172,11 @@ def test_version_one_records_migrate_to_the_cells_current_key(tmp_path):
     for section, key in (("train", "progress"), ("train", "num_threads"), (None, "run_dir"),
                          (None, "resume"), ("eval", "figure")):
         (old_config[section] if section else old_config).pop(key, None)
+    from vdiff.evaluation.scores import summarize
+
     v1 = {"record_version": 1, "column": "vd", "maze": "umaze", "seed": 0, "budget": "cpu",
-          "config_hash": config_hash(old_config), "returns": [3.0, 4.0], "config": old_config,
-          "knowledge": "none"}
+          "config_hash": config_hash(old_config), "returns": [3.0, 4.0],
+          **summarize([3.0, 4.0], "umaze"), "config": old_config, "knowledge": "none"}
     assert v1["config_hash"] != cell.config_hash  # the old key: labels, val_batches in it
     cell.cache.parent.mkdir(parents=True)
     cell.cache.write_text(json.dumps(v1))
@@ -241,20 +243,24 @@ def test_a_result_whose_knowledge_cannot_be_told_is_one_line_naming_it(tmp_path,
     record = tmp_path / "record.json"
     record.write_text(json.dumps({"column": "gone", "config_hash": "abc", "knowledge": None}))
     for path, says in ((grid, "its scorer's cannot be told from its settings (KeyError"),
-                       (record, "its column 'gone' is not in the table")):
+                       (record, "its column 'gone' is not a column of the table")):
         assert main(["migrate", str(path), "check=true"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and str(path) in err[0] and says in err[0], err
 
 
 def test_a_table_record_without_knowledge_takes_its_columns(tmp_path):
+    from vdiff.evaluation.scores import summarize
     from vdiff.migrate import migrate
+    from vdiff.reproduce.cells import RECORD_VERSION
 
     record = tmp_path / "records" / "cpu" / "umaze" / "mppi" / "seed0.json"
     record.parent.mkdir(parents=True)
     for privileged, says in ((True, "knowledge None -> 'simulator'"), (False, None)):
-        record.write_text(json.dumps({"column": "mppi", "config_hash": "abc", "record_version":
-                                      99, "privileged": privileged, "knowledge": None}))
+        record.write_text(json.dumps({
+            "column": "mppi", "maze": "umaze", "seed": 0, "budget": "cpu", "config_hash": "abc",
+            "config": {}, "returns": [1.0], **summarize([1.0], "umaze"),
+            "record_version": RECORD_VERSION, "privileged": privileged, "knowledge": None}))
         if says is None:  # MPPI plans on the simulator: a record that says otherwise is wrong
             with pytest.raises(ValueError, match="its column knows simulator"):
                 migrate([tmp_path / "records"])
@@ -268,3 +274,33 @@ def test_the_committed_results_are_at_the_current_key_version(tmp_path):
     from vdiff.migrate import DEFAULT_PATHS, migrate
 
     assert migrate([REPO / rel for rel in DEFAULT_PATHS], dry_run=True) == []
+
+
+@pytest.mark.parametrize("content, says", [
+    ("{\"column\": \"vd\", ", "not a result (invalid JSON: "),
+    ("", "not a result (an empty file)"),
+    ("[]", "not a result (a JSON list, not an object)"),
+    ("future", "record version {v} is newer than this checkout's {current}: update vdiff"),
+    ("{\"score\": 1.2}", "neither a table record nor a planner result"),
+    ("missing", "no such folder"),
+])
+def test_migrate_names_a_file_that_is_no_result_and_changes_nothing(tmp_path, capsys, content,
+                                                                   says):
+    from vdiff.cli import main
+    from vdiff.reproduce.cells import RECORD_VERSION
+
+    path = tmp_path / "results.json"
+    if content == "future":
+        content = json.dumps({"column": "vd", "config_hash": "abc",
+                              "record_version": RECORD_VERSION + 1})
+    if content == "missing":
+        path = tmp_path / "resluts"
+    else:
+        path.write_text(content)
+    before = {p: p.read_text() for p in tmp_path.iterdir()}
+    assert main(["migrate", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    said = says.format(v=RECORD_VERSION + 1, current=RECORD_VERSION)
+    assert len(err) == 1 and err[0].startswith("vdiff: error: ") and said in err[0], err
+    assert str(path) in err[0]
+    assert {p: p.read_text() for p in tmp_path.iterdir()} == before  # nothing made or changed

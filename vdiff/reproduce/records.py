@@ -32,31 +32,41 @@ _FIELDS: dict[str, type | tuple[type, ...]] = {
     "success_rate": (int, float)}
 
 
+def read_json_object(path: Path, what: str) -> dict[str, Any]:
+    """The JSON object in ``path``; ValueError naming the file when it is empty, not JSON or
+    not an object (a list, say)."""
+    text = path.read_text()
+    if not text.strip():
+        raise ValueError(f"{path}: not a {what} (an empty file)")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not a {what} (invalid JSON: {err})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: not a {what} (a JSON {type(data).__name__}, not an object)")
+    return data
+
+
 def read_record(path: Path, cell: Cell | None = None) -> dict[str, Any]:
     """The record at ``path``, once it is known to be a whole record of a known version and
     column whose summary is that of its own per-episode returns (and, given ``cell``,
     the record of that cell); else ValueError naming the file and what is wrong: a bad
     record is never dropped (its cell would silently lose a seed) nor used as it is."""
-    try:
-        record = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{path}: not a record (invalid JSON: {err})") from None
-    if not isinstance(record, dict):
-        raise ValueError(f"{path}: not a record (a JSON {type(record).__name__}, not an object)")
+    record = read_json_object(path, "record")
     version = record.get("record_version", 1)
     if not isinstance(version, int) or isinstance(version, bool) or version < 1:
         raise ValueError(f"{path}: not a known record version ({version!r})")
     if version > RECORD_VERSION:
         raise ValueError(f"{path}: record version {version} is newer than this checkout's "
                          f"{RECORD_VERSION}: update vdiff")
+    if record.get("column") not in BY_KEY:
+        raise ValueError(f"{path}: its column {record.get('column')!r} is not a column of the "
+                         f"table ({', '.join(BY_KEY)})")
     for key, kind in _FIELDS.items():
         if key not in record:
             raise ValueError(f"{path}: not a whole record (no {key!r})")
         if not isinstance(record[key], kind) or isinstance(record[key], bool):
             raise ValueError(f"{path}: {key} is {record[key]!r}, not a record's")
-    if record["column"] not in BY_KEY:
-        raise ValueError(f"{path}: its column {record['column']!r} is not a column of the "
-                         f"table ({', '.join(BY_KEY)})")
     if record["maze"] not in MAZE_NAMES:
         raise ValueError(f"{path}: its maze {record['maze']!r} is not one of {', '.join(MAZE_NAMES)}")
     returns = record["returns"]
