@@ -25,53 +25,64 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
     """Migrate every keyed result under ``paths``; the changes made (or, with
     ``dry_run``, to be made), one line each."""
     from vdiff.compare import planner_key, write_result
-    from vdiff.reproduce.records import migrate_record, read_json_object, read_record
+    from vdiff.reproduce.records import migrate_record, read_json_object
 
     changes: list[str] = []
     labels = grid_labels()
-    roots = [Path(root) for root in paths]
-    for root in roots:  # every path before any file is rewritten
-        if not root.is_file():
-            existing_dir(root, "migrate")
-    for root in roots:
-        files = [root] if root.is_file() else sorted(root.rglob("*.json"))
-        for path in files:
-            # a file that is not a result is named, never skipped: it may be a damaged one
-            data = read_json_object(path, "result")
-            if "column" in data and "config_hash" in data:  # a table record
-                data = read_record(path)  # whole, of a version this checkout knows
-                # recorded before records said what the planner knew
-                known = _known(path, data) if data.get("knowledge") is None else data
-                new = migrate_record(known)
-                if new is not known:
-                    changes.append(f"{path}: record version {data.get('record_version', 1)} -> "
-                                   f"{new['record_version']} (config hash "
-                                   f"{data['config_hash'][:12]} -> {new['config_hash'][:12]})")
-                if known is not data:
-                    changes.append(f"{path}: knowledge None -> {known['knowledge']!r} (its column's)")
-                if new is not data:
-                    if not dry_run:
-                        write_text_atomic(path, json.dumps(new, indent=2) + "\n")
-            elif {"planner_settings", "train_seed", "label"} <= set(data):  # a compared planner
-                # (a plain `vdiff eval` result has no label and keeps the name it was given)
-                key = planner_key(data["planner_settings"])
-                new = _described(path, data, labels.get(key))
-                if new is not data:
-                    changes.append(f"{path}: " + ", ".join(
-                        f"{field} {data.get(field)!r} -> {new[field]!r}"
-                        for field in ("label", "knowledge") if new[field] != data.get(field)))
-                    if not dry_run:
-                        write_result(path, new)
-                target = path.with_name(f"{key}-seed{data['train_seed']}.json")
-                if target != path:
-                    if target.exists():
-                        raise FileExistsError(f"{path}: its new name {target.name} is taken")
-                    changes.append(f"{path} -> {target.name}")
-                    if not dry_run:
-                        path.rename(target)
-            elif "planner_settings" not in data:  # (a plain `vdiff eval` result has them)
-                raise ValueError(f"{path}: neither a table record nor a planner result")
+    files = []
+    for root in map(Path, paths):
+        files += [root] if root.is_file() else sorted(existing_dir(root, "migrate").rglob("*.json"))
+    # every file read before any is rewritten; one that is not a result is named, never
+    # skipped (it may be a damaged one)
+    read = [(path, _result(path, read_json_object(path, "result"))) for path in files]
+    for path, data in read:
+        if _is_record(data):  # a table record, whole, of a version this checkout knows
+            # recorded before records said what the planner knew
+            known = _known(path, data) if data.get("knowledge") is None else data
+            new = migrate_record(known)
+            if new is not known:
+                changes.append(f"{path}: record version {data.get('record_version', 1)} -> "
+                               f"{new['record_version']} (config hash "
+                               f"{data['config_hash'][:12]} -> {new['config_hash'][:12]})")
+            if known is not data:
+                changes.append(f"{path}: knowledge None -> {known['knowledge']!r} (its column's)")
+            if new is not data:
+                if not dry_run:
+                    write_text_atomic(path, json.dumps(new, indent=2) + "\n")
+        elif {"planner_settings", "train_seed", "label"} <= set(data):  # a compared planner
+            # (a plain `vdiff eval` result has no label and keeps the name it was given)
+            key = planner_key(data["planner_settings"])
+            new = _described(path, data, labels.get(key))
+            if new is not data:
+                changes.append(f"{path}: " + ", ".join(
+                    f"{field} {data.get(field)!r} -> {new[field]!r}"
+                    for field in ("label", "knowledge") if new[field] != data.get(field)))
+                if not dry_run:
+                    write_result(path, new)
+            target = path.with_name(f"{key}-seed{data['train_seed']}.json")
+            if target != path:
+                if target.exists():
+                    raise FileExistsError(f"{path}: its new name {target.name} is taken")
+                changes.append(f"{path} -> {target.name}")
+                if not dry_run:
+                    path.rename(target)
     return changes
+
+
+def _is_record(data: dict) -> bool:
+    return "column" in data and "config_hash" in data
+
+
+def _result(path: Path, data: dict) -> dict:
+    """``data`` read from ``path`` when it is a result: a table record ``read_record``
+    accepts, or a planner result (a compared one, or a plain ``vdiff eval`` one)."""
+    from vdiff.reproduce.records import read_record
+
+    if _is_record(data):
+        return read_record(path)
+    if "planner_settings" not in data:
+        raise ValueError(f"{path}: neither a table record nor a planner result")
+    return data
 
 
 def _known(path: Path, record: dict) -> dict:
