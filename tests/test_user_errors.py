@@ -589,3 +589,15 @@ def test_from_released_refuses_a_bad_release_before_evaluating(capsys, tmp_path,
         f"run_dir={tmp_path / 'runs'}", f"out_dir={tmp_path / 'out'}"])
     assert err.startswith(f"vdiff: error: {path}: ") and says in err, err
     assert not (tmp_path / "runs").exists() and not (tmp_path / "out").exists()
+
+
+def test_resume_of_a_run_whose_checkpoints_all_fail_to_load_is_refused(capsys, tmp_path):
+    ckpts = tmp_path / "runs" / load_config(["budget=smoke"]).run_name / "checkpoints"
+    ckpts.mkdir(parents=True)
+    (ckpts / "last.ckpt").write_bytes(b"")  # not started over from step 0 on top of it
+    err = _one_line_error(capsys, ["train", "budget=smoke", "resume=true",
+                                   f"run_dir={tmp_path / 'runs'}"])
+    assert f"resume=true: no checkpoint of {ckpts} can be loaded ({ckpts / 'last.ckpt'}: " in err
+    # nothing written (the writer lock of a folder that was there stays, as for any run)
+    assert not (ckpts.parent / "config.yaml").exists()
+    assert [p.name for p in ckpts.iterdir()] == ["last.ckpt"]

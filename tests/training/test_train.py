@@ -258,3 +258,24 @@ def test_an_unknown_also_preset_is_refused_at_config_time():
 
     with pytest.raises(ConfigError, match="eval.also: unknown planner preset 'nope'"):
         load_config(["budget=smoke", "eval.also=[nope]"])
+
+
+def test_a_resume_past_an_unloadable_checkpoint_says_which_it_resumes_from(tmp_path, caplog):
+    import logging
+
+    from vdiff.training.train import newest_checkpoint
+
+    older = tmp_path / "step00000010.ckpt"
+    torch.save({"global_step": 10}, older)
+    (tmp_path / "last.ckpt").write_bytes(b"half a checkpoint")  # a copy cut short, say
+    with caplog.at_level(logging.WARNING, logger="vdiff.train"):
+        assert newest_checkpoint(tmp_path) == older
+    (said,) = [r.getMessage() for r in caplog.records]
+    assert said.startswith(
+        f"resume=true: resuming from {older} (step 10), the newest checkpoint that loads: "
+        f"{tmp_path / 'last.ckpt'}: not a loadable vdiff checkpoint (truncated, or not a "
+        "PyTorch checkpoint: "), said
+    older.unlink()  # none loads: refused, not a new run over the folder
+    with pytest.raises(ValueError, match=f"resume=true: no checkpoint of {tmp_path} can be loaded "
+                                         rf"\({tmp_path / 'last.ckpt'}: not a loadable"):
+        newest_checkpoint(tmp_path)

@@ -124,18 +124,30 @@ def check_resumable(stored: Path, cfg: RunConfig) -> None:
 
 def newest_checkpoint(ckpt_dir: Path) -> Path | None:
     """The checkpoint of the furthest step in ``ckpt_dir`` (``last.ckpt`` on a tie), so a
-    folder holding an older ``last.ckpt`` beside newer files resumes from the newest."""
+    folder holding an older ``last.ckpt`` beside newer files resumes from the newest. One
+    that cannot be loaded is never resumed from: the fall-back to an older one is said in
+    one line naming both (its own last.ckpt is then overwritten), and a folder whose
+    checkpoints all fail is refused instead of silently started over."""
     from vdiff.checkpoints import load_checkpoint_dict
 
-    best: tuple[int, int, Path] | None = None
-    for path in ckpt_dir.glob("*.ckpt"):
+    best: tuple[int, bool, Path] | None = None
+    unloadable: list[str] = []
+    for path in sorted(ckpt_dir.glob("*.ckpt")):
         try:
             step = int(load_checkpoint_dict(path).get("global_step", -1))
-        except (ValueError, FileNotFoundError):
-            continue  # unreadable: never resumed from
+        except (ValueError, FileNotFoundError) as err:
+            unloadable.append(str(err))
+            continue
         rank = (step, path.name == "last.ckpt", path)
         if best is None or rank[:2] > best[:2]:
             best = rank
+    if unloadable and best is None:
+        raise ValueError(f"resume=true: no checkpoint of {ckpt_dir} can be loaded "
+                         f"({'; '.join(unloadable)})")
+    if unloadable:
+        assert best is not None
+        log.warning("resume=true: resuming from %s (step %d), the newest checkpoint that loads: "
+                    "%s", best[2], best[0], "; ".join(unloadable))
     return None if best is None else best[2]
 
 
@@ -162,10 +174,10 @@ def train(cfg: RunConfig, extra_callbacks: Sequence[L.Callback] = ()) -> dict[st
 def _train(cfg: RunConfig, out: Path, extra_callbacks: Sequence[L.Callback]) -> dict[str, Any]:
     ckpt_dir = out / "checkpoints"
     remove_leftovers(ckpt_dir)  # writes a kill interrupted: never complete
-    resume_from = newest_checkpoint(ckpt_dir)
     if any(ckpt_dir.glob("*.ckpt")) and not cfg.resume:
         raise RunExistsError(f"{out} already has a checkpoint: pass resume=true to continue it, "
                              "or choose another seed= or run_dir=")
+    resume_from = newest_checkpoint(ckpt_dir)
     if resume_from is not None:
         check_resumable(out / "config.yaml", cfg)  # before anything is written
     last = ckpt_dir / "last.ckpt"
