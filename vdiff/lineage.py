@@ -19,28 +19,18 @@ training a model had is read from its release alone.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from vdiff.checkpoints import load_checkpoint_dict, planning_weights
+from vdiff.checkpoints import load_checkpoint_dict, planning_weights, sha256
 from vdiff.config.schema import ConfigError, RunConfig
 
-__all__ = ["chain_of", "chain_text", "file_sha256", "resolve_init", "start_weights",
-           "total_training"]
+__all__ = ["chain_of", "chain_text", "resolve_init", "start_weights", "total_training"]
 
 #: What a start model must share with the run it starts: the network's shape and the maze.
 _SHAPE = (("maze", "name"), ("model", "dim"), ("model", "dim_mults"))
-
-
-def file_sha256(path: str | Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _start(path: Path) -> dict[str, Any]:
@@ -72,7 +62,7 @@ def resolve_init(cfg: RunConfig) -> RunConfig:
             raise ConfigError(f"train.init_from: {path} is a model of {section}.{key}="
                               f"{theirs!r}, this run has {section}.{key}={ours!r} (a start "
                               "model must share the maze and the network's shape)")
-    digest = file_sha256(path)
+    digest = sha256(path)
     if t.init_sha256 is not None and t.init_sha256 != digest:
         raise ConfigError(f"train.init_sha256: {path} has sha256 {digest}, not the "
                           f"{t.init_sha256} asked for (the start model was replaced?)")
@@ -99,7 +89,7 @@ def chain_of(path: str | Path) -> list[dict[str, Any]]:
     if seconds is None:  # a training checkpoint: Lightning's Timer holds it
         timer = next((s for k, s in ckpt.get("callbacks", {}).items() if k.startswith("Timer")), {})
         seconds = round(float(timer.get("time_elapsed", {}).get("train", 0.0)), 1) or None
-    link = {"path": str(path), "sha256": file_sha256(path), "global_step": ckpt.get("global_step"),
+    link = {"path": str(path), "sha256": sha256(path), "global_step": ckpt.get("global_step"),
             "train_seconds": seconds, "horizon": cfg["maze"]["horizon"],
             "parameterization": cfg["diffusion"]["parameterization"],
             "n_timesteps": cfg["diffusion"]["n_timesteps"]}

@@ -15,7 +15,7 @@ import json
 from collections.abc import Iterable
 from pathlib import Path
 
-from vdiff.atomic import write_text_atomic
+from vdiff.atomic import existing_dir, write_text_atomic
 
 #: Where the repository keeps keyed results (the planner grids under results/planners/MAZE/).
 DEFAULT_PATHS = ("results/records", "results/planners")
@@ -25,50 +25,64 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
     """Migrate every keyed result under ``paths``; the changes made (or, with
     ``dry_run``, to be made), one line each."""
     from vdiff.compare import planner_key, write_result
-    from vdiff.reproduce.records import migrate_record
+    from vdiff.reproduce.records import migrate_record, read_json_object
 
     changes: list[str] = []
     labels = grid_labels()
+    files = []
     for root in map(Path, paths):
-        files = [root] if root.is_file() else sorted(root.rglob("*.json"))
-        for path in files:
-            try:
-                data = json.loads(path.read_text())
-            except (OSError, json.JSONDecodeError):
-                continue
-            if not isinstance(data, dict):
-                continue
-            if "column" in data and "config_hash" in data:  # a table record
-                # recorded before records said what the planner knew
-                known = _known(path, data) if data.get("knowledge") is None else data
-                new = migrate_record(known)
-                if new is not known:
-                    changes.append(f"{path}: record version {data.get('record_version', 1)} -> "
-                                   f"{new['record_version']} (config hash "
-                                   f"{data['config_hash'][:12]} -> {new['config_hash'][:12]})")
-                if known is not data:
-                    changes.append(f"{path}: knowledge None -> {known['knowledge']!r} (its column's)")
-                if new is not data:
-                    if not dry_run:
-                        write_text_atomic(path, json.dumps(new, indent=2) + "\n")
-            elif {"planner_settings", "train_seed", "label"} <= set(data):  # a compared planner
-                # (a plain `vdiff eval` result has no label and keeps the name it was given)
-                key = planner_key(data["planner_settings"])
-                new = _described(path, data, labels.get(key))
-                if new is not data:
-                    changes.append(f"{path}: " + ", ".join(
-                        f"{field} {data.get(field)!r} -> {new[field]!r}"
-                        for field in ("label", "knowledge") if new[field] != data.get(field)))
-                    if not dry_run:
-                        write_result(path, new)
-                target = path.with_name(f"{key}-seed{data['train_seed']}.json")
-                if target != path:
-                    if target.exists():
-                        raise FileExistsError(f"{path}: its new name {target.name} is taken")
-                    changes.append(f"{path} -> {target.name}")
-                    if not dry_run:
-                        path.rename(target)
+        files += [root] if root.is_file() else sorted(existing_dir(root, "migrate").rglob("*.json"))
+    # every file read before any is rewritten; one that is not a result is named, never
+    # skipped (it may be a damaged one)
+    read = [(path, _result(path, read_json_object(path, "result"))) for path in files]
+    for path, data in read:
+        if _is_record(data):  # a table record, whole, of a version this checkout knows
+            # recorded before records said what the planner knew
+            known = _known(path, data) if data.get("knowledge") is None else data
+            new = migrate_record(known)
+            if new is not known:
+                changes.append(f"{path}: record version {data.get('record_version', 1)} -> "
+                               f"{new['record_version']} (config hash "
+                               f"{data['config_hash'][:12]} -> {new['config_hash'][:12]})")
+            if known is not data:
+                changes.append(f"{path}: knowledge None -> {known['knowledge']!r} (its column's)")
+            if new is not data:
+                if not dry_run:
+                    write_text_atomic(path, json.dumps(new, indent=2) + "\n")
+        elif {"planner_settings", "train_seed", "label"} <= set(data):  # a compared planner
+            # (a plain `vdiff eval` result has no label and keeps the name it was given)
+            key = planner_key(data["planner_settings"])
+            new = _described(path, data, labels.get(key))
+            if new is not data:
+                changes.append(f"{path}: " + ", ".join(
+                    f"{field} {data.get(field)!r} -> {new[field]!r}"
+                    for field in ("label", "knowledge") if new[field] != data.get(field)))
+                if not dry_run:
+                    write_result(path, new)
+            target = path.with_name(f"{key}-seed{data['train_seed']}.json")
+            if target != path:
+                if target.exists():
+                    raise FileExistsError(f"{path}: its new name {target.name} is taken")
+                changes.append(f"{path} -> {target.name}")
+                if not dry_run:
+                    path.rename(target)
     return changes
+
+
+def _is_record(data: dict) -> bool:
+    return "column" in data and "config_hash" in data
+
+
+def _result(path: Path, data: dict) -> dict:
+    """``data`` read from ``path`` when it is a result: a table record ``read_record``
+    accepts, or a planner result (a compared one, or a plain ``vdiff eval`` one)."""
+    from vdiff.reproduce.records import read_record
+
+    if _is_record(data):
+        return read_record(path)
+    if "planner_settings" not in data:
+        raise ValueError(f"{path}: neither a table record nor a planner result")
+    return data
 
 
 def _known(path: Path, record: dict) -> dict:
@@ -77,10 +91,7 @@ def _known(path: Path, record: dict) -> dict:
     agree with the record's own ``privileged``."""
     from vdiff.reproduce.cells import BY_KEY
 
-    column = BY_KEY.get(str(record.get("column")))
-    if column is None:
-        raise ValueError(f"{path}: says no knowledge, and its column {record.get('column')!r} is "
-                         "not in the table to say it")
+    column = BY_KEY[record["column"]]  # a known column: read_record checked it
     return dict(record, knowledge=_agreeing(path, str(column.knows), "its column", record))
 
 

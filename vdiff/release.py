@@ -24,15 +24,15 @@ from typing import Any
 import torch
 
 from vdiff import markdown
-from vdiff.atomic import atomic_path, write_text_atomic
+from vdiff.atomic import atomic_path, existing_dir, write_text_atomic
 from vdiff.checkpoints import (
     BASELINE_CHECKPOINT,
     BASELINE_FORMAT,
     DIFFUSION_FORMAT,
     RELEASES,
     SUFFIX,
+    sha256,
 )
-from vdiff.lineage import file_sha256 as sha256
 
 
 
@@ -92,10 +92,24 @@ def release_checkpoint(src: str | Path, dst: str | Path) -> dict[str, Any]:
 
 
 def write_index(root: str | Path = RELEASES) -> Path:
-    """``<root>/README.md``: every release under ``root``, its cell, step, size and sha256."""
-    out = Path(root) / "README.md"
+    """``<root>/README.md``: every release under ``root``, its cell, step, size and sha256.
+    Refused, in one line, for a folder that is missing (never made here), holds no release,
+    or whose README.md is some other page (``vdiff release --index .`` must not replace the
+    repository's README)."""
+    root = Path(root)
+    out = root / "README.md"
+    existing_dir(root, "index")
+    if not any(root.rglob(f"*{SUFFIX}")):
+        raise ValueError(f"index {root}: holds no release (*{SUFFIX})")
+    if out.is_file() and not out.read_text(errors="replace").startswith(INDEX_TITLE):
+        raise ValueError(f"index {out}: not a release index (it does not begin with "
+                         f"{INDEX_TITLE!r}); left as it is")
     write_text_atomic(out, index_text(root))
     return out
+
+
+#: The first line of a release index (a README.md that is anything else is never overwritten).
+INDEX_TITLE = "# Released models"
 
 
 def index_text(root: str | Path = RELEASES) -> str:
@@ -114,7 +128,7 @@ def index_text(root: str | Path = RELEASES) -> str:
         rows.append([f"[{rel}]({rel})", cell, step, f"{size / 1e6:.2f}", str(meta.get("commit", ""))[:12],
                      f"`{sha256(path)}`"])
     text = "\n".join([
-        "# Released models",
+        INDEX_TITLE,
         "",
         "The final EMA weights, normalizer and resolved config of every trained cell of the "
         "table (diffusion models), the policy network of CQL / IQL, and the learned "
@@ -144,8 +158,8 @@ def index_text(root: str | Path = RELEASES) -> str:
 
 
 def read_meta(path: str | Path) -> dict[str, Any]:
-    """A release's metadata without loading its tensors."""
-    from safetensors import safe_open
+    """A release's metadata without loading its tensors (readable, nothing more: the index
+    is written from it; loading a release checks it, ``checkpoints.check_release``)."""
+    from vdiff.checkpoints import release_meta
 
-    with safe_open(str(path), framework="pt", device="cpu") as fh:
-        return json.loads((fh.metadata() or {}).get("vdiff", "{}"))
+    return release_meta(path)
