@@ -241,7 +241,7 @@ def add_parser(sub: argparse._SubParsersAction, help: str) -> None:
     p.set_defaults(func=_run)
 
 
-def _maze(checkpoints: Sequence[str | Path], out: Path) -> str | None:
+def grid_maze(checkpoints: Sequence[str | Path], out: Path) -> str | None:
     """The maze the grid's rows are composed for: the first checkpoint's, else that of the
     results already in ``out`` (a render alone), else None (the default maze)."""
     if checkpoints:
@@ -257,7 +257,7 @@ def _run(args: argparse.Namespace) -> int:
 
         torch.set_num_threads(args.threads)
     out = Path(args.out) / args.grid
-    rows = load_grid(args.grid, maze=_maze(args.checkpoint, out))
+    rows = load_grid(args.grid, maze=grid_maze(args.checkpoint, out))
     chosen = rows
     if args.rows:
         try:
