@@ -5,7 +5,7 @@
 For each checkpoint: Diffuser's open loop over the evaluation episodes (the same ones as
 `vdiff eval`), then the first plan row within 0.5 of the goal, the agent's first step
 there, their difference (tracking lag) and the correlation of arrival with the start's
-distance to the goal. This is the diagnosis behind results/umaze_cpu.md: a plan that puts
+distance to the goal. This is the diagnosis behind results/umaze_cpu/README.md: a plan that puts
 the goal (at rest) on row H - 1 arrives late whatever the start. It also counts the
 episodes that *lose* their plan (the agent falls more than LOST_GAP behind the plan's
 position at some row: it caught on a corner and arrives long after the plan), the start

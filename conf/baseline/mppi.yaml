@@ -1,7 +1,7 @@
 # MPPI (Williams et al., 2017) on the true MuJoCo dynamics: privileged, no training.
 # vdiff baseline mppi umaze [budget=smoke|cpu|paper] [mppi.cost=dense] [key=value ...]
 #
-# Defaults from a small search on U-Maze (its scores: results/baselines_umaze_cpu.md): with
+# Defaults from a small search on U-Maze (its scores: results/baselines/README.md): with
 # a sparse reward a sample only counts once it reaches the goal within its horizon, so the
 # horizon matters far more than the number of samples.
 budget: cpu
