@@ -20,7 +20,7 @@ budgets:
     cql: {hidden: [32, 32], n_action_samples: 4}
     train: {steps: 100, batch_size: 32, ckpt_every: 50, log_every: 25}
     eval: {episodes: 4}
-  # What a 2-core machine trains inside one session: a CQL step (sampled actions x sources
+  # What a 2-core machine trains in about an hour (docs/budgets.md): a CQL step (sampled actions x sources
   # x critics) costs ~10x an IQL step, so far fewer steps (timings: docs/budgets.md). A step
   # count, not a wall-clock cap, so the budget does not depend on the load.
   cpu:

@@ -22,7 +22,7 @@ budgets:
     iql: {hidden: [64, 64]}
     train: {steps: 200, batch_size: 64, ckpt_every: 100, log_every: 50}
     eval: {episodes: 4}
-  # What a 2-core machine trains inside one session (timings: docs/budgets.md). A step
+  # What a 2-core machine trains in about an hour (timings: docs/budgets.md). A step
   # count, not a wall-clock cap, so the budget does not depend on the load.
   cpu:
     train: {steps: 100000, ckpt_every: 5000, log_every: 500, num_threads: 2}

@@ -21,7 +21,7 @@ budgets:
     mppi: {num_threads: 2}
     eval: {episodes: 100}
     # Medium and Large episodes are 2x and 2.7x U-Maze's 300 steps: fewer samples give
-    # every maze the same simulator steps per 100 episodes, so one run fits a session.
+    # every maze the same simulator steps per 100 episodes, so one run costs about the same on every maze.
     per_maze:
       medium: {mppi: {samples: 16}}
       large: {mppi: {samples: 12}}

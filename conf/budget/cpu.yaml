@@ -1,4 +1,4 @@
-# The U-Maze model a 2-core CPU trains inside one session. A narrower U-Net than
+# The U-Maze model a 2-core CPU trains in about 45 minutes. A narrower U-Net than
 # Diffuser's (dim_mults 1,2,4: 1.0 M parameters instead of 3.7 M, ~2.7x cheaper a step), a
 # higher learning rate with warm-up, and a faster EMA, so that the short run converges.
 # The budget is the step count (reproducible); train.max_minutes caps wall time instead,
