@@ -1,4 +1,4 @@
-"""Two sweep workers on one study, as the README's several-workers recipe runs them: every
+"""Two sweep workers on one study, as sweeps/README.md's several-workers recipe runs them: every
 cell of the cross design runs once. On PostgreSQL (a throwaway cluster in a temporary folder,
 initdb and pg_ctl; skipped where PostgreSQL or psycopg2 is not installed) and on the default
 SQLite file (a few workers on one machine)."""
