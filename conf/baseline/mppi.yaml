@@ -1,7 +1,7 @@
 # MPPI (Williams et al., 2017) on the true MuJoCo dynamics: privileged, no training.
 # vdiff baseline mppi umaze [budget=smoke|cpu|paper] [mppi.cost=dense] [key=value ...]
 #
-# Defaults from a small search on U-Maze (its scores: results/baselines_umaze_cpu.md): with
+# Defaults from a small search on U-Maze (its scores: results/baselines/README.md): with
 # a sparse reward a sample only counts once it reaches the goal within its horizon, so the
 # horizon matters far more than the number of samples.
 budget: cpu
@@ -21,7 +21,7 @@ budgets:
     mppi: {num_threads: 2}
     eval: {episodes: 100}
     # Medium and Large episodes are 2x and 2.7x U-Maze's 300 steps: fewer samples give
-    # every maze the same simulator steps per 100 episodes, so one run fits a session.
+    # every maze the same simulator steps per 100 episodes, so one run costs about the same on every maze.
     per_maze:
       medium: {mppi: {samples: 16}}
       large: {mppi: {samples: 12}}
