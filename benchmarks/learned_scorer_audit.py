@@ -54,7 +54,7 @@ class Audited:
 
     def __init__(self, scorer, reference) -> None:
         self.scorer, self.reference = scorer, reference
-        self.knowledge = scorer.knowledge
+        self.reads = scorer.reads
         self.calls: list[dict] = []
 
     def __call__(self, states, ctx):

@@ -117,22 +117,24 @@ def grid_labels() -> dict[str, str]:
 
 def _described(path: Path, data: dict, label: str | None) -> dict:
     """A compared planner's result with its grid row's label (a row relabelled since it was
-    measured) and, written before results declared it, the knowledge its scorer declares
-    (``planning.build.declared_knowledge`` of its stored settings); ``data`` when unchanged."""
+    measured) and, written before results declared it, the knowledge its planner's parts
+    declare (``planning.build.declared_knowledge`` of its stored settings), which a result
+    that says one must say; ``data`` when unchanged."""
     from vdiff.config.schema import PlannerConfig
     from vdiff.planning.build import declared_knowledge
 
     new = dict(data)
     if label is not None:
         new["label"] = label
-    if data.get("knowledge") is None:
-        try:
-            planner = PlannerConfig(**data["planner_settings"])
-            knows = str(declared_knowledge(planner, data["maze"]))
-        except (KeyError, TypeError, ValueError) as err:  # no maze, a retired setting
-            raise ValueError(f"{path}: says no knowledge, and its scorer's cannot be told from "
-                             f"its settings ({type(err).__name__}: {err})") from None
-        new["knowledge"] = _agreeing(path, knows, "its scorer", data)
+    says = data.get("knowledge")
+    try:
+        knows = str(declared_knowledge(PlannerConfig(**data["planner_settings"])))
+    except (TypeError, ValueError) as err:  # a retired setting
+        raise ValueError(f"{path}: its planner's knowledge cannot be told from its settings "
+                         f"({type(err).__name__}: {err})") from None
+    if says is not None and says != knows:
+        raise ValueError(f"{path}: it knows {says!r}, but its planner's parts read {knows!r}")
+    new["knowledge"] = _agreeing(path, knows, "its planner", data)
     return data if new == data else new
 
 

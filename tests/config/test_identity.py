@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -229,20 +230,27 @@ def test_compared_planner_results_get_their_rows_label_and_their_scorers_knowled
     data["privileged"] = True
     data.pop("knowledge", None)
     path.write_text(json.dumps(data))
-    with pytest.raises(ValueError, match="its scorer knows dynamics\\+map, but the result says "
+    with pytest.raises(ValueError, match="its planner knows dynamics\\+map, but the result says "
                                          "privileged=True"):
         migrate([tmp_path])
+    # and one that says another label than its planner's parts read, whichever label
+    for says in ("none", "map", "simulator"):
+        data.update(privileged=says == "simulator", knowledge=says)
+        path.write_text(json.dumps(data))
+        with pytest.raises(ValueError, match=f"it knows '{re.escape(says)}', but its planner's "
+                                             "parts read 'dynamics\\+map'"):
+            migrate([tmp_path])
 
 
 def test_a_result_whose_knowledge_cannot_be_told_is_one_line_naming_it(tmp_path, capsys):
     from vdiff.cli import main
 
-    grid = tmp_path / "grid.json"  # no maze: its scorer cannot be built to ask
-    grid.write_text(json.dumps({"planner_settings": {"scorer": "sim", "k": 16},
+    grid = tmp_path / "grid.json"  # a setting this checkout does not have
+    grid.write_text(json.dumps({"planner_settings": {"scorer": "sim", "k": 16, "retired": 1},
                                 "train_seed": 0, "label": "x"}))
     record = tmp_path / "record.json"
     record.write_text(json.dumps({"column": "gone", "config_hash": "abc", "knowledge": None}))
-    for path, says in ((grid, "its scorer's cannot be told from its settings (KeyError"),
+    for path, says in ((grid, "its planner's knowledge cannot be told from its settings (TypeError"),
                        (record, "its column 'gone' is not a column of the table")):
         assert main(["migrate", str(path), "check=true"]) == 2
         err = capsys.readouterr().err.strip().splitlines()

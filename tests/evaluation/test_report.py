@@ -226,7 +226,7 @@ def test_paper_preset_weights_are_exp_of_normalized_returns_over_4_and_it_follow
     def fixed(states, ctx):
         return returns
 
-    fixed.knowledge = "simulator"
+    fixed.reads = frozenset({"simulator"})
     policy.mppi.scorer.scorer = fixed
     candidates = np.random.default_rng(0).normal(size=(1, 16, 16, 6))
     ctx = ScoreContext(np.zeros((1, 4)), np.ones((1, 2)), np.zeros(1, int))
@@ -251,8 +251,13 @@ def test_results_say_what_the_planner_knows():
                                  eval_cfg=mppi_cfg(scorer=scorer, replan_every=150))
         assert report.knowledge == report.to_json()["knowledge"] == knowledge
         assert report.to_json()["privileged"] is (knowledge == "simulator")
+        # what its parts read, item by item: the scorer's beside the policy's own
+        reads = report.to_json()["reads"]
+        assert {"dataset", "goal", "task: episode length", "task: goal radius"} <= set(reads)
+        assert ("simulator" in reads) is (scorer == "sim") and reads == sorted(reads)
     open_loop = evaluate_planner(system, episodes=1, progress=False, eval_cfg=EvalConfig())
     assert open_loop.to_json()["knowledge"] == "none" and not open_loop.privileged
+    assert open_loop.to_json()["reads"] == ["dataset", "goal", "task: action bound"]
     # the normalized scale keeps what the scorer knows
     model = build_policy(system, mppi_cfg(scorer="model", score="normalized"))
     assert model.knowledge == "dynamics+map"

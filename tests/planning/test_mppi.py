@@ -66,7 +66,7 @@ def test_mppi_scores_and_selects_and_k1_skips_scoring():
         calls.append(states.shape)
         return states[..., -2, 0]  # the x of the second-to-last row, for a known answer
 
-    scorer.knowledge = "none"
+    scorer.reads = frozenset()
     cands = np.zeros((2, 3, 4, 6))
     cands[..., 2, 2] = [[0.0, 5.0, 1.0], [2.0, 0.0, -1.0]]  # state x at row 2
     ctx = ScoreContext(np.zeros((2, 4)), np.zeros((2, 2)), np.zeros(2, int))

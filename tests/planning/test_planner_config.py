@@ -105,7 +105,7 @@ def test_every_grid_label_ends_with_what_its_scorer_declares_it_knows():
     seen = set()
     for row in load_grid("planners"):
         planner = row.for_model("cpu", "umaze", releases=repo / "releases")
-        knows = declared_knowledge(planner, "umaze")
+        knows = declared_knowledge(planner)
         tag = re.search(r"\((?:.*; )?(?:knows )?([a-z+]+)\)$", row.label)
         assert tag and tag.group(1) == knows, (row.label, knows)
         seen.add(str(knows))

@@ -175,7 +175,7 @@ def test_anchored_keep_previous_scores_and_keeps_the_previous_plan_unshifted():
         scores[:, -1] = 1.0
         return scores
 
-    prefer_last.knowledge = "none"
+    prefer_last.reads = frozenset()
     planner, policy, tracked = run_policy(build_replanning("anchored", H, every=4), steps=9,
                                           mppi=MPPI(prefer_last, k=2, combine="select"),
                                           keep_previous=True)
@@ -265,7 +265,7 @@ def test_keep_previous_carries_on_with_the_followed_plan_when_it_scores_best():
         scores[:, -1] = 1.0
         return scores
 
-    prefer_last.knowledge = "none"
+    prefer_last.reads = frozenset()
     schedule = build_replanning("receding", H, every=5)
     planner, policy, tracked = run_policy(schedule, steps=12, mppi=MPPI(prefer_last, k=2, combine="select"),
                                           keep_previous=True)
@@ -300,7 +300,7 @@ def test_keep_previous_keeps_the_followed_plan_on_a_tie():
     def flat(states, ctx):
         return np.full(states.shape[:2], 7.0)
 
-    flat.knowledge = "none"
+    flat.reads = frozenset()
     schedule = build_replanning("receding", H, every=5)
     planner, policy, tracked = run_policy(schedule, steps=12, mppi=MPPI(flat, k=3, combine="select"),
                                           keep_previous=True)

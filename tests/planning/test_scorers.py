@@ -224,8 +224,11 @@ def test_each_scorer_declares_what_it_knows_beyond_the_dataset_and_the_goal():
     assert PlanScorer("umaze", dynamics_weight=0.0).knowledge == "map"
     assert PlanScorer("umaze", dynamics_weight=0.0, wall_weight=0.0).knowledge == "none"
     assert D4RLNormalized(SimScorer(), "umaze").knowledge == "simulator"
-    with pytest.raises(ValueError, match="declares knowledge None"):
+    assert D4RLNormalized(SimScorer(), "umaze").reads == SimScorer.reads | {"task: reference returns"}
+    with pytest.raises(ValueError, match="declares reads None"):
         knowledge_of(lambda states, ctx: None)
+    with pytest.raises(ValueError, match="declares reads .*the map"):  # not an item
+        knowledge_of(type("Odd", (), {"reads": frozenset({"the map"})})())
 
 
 def test_normalized_scores_are_d4rl_s_normalized_returns():
@@ -234,7 +237,7 @@ def test_normalized_scores_are_d4rl_s_normalized_returns():
     def stub(states, ctx):
         return returns
 
-    stub.knowledge = "none"
+    stub.reads = frozenset()
     scores = D4RLNormalized(stub, "umaze")(np.zeros((1, 4, 3, 4)), None)
     np.testing.assert_allclose(scores, (returns - 23.85) / (161.86 - 23.85), atol=1e-12)
     np.testing.assert_allclose(scores[0, 1:3], [0.0, 1.0], atol=1e-12)

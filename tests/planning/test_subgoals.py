@@ -72,7 +72,7 @@ def test_subgoals_head_reach_times_the_plans_travel_along_the_path_then_for_the_
 class GoalScorer:
     """Scores nothing; records the goal every decision was scored against."""
 
-    privileged, knowledge = False, "none"
+    reads = frozenset()
 
     def __init__(self):
         self.goals = []

@@ -30,7 +30,9 @@ class Task(StrEnum):
 
 class Knowledge(StrEnum):
     """What a planner or baseline uses beyond the dataset and the goal, most first: the
-    true simulator; the point mass's equations and the wall map; the wall map; nothing."""
+    true simulator; the point mass's equations and the wall map; the wall map; nothing (but
+    the task's interface: its episode length, goal radius, action bound). A planner's is
+    the label of what its parts read (``vdiff.config.knowledge``)."""
 
     simulator = "simulator"
     dynamics_map = "dynamics+map"

@@ -17,6 +17,7 @@ import torch
 from vdiff.checkpoints import RELEASES, dynamics_release
 from vdiff.config.choices import Replanning, Rollout, RolloutFrom, ScoreScale, Subgoal, Waypoint
 from vdiff.config.choices import Scorer as ScorerName
+from vdiff.config.knowledge import Read, knowledge, union
 from vdiff.config.schema import (
     ROLLOUT_SCORERS,
     ConfigError,
@@ -26,12 +27,20 @@ from vdiff.config.schema import (
 )
 from vdiff.envs.maps import get_maze
 from vdiff.planning.bundle import PlannerBundle
-from vdiff.planning.learned import GeodesicSubgoals, load_learned_dynamics
+from vdiff.planning.learned import GeodesicSubgoals, LearnedScorer, load_learned_dynamics
 from vdiff.planning.mppi import MPPI, Decision
 from vdiff.planning.planner import Planner
 from vdiff.planning.policy import PlannerPolicy
 from vdiff.planning.replanning import WarmStart, build_replanning
-from vdiff.planning.scorers import D4RLNormalized, Knowledge, Scorer, build_scorer, knowledge_of
+from vdiff.planning.scorers import (
+    D4RLNormalized,
+    Knowledge,
+    ModelScorer,
+    PlanScorer,
+    Scorer,
+    SimScorer,
+    build_scorer,
+)
 
 #: ``eval.planner.dynamics`` as a preset writes it (conf/planner/vdiff.yaml, learned.yaml)
 #: and the planner grid's rows: no file but the released dynamics model of the evaluated
@@ -83,6 +92,8 @@ def build_policy(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None, seed
     replanning = build_replanning(p.replan, bundle.horizon, p.replan_every, p.num_segments)
     warm = WarmStart(p.warm_start) if p.warm_start > 0 and p.replan != Replanning.none else None
     generator = torch.Generator(device=planner.device).manual_seed(seed)
+    # the task's time limit (Read.episode_length): the dataset cannot tell it, its expert
+    # reaches every goal well within it
     return PlannerPolicy(planner, mppi, replanning, warm, generator=generator,
                          keep_history=keep_history,
                          episode_steps=get_maze(bundle.cfg.maze.name).max_episode_steps,
@@ -96,18 +107,36 @@ def _scored(p: PlannerConfig) -> bool:
     return p.k > 1 or (p.keep_previous and p.replan != Replanning.none)
 
 
-def declared_knowledge(p: PlannerConfig, maze: str) -> Knowledge:
-    """What a policy built from ``p`` knows beyond the dataset and the goal, from the scorer
-    it builds (as ``PlannerPolicy.knowledge``), without a model: nothing when plans are not
-    scored. Labels and stored results are checked against it."""
-    # the rollout's length (from the model's horizon) does not change what the scorer knows
-    return knowledge_of(_scorer(p, maze, horizon=2)) if _scored(p) else Knowledge.none
+#: The class each scorer name builds (``build_scorer``), whose ``reads`` it declares.
+SCORER_TYPES: dict[str, type] = {ScorerName.plan: PlanScorer, ScorerName.model: ModelScorer,
+                                 ScorerName.sim: SimScorer, ScorerName.learned: LearnedScorer}
+
+
+def declared_reads(p: PlannerConfig) -> frozenset[Read]:
+    """What a policy built from ``p`` reads (its ``PlannerPolicy.reads``), from the
+    declarations of the parts ``build_policy`` gives it, without building them (no model
+    file is read): the table's columns and stored results are checked against it."""
+    scorer = SCORER_TYPES[p.scorer] if _scored(p) else None
+    normalized = D4RLNormalized if scorer is not None and p.score == ScoreScale.normalized else None
+    subgoals = GeodesicSubgoals if _has_subgoals(p) else None
+    # build_policy always gives the policy the episode's length, which its scorer sees
+    length = {Read.episode_length} if scorer is not None else set()
+    return PlannerPolicy.READS | length | union(scorer, normalized, subgoals)
+
+
+def declared_knowledge(p: PlannerConfig) -> Knowledge:
+    """The label of ``declared_reads(p)``."""
+    return knowledge(declared_reads(p))
+
+
+def _has_subgoals(p: PlannerConfig) -> bool:
+    return p.subgoal != Subgoal.none or p.waypoint != Waypoint.none
 
 
 def _subgoals(p: PlannerConfig, maze: str) -> GeodesicSubgoals | None:
     """The subgoals ``p.subgoal`` and waypoints ``p.waypoint`` name, on the learned map the
     scorer walls with."""
-    if p.subgoal == Subgoal.none and p.waypoint == Waypoint.none:
+    if not _has_subgoals(p):
         return None
     who = f"subgoal={p.subgoal}" if p.subgoal != Subgoal.none else f"waypoint={p.waypoint}"
     model = load_learned_dynamics(maze, p.dynamics, who=who)
@@ -133,13 +162,14 @@ def _scorer(p: PlannerConfig, maze: str, horizon: int) -> Scorer:
 
 
 def planner_meta(policy: PlannerPolicy, eval_cfg: EvalConfig) -> dict[str, Any]:
-    """The planner settings a result must carry: ``knowledge``, what choosing plans used
-    beyond the dataset and the goal, and ``privileged`` when that was the simulator."""
+    """The planner settings a result must carry: ``reads``, what choosing actions read,
+    ``knowledge``, their label, and ``privileged`` when that was the simulator."""
     return {"planner": eval_cfg.planner.name,
             "planner_settings": omit_neutral(asdict(eval_cfg.planner), "eval.planner"),
             "sampling_steps": eval_cfg.sampling_steps, "sampler": eval_cfg.sampler,
             "replan_every": getattr(policy.replanning, "every", None),
-            "knowledge": policy.knowledge, "privileged": policy.privileged}
+            "reads": sorted(policy.reads), "knowledge": policy.knowledge,
+            "privileged": policy.privileged}
 
 
 def plan_decision(bundle: PlannerBundle, start, goal, eval_cfg: EvalConfig | None = None,

@@ -13,6 +13,12 @@ the returned actions are valid as they are.
 
 import torch
 
+from vdiff.config.knowledge import Read
+
+#: What `track` reads beyond the plan and the observation: its clip, the task's action box
+#: (every caller clips to the action space's bound, 1; the dataset's actions fill [-1, 1]).
+TRACK_READS = frozenset({Read.action_bound})
+
 
 def track(plan_states, t_in_plan, obs, clip: float | None = 1.0):
     """Actions that follow each episode's plan at its own step index.

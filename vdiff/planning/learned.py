@@ -34,24 +34,26 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vdiff.config.choices import Contact, Knowledge, Terminal, TieBreak, names
+from vdiff.config.choices import Contact, Terminal, TieBreak, names
+from vdiff.config.knowledge import Declares, Read
 from vdiff.models.dynamics import CONTACT_LEVEL, CONTACT_SIGMA, CONTACTS
-from vdiff.planning.controller import track
+from vdiff.planning.controller import TRACK_READS, track
 from vdiff.planning.scorers import GOAL_RADIUS, ScoreContext
 
 #: (state [B, 4], action [B, 2]) -> (next state [B, 4], disagreement [B])
 StepFn = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
-class LearnedScorer:
+class LearnedScorer(Declares):
     """Score candidates by tracking them on a learned dynamics model.
 
     step: a `DynamicsEnsemble` (its `step`) or any function with `StepFn`'s signature.
     dtype: the precision the rollouts run in (the ensemble's own by default).
     """
 
-    privileged = False
-    knowledge = Knowledge.none  # nothing but the dataset and the goal
+    # the model learned from the dataset; the steps in the goal radius, tracked with the
+    # clipped controller (the rollout's length is the policy's: `ScoreContext.steps_left`)
+    reads = frozenset({Read.dataset, Read.goal, Read.goal_radius}) | TRACK_READS
 
     def __init__(self, step, goal_radius: float = GOAL_RADIUS, clip: float = 1.0,
                  rollout_steps: int | None = None, uncertainty_weight: float = 0.0,
@@ -168,7 +170,7 @@ class LearnedScorer:
         return (torch.as_tensor(beyond, dtype=torch.float64).repeat_interleave(k) - steps).clamp_min(0)
 
 
-class GeodesicSubgoals:
+class GeodesicSubgoals(Declares):
     """Where a plan should head when its goal is out of its reach: a point along the learned
     map's shortest path to the goal.
 
@@ -191,7 +193,7 @@ class GeodesicSubgoals:
     ``subgoals(xy [M, 2], goal [M, 2], rows_left) -> [M, 2]``.
     """
 
-    knowledge = Knowledge.none
+    reads = frozenset({Read.dataset, Read.goal})  # the learned map's paths to the goal
     SIGHT_POINTS = 8  # candidate points along the path, evenly spaced up to the subgoal
     SIGHT_SAMPLES = 24  # points tested along each straight line
     # a line that grazes the wall counts as in sight: the path's points are cell centres on

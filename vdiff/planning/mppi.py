@@ -18,8 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vdiff.config.choices import Knowledge, privileged
-from vdiff.planning.scorers import ScoreContext, Scorer, knowledge_of
+from vdiff.planning.scorers import ScoreContext, Scorer
 
 # (plans [N, K, H, D], weights [N, K], rng, prefer) -> (plan [N, H, D], chosen [N])
 Combiner = Callable[..., tuple[np.ndarray, np.ndarray]]
@@ -124,17 +123,6 @@ class MPPI:
         self.temperature = float(temperature)
         self.combine = combine
         self.rng = np.random.default_rng(seed)
-
-    @property
-    def knowledge(self) -> Knowledge:
-        """What decisions use beyond the dataset and the goal: the scorer's knowledge when
-        they are scored (k > 1), else nothing."""
-        return knowledge_of(self.scorer) if self.k > 1 else Knowledge.none
-
-    @property
-    def privileged(self) -> bool:
-        """True when decisions use the true simulator."""
-        return privileged(self.knowledge)
 
     def choose(self, candidates: np.ndarray, ctx: ScoreContext, action_dim: int,
                prefer: int | None = None) -> Decision:

@@ -18,7 +18,8 @@ import numpy as np
 import torch
 
 from vdiff.config.choices import Knowledge, privileged
-from vdiff.planning.controller import track
+from vdiff.config.knowledge import Read, knowledge, union
+from vdiff.planning.controller import TRACK_READS, track
 from vdiff.planning.mppi import MPPI, Decision
 from vdiff.planning.replanning import (
     Replanning,
@@ -27,7 +28,7 @@ from vdiff.planning.replanning import (
     plan_conditions,
     shift_plans,
 )
-from vdiff.planning.scorers import ScoreContext, knowledge_of
+from vdiff.planning.scorers import ScoreContext
 
 
 def _reset_inputs(obs, goal, mask, plans):
@@ -99,7 +100,8 @@ class PlannerPolicy:
     Every episode due for a plan at a step is planned in one batched sampling call of
     (episodes due) x K trajectories; in `evaluate` the episodes step in lockstep, so all
     of them replan together. `bind_envs(envs)` hands the episodes' simulators to a scorer
-    that knows the simulator; `knowledge` says what the scorer uses. With mppi=None and replanning=None this is exactly
+    that knows the simulator; `reads` says what choosing actions reads, its parts'
+    together, and `knowledge` its label. With mppi=None and replanning=None this is exactly
     `OpenLoopPlannerPolicy` (same generator, same plans, same actions), which is this class
     with those defaults.
     """
@@ -147,12 +149,23 @@ class PlannerPolicy:
         self._starts = np.zeros((0, planner.obs_dim))
         self._goals = np.zeros((0, 2))
 
+    #: What the policy itself reads: the planner's model of the dataset, conditioned on the
+    #: goal, and its plans tracked with the clipped controller.
+    READS = frozenset({Read.dataset, Read.goal}) | TRACK_READS
+
+    @property
+    def reads(self) -> frozenset[Read]:
+        """What choosing actions reads: the policy's own (`READS`); when plans are scored
+        (k > 1 or keep_previous), its scorer's and, with `episode_steps`, the task's episode
+        length (the steps left the scorer sees); its subgoals'."""
+        scored = self.mppi.k > 1 or self.keep_previous
+        length = {Read.episode_length} if scored and self.episode_steps is not None else set()
+        return self.READS | length | union(self.mppi.scorer if scored else None, self.subgoals)
+
     @property
     def knowledge(self) -> Knowledge:
-        """What choosing plans uses beyond the dataset and the goal: the scorer's knowledge
-        when plans are scored (k > 1 or keep_previous), else nothing (`KNOWLEDGE`)."""
-        scored = self.mppi.k > 1 or self.keep_previous
-        return knowledge_of(self.mppi.scorer) if scored else Knowledge.none
+        """The label of what choosing actions reads (`vdiff.config.knowledge`)."""
+        return knowledge(self.reads)
 
     @property
     def privileged(self) -> bool:

@@ -3,9 +3,9 @@
 A scorer is called as `scorer(states [N, K, H, S], ctx) -> scores [N, K]` with the planned
 states (raw, D4RL's frame; x, y, vx, vy first) of K candidates for each of N episodes and
 a `ScoreContext` (current observations, goals, the plan row that holds the current state,
-and, for scorers that peek, the episodes' simulators). Each scorer declares `knowledge`,
-what it uses beyond the dataset and the goal (`KNOWLEDGE`): every result says it, and a
-planner's `privileged` (its scorer uses the true simulator) follows from it.
+and, for scorers that peek, the episodes' simulators). Each scorer declares what it reads
+(`reads`, items of `vdiff.config.knowledge.Read`); its `knowledge` (`KNOWLEDGE`) and a
+planner's `privileged` (its scorer uses the true simulator) follow from them.
 
 - `sim` (the paper's; knows the simulator): track each candidate with the controller in
   the true simulator, started from the episode's exact MuJoCo state, and count the steps
@@ -34,24 +34,23 @@ from typing import Any, Protocol
 import numpy as np
 
 from vdiff.config.choices import Knowledge, names
+from vdiff.config.knowledge import Declares, Read, knowledge, reads_of
 from vdiff.envs.maps import MazeSpec, get_maze, is_free, normalized_score
 from vdiff.envs.pointmass import PointMassLimits
-from vdiff.planning.controller import track
+from vdiff.planning.controller import TRACK_READS, track
 
-GOAL_RADIUS = 0.5  # D4RL's sparse-reward threshold (vdiff.envs.maze2d.GOAL_RADIUS; tested)
+#: D4RL's sparse-reward threshold (vdiff.envs.maze2d.GOAL_RADIUS; tested), read from the
+#: task (`Read.goal_radius`; the dataset's rewards show the same radius)
+GOAL_RADIUS = 0.5
 
-#: What a scorer (and so a planner) may declare it uses beyond the dataset and the goal.
+#: The labels a scorer's (and so a planner's) reads may have (`vdiff.config.knowledge`).
 KNOWLEDGE: tuple[str, ...] = names(Knowledge)
 
 
 def knowledge_of(scorer: Any) -> Knowledge:
-    """The `knowledge` a scorer declares; one that declares none is refused, so that no
-    result can leave out what its planner knew."""
-    knowledge = getattr(scorer, "knowledge", None)
-    if knowledge not in KNOWLEDGE:
-        raise ValueError(f"scorer {scorer!r} declares knowledge {knowledge!r}; "
-                         f"expected one of {KNOWLEDGE}")
-    return knowledge
+    """The label of what a scorer reads; one that declares no `reads` is refused, so that
+    no result can leave out what its planner knew."""
+    return knowledge(reads_of(scorer))
 
 
 @dataclass(frozen=True)
@@ -66,7 +65,7 @@ class ScoreContext:
 
 
 class Scorer(Protocol):
-    knowledge: Knowledge
+    reads: frozenset[Read]
 
     def __call__(self, states: np.ndarray, ctx: ScoreContext) -> np.ndarray: ...
 
@@ -102,7 +101,7 @@ def _future(rows: np.ndarray, horizon: int) -> np.ndarray:
     return np.arange(horizon)[None] >= np.asarray(rows)[:, None]
 
 
-class PlanScorer:
+class PlanScorer(Declares):
     """Score a plan by itself: reward earned along it minus infeasibility penalties.
 
     score = #(future planned states within `goal_radius` of the goal)
@@ -113,8 +112,10 @@ class PlanScorer:
     The dynamics hinge is zero for a step the point mass can make (positions to `pos_tol`);
     it is a mean, not a sum, because sampled plans are never exactly feasible and a sum
     would outweigh the reward; a plan into a wall is what makes tracking fail.
-    Knows the wall map (wall_weight > 0) and the point mass's constants (dynamics_weight > 0).
+    Reads the wall map (wall_weight > 0) and the point mass's constants (dynamics_weight > 0).
     """
+
+    reads = frozenset({Read.goal, Read.goal_radius, Read.maze_layout, Read.point_mass})  # the defaults'
 
     def __init__(
         self,
@@ -131,14 +132,10 @@ class PlanScorer:
         self.dynamics_weight = dynamics_weight
         self.pos_tol = pos_tol
         self.limits = limits or PointMassLimits()
-
-    @property
-    def knowledge(self) -> Knowledge:
-        # the dynamics hinge reads dt, mass, damping, gear and the velocity clip; without
-        # walls it would know the dynamics alone, which has no label: say the one above
-        if self.dynamics_weight > 0:
-            return Knowledge.dynamics_map
-        return Knowledge.map if self.wall_weight > 0 else Knowledge.none
+        # a term weighted 0 does not change a score: what it reads is not used
+        self.reads = frozenset({Read.goal, Read.goal_radius}
+                               | ({Read.maze_layout} if wall_weight > 0 else set())
+                               | ({Read.point_mass} if dynamics_weight > 0 else set()))
 
     def terms(self, states: np.ndarray, ctx: ScoreContext) -> dict[str, np.ndarray]:
         """The score's parts, each [N, K]: goal_steps, wall_states, dynamics."""
@@ -161,7 +158,7 @@ class PlanScorer:
                 - self.dynamics_weight * t["dynamics"])
 
 
-class ModelScorer(Rollout):
+class ModelScorer(Rollout, Declares):
     """Track each candidate on a hand-written copy of the simulator instead of the simulator.
 
     The controller (`track`'s formula, clipped) drives `PointMassLimits`' exact free-space
@@ -173,7 +170,7 @@ class ModelScorer(Rollout):
     walls: knowledge "dynamics+map". All N x K rollouts step together in numpy.
     """
 
-    knowledge: Knowledge = Knowledge.dynamics_map
+    reads = frozenset({Read.maze_layout, Read.point_mass, Read.goal, Read.goal_radius}) | TRACK_READS
 
     def __init__(self, maze: str | MazeSpec, goal_radius: float = GOAL_RADIUS, clip: float = 1.0,
                  limits: PointMassLimits | None = None, particle_radius: float = 0.1,
@@ -218,7 +215,7 @@ class ModelScorer(Rollout):
         return returns
 
 
-class SimScorer(Rollout):
+class SimScorer(Rollout, Declares):
     """The paper's scorer: each candidate's return when tracked in the true simulator.
 
     For episode n, K simulations of the same maze (``env.sim_batch()``, MuJoCo's batch, one
@@ -234,7 +231,7 @@ class SimScorer(Rollout):
     the episode's remainder is well defined.
     """
 
-    knowledge: Knowledge = Knowledge.simulator
+    reads = frozenset({Read.simulator, Read.goal, Read.goal_radius}) | TRACK_READS
 
     def __init__(self, rollout_steps: int | None = None, goal_radius: float = GOAL_RADIUS,
                  clip: float = 1.0, from_start: bool = False) -> None:
@@ -292,18 +289,18 @@ def _build_model(maze: str, **kwargs: Any) -> ModelScorer:
     return ModelScorer(maze, **kwargs)
 
 
-class D4RLNormalized:
+class D4RLNormalized(Declares):
     """A return-valued scorer's scores as D4RL's normalized score of the maze,
     (R - ref_min) / (ref_max - ref_min) on the 0..1 scale (the seed paper's scale: its
-    weights are exp(normalized score / 4)). Knows what the wrapped scorer knows."""
+    weights are exp(normalized score / 4)). Reads what the wrapped scorer reads, and D4RL's
+    reference returns."""
+
+    reads = frozenset({Read.reference_returns})  # its own; an instance's adds its scorer's
 
     def __init__(self, scorer: Scorer, maze: str | MazeSpec) -> None:
         self.scorer = scorer
         self.spec = get_maze(maze) if isinstance(maze, str) else maze
-
-    @property
-    def knowledge(self) -> Knowledge:
-        return knowledge_of(self.scorer)
+        self.reads = type(self).reads | reads_of(scorer)
 
     def __call__(self, states: np.ndarray, ctx: ScoreContext) -> np.ndarray:
         return normalized_score(self.scorer(states, ctx), self.spec)
@@ -315,7 +312,7 @@ def _build_learned(maze: str, **kwargs: Any) -> Scorer:
     return build_learned(maze, **kwargs)
 
 
-#: name -> builder(maze, **kwargs); the `knowledge` of what it builds says what it uses.
+#: name -> builder(maze, **kwargs); the `reads` of what it builds say what it uses.
 SCORERS: dict[str, Callable[..., Scorer]] = {
     "plan": _build_plan, "model": _build_model, "sim": _build_sim, "learned": _build_learned,
 }
