@@ -486,3 +486,30 @@ def test_the_readme_table_is_the_committed_table():
     moved = text.replace("| CQL | IQL |", "| IQL | CQL |", 1)
     with pytest.raises(ValueError, match="are not the table's"):
         readme_table.refresh(moved, table)
+
+
+def test_a_table_record_that_knows_other_than_its_column_is_refused(tmp_path):
+    """For every column and every label: a record that says another knowledge than its
+    column declares, or a privileged flag that is not its label's, is named, never used."""
+    from vdiff.config.choices import Knowledge, names
+    from vdiff.evaluation.scores import summarize
+    from vdiff.reproduce.cells import COLUMNS, RECORD_VERSION
+    from vdiff.reproduce.records import read_record
+
+    path = tmp_path / "seed0.json"
+    for column in COLUMNS:
+        for says in names(Knowledge):
+            for flag in (False, True):
+                path.write_text(json.dumps({
+                    "column": column.key, "maze": "umaze", "seed": 0, "budget": "cpu",
+                    "config_hash": "abc", "config": {}, "returns": [1.0],
+                    **summarize([1.0], "umaze"), "record_version": RECORD_VERSION,
+                    "privileged": flag, "knowledge": says}))
+                if says != column.knows:
+                    with pytest.raises(ValueError, match=f"its column {column.key} knows"):
+                        read_record(path)
+                elif flag != (says == "simulator"):
+                    with pytest.raises(ValueError, match="but says privileged"):
+                        read_record(path)
+                else:
+                    assert read_record(path)["knowledge"] == column.knows

@@ -6,7 +6,8 @@
 #             of conf/planner/ (planner=NAME), which holds what it sets per maze
 #   baseline: a vdiff.baselines algorithm (mppi, cql, iql) instead of a diffusion training
 #   knows:    what the planner uses beyond the dataset and the goal (simulator, dynamics+map,
-#             map, none); `simulator` columns are marked privileged
+#             map, none); `simulator` columns are marked privileged. Checked, maze by maze,
+#             against what the column's planner reads (vdiff.config.knowledge)
 mazes: {umaze: U-Maze, medium: Medium, large: Large}
 columns:
   - {key: mppi, label: MPPI, baseline: mppi, knows: simulator,

@@ -53,3 +53,26 @@ def test_a_mistake_in_the_table_is_one_line_naming_the_field(tmp_path, edit, say
     with pytest.raises(ConfigError, match=re.escape(says)) as err:
         load_table("paper", root=conf)
     assert "\n" not in str(err.value)
+
+
+def test_every_columns_knows_is_what_its_planner_reads_on_every_maze():
+    """Every column's declared ``knows`` is the label of what its planner reads, computed
+    from its parts (``planning.build.declared_reads``) maze by maze; a column declaring any
+    other label is refused in one line, naming what its planner reads."""
+    import dataclasses
+
+    from vdiff.config.choices import Knowledge, names
+    from vdiff.config.schema import MAZE_NAMES
+    from vdiff.reproduce.cells import COLUMNS, Options, check_knows, resolve_cell
+
+    for column in COLUMNS:
+        for maze in MAZE_NAMES:
+            cell = resolve_cell(column, maze, 0, Options())  # checks it
+            if column.is_baseline:  # its registry entry's, checked when the table loads
+                continue
+            planner = (cell.evaluated or cell.cfg).eval.planner
+            for other in set(names(Knowledge)) - {column.knows}:
+                with pytest.raises(ConfigError, match=f"column {column.key} knows '{re.escape(other)}'"
+                                   f", but its planner on {maze} reads .*task: action bound") as err:
+                    check_knows(dataclasses.replace(column, knows=other), maze, planner)
+                assert "\n" not in str(err.value)

@@ -33,7 +33,9 @@ class Column:
     evaluate: tuple[str, ...] = ()
     baseline: str | None = None  # vdiff.baselines name (mppi, cql, iql)
     depends: str | None = None  # the column whose training this one evaluates
-    knows: str = "none"  # what its planner knows beyond the dataset and the goal
+    # what its planner knows beyond the dataset and the goal: a baseline's registry entry's
+    # (checked here), a planner's the label of what its parts read (reproduce.cells.check_knows)
+    knows: str = "none"
     paper_average: float | None = None  # the paper's "Single-task Avg" of this column
 
     @property

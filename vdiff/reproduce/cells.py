@@ -173,10 +173,25 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
             evaluated.eval.planner = released_dynamics(planner, opts.budget, maze,
                                                        opts.releases_dir)
             evaluate.append(f"eval.planner.dynamics={dynamics}")
+    check_knows(column, maze, (evaluated or cfg).eval.planner)
     config = comparable(config_to_dict(evaluated or cfg), "planner")
     return Cell(column, maze, seed, cfg, config, config_hash(config),
                 Path(cfg.run_dir) / cfg.run_name, cache, release, evaluated=evaluated,
                 evaluate=tuple(evaluate))
+
+
+def check_knows(column: Column, maze: str, planner: Any) -> None:
+    """A planner column's declared ``knows`` is the label of what its planner on ``maze``
+    reads (``planning.build.declared_reads``; a baseline's is checked against its registry
+    entry when the table loads); else a one-line ConfigError."""
+    from vdiff.config.knowledge import knowledge
+    from vdiff.config.schema import ConfigError
+    from vdiff.planning.build import declared_reads
+
+    reads = declared_reads(planner)
+    if knowledge(reads) != column.knows:
+        raise ConfigError(f"table column {column.key} knows {column.knows!r}, but its planner on "
+                          f"{maze} reads {', '.join(sorted(reads))} ({knowledge(reads)!r})")
 
 
 def dynamics_path(opts: Options, maze: str) -> Path:

@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from vdiff.config.choices import privileged
 from vdiff.config.schema import MAZE_NAMES
 from vdiff.provenance import repo_relative
 from vdiff.reproduce.cells import BY_KEY, RECORD_VERSION, Cell, comparable, config_hash
@@ -67,6 +68,7 @@ def read_record(path: Path, cell: Cell | None = None) -> dict[str, Any]:
             raise ValueError(f"{path}: not a whole record (no {key!r})")
         if not isinstance(record[key], kind) or isinstance(record[key], bool):
             raise ValueError(f"{path}: {key} is {record[key]!r}, not a record's")
+    _check_knowledge(path, record)
     if record["maze"] not in MAZE_NAMES:
         raise ValueError(f"{path}: its maze {record['maze']!r} is not one of {', '.join(MAZE_NAMES)}")
     returns = record["returns"]
@@ -90,6 +92,22 @@ def read_record(path: Path, cell: Cell | None = None) -> dict[str, Any]:
             raise ValueError(f"{path}: the record of {' '.join(map(str, says))}, in the place "
                              f"of {' '.join(map(str, where))}")
     return record
+
+
+def _check_knowledge(path: Path, record: dict[str, Any]) -> None:
+    """A record's knowledge, when it says one, is its column's declared ``knows``, and its
+    ``privileged`` flag is that label's; else ValueError naming the file. (Records written
+    before they said it get their column's, ``vdiff migrate``.)"""
+    knows = record.get("knowledge")
+    if knows is None:
+        return
+    column = BY_KEY[record["column"]]
+    if knows != column.knows:
+        raise ValueError(f"{path}: it knows {knows!r}, but its column {column.key} knows "
+                         f"{column.knows!r} (conf/table/paper.yaml)")
+    if privileged(knows) != bool(record.get("privileged")):
+        raise ValueError(f"{path}: it knows {knows!r}, but says privileged="
+                         f"{record.get('privileged')}")
 
 
 def _budget(cell: Cell) -> str:
@@ -173,7 +191,7 @@ def make_record(cell: Cell, data: Mapping[str, Any], source: str) -> dict[str, A
     else:
         train_seconds = data.get("train_seconds") or _train_seconds(cell.folder)
     keys = ("score_mean", "score_se", "return_mean", "return_se", "success_rate", "episodes",
-            "returns", "privileged", "knowledge", "planner", "checkpoint_step", "train_steps",
+            "returns", "privileged", "knowledge", "reads", "planner", "checkpoint_step", "train_steps",
             "train_finished", "decisions_per_second", "commit", "checkpoint_commit", "eval_seed")
     run_config = data.get("config") or {}
     return {
