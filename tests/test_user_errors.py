@@ -514,17 +514,49 @@ def test_table_only_with_a_bad_record_writes_no_table(capsys, tmp_path, recorded
     assert f"{path}: {says}" in err and not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("switch", ["table_only", "from_released"])
+@pytest.mark.parametrize("switch, folder", [("table_only", "records_dir"),
+                                            ("from_released", "releases_dir"),
+                                            ("from_released", "records_dir")])
 def test_a_mistyped_records_or_releases_dir_is_an_error_not_an_empty_table(capsys, tmp_path,
-                                                                          switch):
-    folder = "releases_dir" if switch == "from_released" else "records_dir"
+                                                                          switch, folder):
+    (tmp_path / "releases").mkdir()
     (tmp_path / "records").mkdir()
     err = _one_line_error(capsys, [
         "reproduce-table", f"{switch}=true", "budget=smoke", "seeds=1", "mazes=umaze",
         "columns=vd", f"records_dir={tmp_path / 'records'}", f"run_dir={tmp_path / 'runs'}",
         f"{folder}={tmp_path / 'relesaes'}", f"out_dir={tmp_path / 'out'}"])
     assert err.startswith(f"vdiff: error: {folder} {tmp_path / 'relesaes'}: no such folder")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["records"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["records", "releases"]
+
+
+@pytest.mark.parametrize("folder", ["records_dir", "releases_dir"])
+def test_a_dry_run_says_first_that_a_given_folder_does_not_exist(capsys, tmp_path, folder):
+    (tmp_path / "releases").mkdir()
+    (tmp_path / "records").mkdir()
+    assert main(["reproduce-table", "dry_run=true", "budget=smoke", "seeds=1", "mazes=umaze",
+                 "columns=vd", f"records_dir={tmp_path / 'records'}",
+                 f"releases_dir={tmp_path / 'releases'}", f"run_dir={tmp_path / 'runs'}",
+                 f"{folder}={tmp_path / 'relesaes'}"]) == 0
+    first, *plan = capsys.readouterr().out.splitlines()
+    assert first.startswith(f"{folder} {tmp_path / 'relesaes'}: no such folder yet"), first
+    assert any(line.startswith("vd umaze seed0: to train") for line in plan), plan
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["records", "releases"]
+
+
+def test_table_only_with_overrides_no_record_was_made_with_is_refused(capsys, tmp_path,
+                                                                       recorded_vd):
+    import json
+
+    argv = ["reproduce-table", "table_only=true", "budget=smoke", "seeds=1", "mazes=umaze",
+            f"records_dir={tmp_path / 'records'}", f"out_dir={tmp_path / 'out'}"]
+    err = _one_line_error(capsys, [*argv, "eval.final_episodes=7"])
+    assert err.startswith("vdiff: error: table_only=true with eval.final_episodes=7: no record "
+                          f"in {tmp_path / 'records'} was made with them ("), err
+    assert not (tmp_path / "out").exists()
+    assert main(argv) == 0  # without them the recorded cell is served
+    cells = json.loads((tmp_path / "out" / "table.json").read_text())["cells"]
+    served = [c for c in cells if (c["column"], c["maze"], c["seed"]) == ("vd", "umaze", 0)]
+    assert [(c["status"], c["record"]) for c in served] == [("recorded", str(recorded_vd.cache))]
 
 
 @pytest.mark.parametrize("a, b", [("table_only", "from_released"), ("table_only", "force"),

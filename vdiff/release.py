@@ -35,7 +35,6 @@ from vdiff.checkpoints import (
 )
 
 
-
 def _plain_tensors(state: Mapping[str, torch.Tensor], prefix: str = "") -> dict[str, torch.Tensor]:
     # safetensors refuses views sharing storage; a contiguous copy per entry is always safe
     return {prefix + k: v.detach().to("cpu").contiguous().clone() for k, v in state.items()}

@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from vdiff.checkpoints import load_checkpoint_dict, read_release
+from vdiff.checkpoints import sha256 as file_sha256
 from vdiff.cli import main
 from vdiff.config import ConfigError, load_config
-from vdiff.checkpoints import sha256 as file_sha256
 from vdiff.lineage import resolve_init, total_training
 from vdiff.release import release_checkpoint
 from vdiff.training.train import run_dir, train

@@ -144,6 +144,13 @@ def _planner(config: dict[str, Any]) -> tuple[Any, Any]:
 
 def _dry_run(mazes: Sequence[str], columns: Sequence[str], opts: Options, force: bool) -> int:
     require_gpu(opts.budget)
+    # a run may fill new folders, so a missing one is no error here; but a mistyped folder
+    # would read as a plan to train everything, so the plan says so first
+    for name in ("records_dir", "releases_dir"):
+        folder = Path(getattr(opts, name))
+        if not folder.is_dir():
+            print(f"{name} {folder}: no such folder yet: nothing below is read from it, a "
+                  "run would create it")
     cost = Costs(opts)
     total, unknown = 0.0, 0
 

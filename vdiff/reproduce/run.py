@@ -10,6 +10,7 @@ import logging
 import os
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -324,6 +325,20 @@ def require_gpu(budget: str) -> None:
                        f"budget={budget}: {name}'s train.device")
 
 
+def _check_overrides_have_records(wanted: Sequence[Cell], opts: Options) -> None:
+    """A table from the records with overrides: the cells they change must have records
+    made with them, or the table would say "not run" where the committed one has scores."""
+    plain = {(c.column.key, c.maze, c.seed): c.config_hash
+             for c in resolve_cells(MAZE_NAMES, COLUMN_KEYS,
+                                    replace(opts, overrides=(), baseline_overrides=()))}
+    changed = [c for c in wanted if plain[(c.column.key, c.maze, c.seed)] != c.config_hash]
+    if changed and all(cached_record(c) is None for c in changed):
+        given = " ".join((*opts.overrides, *(f"baseline.{o}" for o in opts.baseline_overrides)))
+        raise ConfigError(f"table_only=true with {given}: no record in {opts.records_dir} was "
+                          f"made with them ({len(changed)} cells would read \"not run\"); drop "
+                          "them, or give the records_dir their records were written to")
+
+
 def reproduce_table(mazes: Sequence[str] = MAZE_NAMES, columns: Sequence[str] = COLUMN_KEYS,
                     opts: Options | None = None, out_dir: str | Path | None = None,
                     force: bool = False, run: bool = True, command: str = "") -> dict[str, Any]:
@@ -343,6 +358,8 @@ def reproduce_table(mazes: Sequence[str] = MAZE_NAMES, columns: Sequence[str] = 
     cells = resolve_cells(MAZE_NAMES, COLUMN_KEYS, opts)  # every config checked before any work
     check_records(cells, opts.records_dir, opts.budget)  # and every record
     wanted = [c for c in cells if c.column.key in columns and c.maze in mazes]
+    if not run and (opts.overrides or opts.baseline_overrides):
+        _check_overrides_have_records(wanted, opts)
     if run:
         require_gpu(opts.budget)
         if any(cached_record(c) is None for c in wanted):
