@@ -1,50 +1,60 @@
 """Reference check (issue 39 item 1): jannerm/diffuser's own GaussianDiffusion + TemporalUnet
 against vdiff's Diffuser column, at equal optimizer steps, on Medium at H = 256, on the same
-windows.
+training windows, with the same settings, so that only the implementation differs.
 
-Nothing of the reference is copied here: its modules are imported from a scratch copy given
-as ``ref=`` (jannerm/diffuser, branch maze2d, commit 13b4d404bdbd9d0d74c08d5a51ee39f84e765830,
-files extracted with ``git show``). The reference needs ``einops``, which vdiff does not: it
-was pip-installed into the benchmark's venv only (``pip install einops``), not added to
-pyproject. Its package ``__init__`` files import gym / mujoco_py / rendering code that
-training does not use, so the script registers ``diffuser``, ``diffuser.models`` and
-``diffuser.utils`` as bare packages and imports only ``diffuser.models.{helpers, temporal,
-diffusion}`` and ``diffuser.utils.{progress, training, arrays}`` (no code is replaced:
-``diffuser.utils`` gets the real ``Progress`` / ``Silent`` the sampler calls).
+What it measures, at every ``every`` optimizer steps of each side: the mean training loss
+of the interval, two probe losses of the EMA weights (the x0 MSE, conditioned entries
+excluded, mean over B*H*D: the training loss of both codes, on 256 held-out validation
+windows and 256 training windows at t and noise drawn once from seed 0, the same tensors
+for both implementations) and, at every ``eval_every`` steps, the open-loop score of the
+EMA weights through vdiff's evaluator (20 episodes, evaluation seed 1, all T = 256
+denoising steps on both sides: the reference plans with its own ``conditional_sample``,
+``{0: start, H-1: goal}``, inside ``OpenLoopPlannerPolicy`` + ``vdiff.evaluation.runner``).
 
-Three modes (``mode=``):
+Obtaining the reference (never vendored; nothing of it is copied here)::
+
+    # the `fetch` tool's mirror of github:jannerm/diffuser, branch maze2d, commit 13b4d404
+    mkdir -p /work/scratch/diffuser
+    git --git-dir=/work/.mirror/jannerm+diffuser/repo archive maze2d | tar -x -C /work/scratch/diffuser
+    .venv/bin/pip install einops   # the reference needs it; vdiff does not (not in pyproject)
+
+Its package ``__init__`` files import gym / mujoco_py / rendering code that training does
+not use, so the script registers ``diffuser``, ``diffuser.models`` and ``diffuser.utils`` as
+bare packages and imports only ``diffuser.models.{helpers, temporal, diffusion}`` and
+``diffuser.utils.{progress, arrays, training}`` (``training`` for its ``EMA`` class).
+
+Settings: both sides run the `cpu` budget's Diffuser column on Medium as ``vdiff config
+maze=medium variant=diffuser budget=cpu`` resolves it: H = 256, T = 256, x0-prediction,
+L2, action weight 1, clip_denoised, dim 32, dim_mults (1, 2, 4), batch 32, AdamW lr 5e-4
+(weight decay 0), 500 warm-up steps then cosine to 5 % at the column's 6,000 steps, grad
+clip 1.0, EMA 0.998 every step from step 1,000 (the live weights copied in before). Where
+the reference's maze2d config differs (dim_mults (1, 4, 8), Adam lr 2e-4 constant, no clip,
+gradient_accumulate_every 2, EMA 0.995 every 10 steps from 2,000) ours is used: the
+reference's network and diffusion are built with ours, and its training loop here is
+twenty lines that apply our optimizer, schedule, clip and EMA steps to its
+``GaussianDiffusion.loss`` (its own t and noise draws, its own q_sample, conditioning and
+WeightedL2), on the batches of vdiff's own ``RandomBatchSampler`` (seed 0: the same window
+indices, batch for batch, as our run). ``steps=N`` stops both at N steps without changing
+the schedule (the column's 6,000-step cosine). Left different: the initial weights (each
+code's own constructor: same distributions, different draws) and the t / noise draws.
+
+Modes (``mode=``):
 
 - ``check``: same weights in both networks (the reference's copied into vdiff's
-  TemporalUnet), then compares the schedules, the network output, the training loss at the
-  same t and noise, and one reverse step. Writes ``<out>/equivalence.json``.
-- ``ref``: trains the reference with its own ``diffuser.utils.training.Trainer`` (Adam
-  2e-4, batch 32, gradient_accumulate_every 2, EMA 0.995 every 10 steps from step 2000,
-  its shuffling DataLoader), on vdiff's training windows; every ``every`` steps it records
-  the mean training loss of the interval, the probe losses (below) of the EMA weights and an
-  open-loop evaluation that plans with the reference's ``conditional_sample`` (its
-  ``p_sample_loop``, all T steps, {0: start, H-1: goal}) inside vdiff's evaluation
-  (``OpenLoopPlannerPolicy`` + ``vdiff.evaluation.runner.evaluate``). Writes
-  ``<out>/reference.json``.
-- ``ours``: trains vdiff's Diffuser column through ``vdiff.training.train.train`` (the code
-  ``vdiff train`` runs) with the reference's network and optimizer settings, plus a callback
-  that records the same quantities at each validation (vdiff's own PlanningEvalCallback
-  gives the score, 256 sampling steps). Writes ``<out>/ours.json``.
+  TemporalUnet); compares the schedules, the network output, the loss at the same t and
+  noise and one reverse step. Writes ``<out>/equivalence.json``.
+- ``ref``: trains the reference as above. Writes ``<out>/reference.json``.
+- ``ours``: trains vdiff's Diffuser column through ``vdiff.training.train.train`` (the
+  code ``vdiff train`` runs), with a callback that records the same quantities at each
+  validation (vdiff's PlanningEvalCallback gives the score). Writes ``<out>/ours.json``.
+- ``plot``: ``<out>/curves.png`` and the README's table (printed).
 
-Probe losses: the x0 MSE (conditioned entries excluded, mean over B*H*D, both codes' loss) of
-256 validation windows and 256 training windows, at t and noise drawn once from seed 0,
-the same tensors for both implementations.
-
-Commands (2026-12-25, one thread each, one after the other)::
+Commands (one thread each, the two trainings side by side)::
 
     python benchmarks/reference_diffuser.py mode=check ref=/work/scratch/diffuser
-    python benchmarks/reference_diffuser.py mode=ref ref=/work/scratch/diffuser steps=2000 every=500
-    python benchmarks/reference_diffuser.py mode=ours ref=/work/scratch/diffuser steps=2000 every=500
+    nohup python benchmarks/reference_diffuser.py mode=ref ref=/work/scratch/diffuser steps=N every=E eval_every=F &
+    nohup python benchmarks/reference_diffuser.py mode=ours ref=/work/scratch/diffuser steps=N every=E eval_every=F &
     python benchmarks/reference_diffuser.py mode=plot
-
-Settings that cannot be matched exactly: the reference's DataLoader shuffles windows without
-replacement per epoch, vdiff samples them with replacement (RandomBatchSampler); the
-initial weights are drawn by each code's own constructor (same distributions, different
-draws); Lightning's EMA vs the reference's EMA class (same decay, period and start).
 """
 
 from __future__ import annotations
@@ -66,14 +76,10 @@ OUT = Path("results/reference_diffuser")
 Batch = namedtuple("Batch", "trajectories conditions")
 PROBE_N = 256  # windows per probe set
 
-#: vdiff's Diffuser column with the reference's maze2d network and optimizer settings
+#: vdiff's Diffuser column on Medium at the `cpu` budget (H 256, T 256, x0), evaluated with
+#: all 256 denoising steps (the reference's sampler has no stride) on held-out episodes
 OURS_OVERRIDES = [
     "maze=medium", "variant=diffuser", "budget=cpu",
-    "model.dim_mults=[1,4,8]",
-    "train.lr=2e-4", "train.lr_schedule=constant", "train.warmup_steps=0",
-    "train.accumulate_grad_batches=2",  # the reference: gradient_accumulate_every 2
-    "train.grad_clip=null",  # the reference clips nothing
-    "train.ema_decay=0.995", "train.ema_every=10", "train.ema_start=2000",
     "train.num_threads=1", "train.progress=false",
     "eval.seed=1", "eval.episodes=20", "eval.sampling_steps=256", "eval.also=[]",
     "eval.final_episodes=0", "eval.figure=false",
@@ -169,14 +175,20 @@ def ours_probe(system, p: dict[str, torch.Tensor], batch: int = 64) -> float:
 
 
 def build_reference(temporal, diffusion, cfg, action_dim: int, obs_dim: int):
-    """config/maze2d.py's diffusion settings (T 256, x0, l2, action_weight 1, clip)."""
+    """The reference's TemporalUnet + GaussianDiffusion with the run's settings (for the
+    Diffuser column: T 256, x0, l2, action weight 1, discount 1, clip, dim 32, (1, 2, 4))."""
+    d = cfg.diffusion
+    if d.parameterization not in ("x0", "eps") or d.vlb_term or d.timestep_weighting != "none":
+        raise ValueError("the reference has x0 and eps only, without VLB or timestep weights")
     model = temporal.TemporalUnet(horizon=cfg.maze.horizon, transition_dim=action_dim + obs_dim,
                                   cond_dim=obs_dim, dim=cfg.model.dim,
                                   dim_mults=tuple(cfg.model.dim_mults))
     return diffusion.GaussianDiffusion(model, cfg.maze.horizon, obs_dim, action_dim,
-                                       n_timesteps=cfg.diffusion.n_timesteps, loss_type="l2",
-                                       clip_denoised=True, predict_epsilon=False,
-                                       action_weight=1.0, loss_discount=1.0, loss_weights=None)
+                                       n_timesteps=d.n_timesteps, loss_type=d.loss_type,
+                                       clip_denoised=d.clip_denoised,
+                                       predict_epsilon=d.parameterization == "eps",
+                                       action_weight=d.action_weight, loss_discount=d.discount,
+                                       loss_weights=None)
 
 
 # ----------------------------------------------------------------------------- planning
@@ -220,10 +232,14 @@ def evaluate_reference(diff, data, cfg, episodes: int, seed: int) -> dict:
 
 
 def point(step, train_loss, probes, summary, seconds, eval_seconds) -> dict:
-    return {"step": int(step), "train_loss": train_loss, "val_loss": probes["val"],
-            "train_probe_loss": probes["train"], "score": float(summary["score_mean"]),
-            "score_se": float(summary["score_se"]), "success": float(summary["success_rate"]),
-            "train_seconds": round(seconds, 1), "eval_seconds": round(eval_seconds, 1)}
+    """One row of a curve; ``summary`` (the open-loop evaluation) may be None."""
+    row = {"step": int(step), "train_loss": train_loss, "val_loss": probes["val"],
+           "train_probe_loss": probes["train"], "score": None, "score_se": None, "success": None,
+           "train_seconds": round(seconds, 1), "eval_seconds": round(eval_seconds, 1)}
+    if summary is not None:
+        row.update(score=float(summary["score_mean"]), score_se=float(summary["score_se"]),
+                   success=float(summary["success_rate"]))
+    return row
 
 
 def write(path: Path, obj) -> None:
@@ -323,62 +339,76 @@ def load_reference_weights(ours_model, ref_model) -> None:
 
 
 def mode_ref(args) -> None:
+    """The reference's GaussianDiffusion + TemporalUnet trained with our optimizer, schedule,
+    clip and EMA steps on our batches (module docstring)."""
+    import copy
+    import functools
+
+    from vdiff.training.system import lr_factor
+
     _, temporal, diffusion, training = import_reference(args["ref"])
     torch.set_num_threads(1)
     steps, every = int(args.get("steps", 2000)), int(args.get("every", 500))
+    eval_every = int(args.get("eval_every", every))
     episodes, eval_seed = int(args.get("episodes", 20)), int(args.get("eval_seed", 1))
     cfg = run_config()
+    t = cfg.train
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     data = datamodule(cfg)
     a, o = data.action_dim, data.obs_dim
     diff = build_reference(temporal, diffusion, cfg, a, o)
+    ema_model, ema = copy.deepcopy(diff), training.EMA(t.ema_decay)
     probes = probe_sets(data, cfg.diffusion.n_timesteps)
-
-    class Windows(torch.utils.data.Dataset):  # vdiff's training windows as GoalDataset items
-        def __len__(self):
-            return len(data.train_set)
-
-        def __getitem__(self, i):
-            x = data.train_set[int(i)]["x"].numpy()
-            return Batch(x, {0: x[0, a:], x.shape[0] - 1: x[-1, a:]})
-
-    # the Trainer moves batches to cuda:0; here everything stays on the CPU
-    training.batch_to_device = lambda batch: batch
-    losses: list[float] = []
-    loss_fn = diff.loss
-
-    def recorded(*batch):  # what the Trainer's step backpropagates, per micro-batch
-        loss, info = loss_fn(*batch)
-        losses.append(float(loss.detach()))
-        return loss, info
-
-    diff.loss = recorded
-    ckpt = Path(args.get("scratch", "/work/scratch/runs/reference")) / f"seed{cfg.seed}"
-    ckpt.mkdir(parents=True, exist_ok=True)
-    trainer = training.Trainer(diff, Windows(), renderer=None, ema_decay=0.995, train_batch_size=32,
-                               train_lr=2e-4, gradient_accumulate_every=2, step_start_ema=2000,
-                               update_ema_every=10, log_freq=100, sample_freq=0, save_freq=every,
-                               results_folder=str(ckpt), n_reference=0, n_samples=0)
-    curve, seconds = [], 0.0
+    opt = torch.optim.AdamW(diff.parameters(), lr=t.lr, weight_decay=t.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, functools.partial(
+        lr_factor, warmup_steps=t.warmup_steps, max_steps=t.max_steps, schedule=t.lr_schedule,
+        min_ratio=t.min_lr_ratio))
+    loader = data.train_dataloader()  # RandomBatchSampler(seed): our run's batches
+    curve, losses, seconds, step = [], [], 0.0, 0
     out = Path(args.get("out", OUT)) / "reference.json"
-    while trainer.step < steps:
-        start = time.perf_counter()
-        trainer.train(n_train_steps=every)
-        seconds += time.perf_counter() - start
-        start = time.perf_counter()
-        ema = trainer.ema_model  # what the reference plans with
-        ema.eval()
-        pr = {k: ref_probe(ema, p, a) for k, p in probes.items()}
-        summary = evaluate_reference(ema, data, cfg, episodes, eval_seed)
-        ema.train()
-        mean_loss = float(np.mean(losses)) if losses else math.nan
-        losses.clear()
-        curve.append(point(trainer.step, mean_loss, pr, summary, seconds, time.perf_counter() - start))
-        print(json.dumps(curve[-1]), flush=True)
-        write(out, {"implementation": "jannerm/diffuser@13b4d404 (maze2d) GaussianDiffusion + TemporalUnet",
-                    "vdiff_commit": commit(), "date": "2026-12-25", "config": vars_of(cfg),
-                    "curve": curve})
+    start = time.perf_counter()
+    while step < steps:
+        for batch in loader:
+            x = batch["x"]
+            loss, _ = diff.loss(x, ref_cond(x, a))  # its own t, noise, conditioning, WeightedL2
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if t.grad_clip:
+                torch.nn.utils.clip_grad_norm_(diff.parameters(), t.grad_clip)
+            opt.step()
+            sched.step()
+            step += 1
+            losses.append(float(loss.detach()))
+            # ours (Lightning's EMA as vdiff configures it): the live weights until ema_start,
+            # then one update every ema_every steps; the reference's EMA class does the update
+            if step < t.ema_start:
+                ema_model.load_state_dict(diff.state_dict())
+            elif step % t.ema_every == 0:
+                ema.update_model_average(ema_model, diff)
+            if step % every == 0 or step == steps:
+                seconds += time.perf_counter() - start
+                start = time.perf_counter()
+                pr = {k: ref_probe(ema_model, p, a) for k, p in probes.items()}
+                summary = None
+                if step % eval_every == 0 or step == steps:
+                    rng = torch.get_rng_state()  # the planner draws from the global RNG
+                    summary = evaluate_reference(ema_model, data, cfg, episodes, eval_seed)
+                    torch.set_rng_state(rng)
+                curve.append(point(step, float(np.mean(losses)), pr, summary, seconds,
+                                   time.perf_counter() - start))
+                losses.clear()
+                print(json.dumps(curve[-1]), flush=True)
+                write(out, {"implementation": "jannerm/diffuser@13b4d404 (maze2d) GaussianDiffusion"
+                                              " + TemporalUnet, vdiff's optimizer/schedule/EMA steps",
+                            "vdiff_commit": commit(), "config": vars_of(cfg),
+                            "args": args, "curve": curve})
+                keep = Path(args.get("scratch", "/work/scratch/runs/ref39"))
+                keep.mkdir(parents=True, exist_ok=True)
+                torch.save(ema_model.state_dict(), keep / f"ref_ema_{step}.pt")
+                start = time.perf_counter()
+            if step >= steps:
+                break
 
 
 def vars_of(cfg) -> dict:
@@ -389,15 +419,21 @@ def vars_of(cfg) -> dict:
 
 
 def mode_ours(args) -> None:
+    """vdiff's Diffuser column (``vdiff train``'s code) with a recording callback; stops at
+    ``steps`` without changing the column's schedule (train.max_steps stays 6,000)."""
+    import dataclasses
+
     import lightning as L
 
     from vdiff.training.train import train
 
     steps, every = int(args.get("steps", 2000)), int(args.get("every", 500))
-    run_dir = args.get("run_dir", "/work/scratch/runs")
-    cfg = run_config([f"train.max_steps={steps}", f"train.val_every={every}",
-                      f"train.ckpt_every={every}", f"run_dir={run_dir}",
-                      f"eval.episodes={int(args.get('episodes', 20))}",
+    eval_every = int(args.get("eval_every", every))
+    if steps % every or eval_every % every:
+        raise ValueError("steps and eval_every must be multiples of every")
+    run_dir = args.get("run_dir", "/work/scratch/runs/ref39")
+    cfg = run_config([f"train.val_every={every}", f"train.ckpt_every={every}",
+                      f"run_dir={run_dir}", f"eval.episodes={int(args.get('episodes', 20))}",
                       f"eval.seed={int(args.get('eval_seed', 1))}"])
     torch.set_num_threads(1)
     probes: dict = {}
@@ -406,44 +442,46 @@ def mode_ours(args) -> None:
 
     class Record(L.Callback):
         """Runs after PlanningEvalCallback and the EMA callback: probes the weights that
-        PlanningEvalCallback evaluates, and reads its evaluation."""
+        PlanningEvalCallback evaluates, reads its evaluation, and stops at ``steps``."""
 
         def __init__(self):
             self.losses: list[float] = []
             self.eval_start = 0.0
 
         def on_train_start(self, trainer, pl_module):
-            dm = trainer.datamodule
-            probes.update(probe_sets(dm, cfg.diffusion.n_timesteps))
+            probes.update(probe_sets(trainer.datamodule, cfg.diffusion.n_timesteps))
 
         def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
             self.losses.append(float(outputs["loss"]) if isinstance(outputs, dict) else float(outputs))
 
         def on_validation_epoch_start(self, trainer, pl_module):
             self.eval_start = time.perf_counter()
+            self.eval_cb = next(c for c in trainer.callbacks
+                                if type(c).__name__ == "PlanningEvalCallback")
+            self.evaluating = trainer.global_step % eval_every == 0 or trainer.global_step >= steps
+            self.eval_cb.cfg = dataclasses.replace(self.eval_cb.cfg, enabled=self.evaluating)
             # the EMA callback (before this one) has swapped the EMA weights in by now; at
             # epoch end it has swapped them out again
             self.probed = {k: ours_probe(pl_module, p) for k, p in probes.items()}
 
         def on_validation_epoch_end(self, trainer, pl_module):
             wall = time.perf_counter() - self.eval_start  # probes + validation + evaluation
-            pr = self.probed
-            eval_cb = next(c for c in trainer.callbacks if type(c).__name__ == "PlanningEvalCallback")
-            row = eval_cb.last
-            summary = {"score_mean": row["score_mean"], "score_se": row["score_se"],
-                       "success_rate": row["success_rate"]}
-            # Lightning's Timer counts validation inside train time: take the evaluation out
+            summary = self.eval_cb.last if self.evaluating else None
+            # Lightning's Timer counts validation inside train time: take the evaluations out
             spent = sum(c["eval_seconds"] for c in curve)
-            seconds = float(row["train_seconds"]) - spent - wall
+            timer = next(c for c in trainer.callbacks if type(c).__name__ == "Timer")
+            seconds = float(timer.time_elapsed("train")) - spent - wall
             # the loss Lightning returns is divided by accumulate_grad_batches: undo it
             scale = cfg.train.accumulate_grad_batches
             mean_loss = float(np.mean(self.losses)) * scale if self.losses else math.nan
             self.losses.clear()
-            curve.append(point(trainer.global_step, mean_loss, pr, summary, seconds, wall))
+            curve.append(point(trainer.global_step, mean_loss, self.probed, summary, seconds, wall))
             print(json.dumps(curve[-1]), flush=True)
             write(out, {"implementation": "vdiff DiffuserSystem (Diffuser column, x0)",
-                        "vdiff_commit": commit(), "date": "2026-12-25", "config": vars_of(cfg),
+                        "vdiff_commit": commit(), "config": vars_of(cfg), "args": args,
                         "curve": curve})
+            if trainer.global_step >= steps:
+                trainer.should_stop = True
 
     train(cfg, extra_callbacks=[Record()])
 
@@ -463,17 +501,18 @@ def mode_plot(args) -> None:
         s = [p["step"] for p in c]
         axes[0].plot(s, [p["train_loss"] for p in c], "o-", label=label)
         axes[1].plot(s, [p["val_loss"] for p in c], "o-", label=label)
-        axes[2].errorbar(s, [p["score"] for p in c], yerr=[p["score_se"] for p in c], fmt="o-",
-                         capsize=3, label=label)
+        e = [p for p in c if p["score"] is not None]
+        axes[2].errorbar([p["step"] for p in e], [p["score"] for p in e],
+                         yerr=[p["score_se"] for p in e], fmt="o-", capsize=3, label=label)
     for ax, title in zip(axes, ("training loss (interval mean)", "validation x0 MSE (fixed t, noise)",
-                                "open-loop normalized score (20 ep., seed 1)")):
+                                "open-loop normalized score (20 ep., seed 1)"), strict=True):
         ax.set_xlabel("optimizer step")
         ax.set_title(title)
         ax.grid(alpha=0.3)
     axes[0].set_yscale("log")
     axes[1].set_yscale("log")
     axes[0].legend()
-    fig.suptitle("Medium, H = 256, T = 256, dim_mults (1, 4, 8), batch 32 x 2, lr 2e-4")
+    fig.suptitle("Medium, H = 256, T = 256, x0, dim_mults (1, 2, 4), batch 32, cpu budget schedule; one seed each")
     fig.tight_layout()
     fig.savefig(out / "curves.png", dpi=120)
     print(out / "curves.png")
@@ -486,9 +525,10 @@ def mode_plot(args) -> None:
         for label, run in runs.items():
             for p in run["curve"]:
                 if p["step"] == step:
+                    score = "—" if p["score"] is None else f"{p['score']:.3f} ± {p['score_se']:.3f}"
+                    success = "—" if p["success"] is None else f"{p['success']:.2f}"
                     print(f"| {step} | {label.split(' ')[0]} | {p['train_loss']:.4f} | {p['val_loss']:.4f} "
-                          f"| {p['train_probe_loss']:.4f} | {p['score']:.3f} ± {p['score_se']:.3f} "
-                          f"| {p['success']:.2f} | {p['train_seconds']:.0f} |")
+                          f"| {p['train_probe_loss']:.4f} | {score} | {success} | {p['train_seconds']:.0f} |")
 
 
 if __name__ == "__main__":
