@@ -49,11 +49,12 @@ Modes (``mode=``):
   validation (vdiff's PlanningEvalCallback gives the score). Writes ``<out>/ours.json``.
 - ``plot``: ``<out>/curves.png`` and the README's table (printed).
 
-Commands (one thread each, the two trainings side by side)::
+Commands (one thread each, ``OMP_NUM_THREADS=1``; the committed curves ran one after the
+other, see results/reference_diffuser/README.md)::
 
     python benchmarks/reference_diffuser.py mode=check ref=/work/scratch/diffuser
-    nohup python benchmarks/reference_diffuser.py mode=ref ref=/work/scratch/diffuser steps=N every=E eval_every=F &
-    nohup python benchmarks/reference_diffuser.py mode=ours ref=/work/scratch/diffuser steps=N every=E eval_every=F &
+    python benchmarks/reference_diffuser.py mode=ref ref=/work/scratch/diffuser steps=2000 every=250 eval_every=1000
+    python benchmarks/reference_diffuser.py mode=ours ref=/work/scratch/diffuser steps=2000 every=250 eval_every=1000
     python benchmarks/reference_diffuser.py mode=plot
 """
 
