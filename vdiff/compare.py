@@ -109,6 +109,12 @@ def load_grid(name: str, root: Path | None = None, maze: str | None = None) -> l
             evaluated = load_config(words).eval
         except ConfigError as err:
             raise ConfigError(f"{path.name} row {i} ({spec.get('label')}): {err}") from None
+        if "sampling_steps" in sampling and evaluated.planner.sampling_steps is not None:
+            raise ConfigError(  # the planner's own steps would win over the row's
+                f"{path.name} row {i} ({spec.get('label')}): eval.sampling_steps="
+                f"{sampling['sampling_steps']} under a planner with its own "
+                f"eval.planner.sampling_steps={evaluated.planner.sampling_steps}; give the "
+                "row's steps as set: {sampling_steps: N}")
         rows.append(Row(str(spec.get("label", evaluated.planner.name)), evaluated.planner,
                         tuple((k, getattr(evaluated, k)) for k in SAMPLING if k in sampling)))
     return rows

@@ -107,12 +107,22 @@ def _agreeing(path: Path, knows: str, whose: str, result: dict) -> str:
 
 
 def grid_labels() -> dict[str, str]:
-    """The label of every row of the planner grids (conf/compare/*.yaml), by its key."""
+    """The label of every row of the planner grids (conf/compare/*.yaml), by its key, as
+    composed on each maze (a preset's per-maze settings are part of the key); a grid that
+    does not compose on a maze has no rows there."""
     from vdiff.compare import load_grid
+    from vdiff.config import ConfigError
     from vdiff.config.loading import conf_dir
+    from vdiff.config.schema import MAZE_NAMES
 
-    return {row.key: row.label for grid in sorted((conf_dir() / "compare").glob("*.yaml"))
-            for row in load_grid(grid.stem)}
+    labels: dict[str, str] = {}
+    for grid in sorted((conf_dir() / "compare").glob("*.yaml")):
+        for maze in MAZE_NAMES:
+            try:
+                labels.update((row.key, row.label) for row in load_grid(grid.stem, maze=maze))
+            except ConfigError:
+                continue
+    return labels
 
 
 def _described(path: Path, data: dict, label: str | None) -> dict:

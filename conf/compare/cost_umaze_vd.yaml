@@ -1,6 +1,7 @@
 # Planning at a fraction of the cost (U-Maze), the other two MPPI columns of Table I on the
 # VD models: the mppi preset (dynamics+map) and the learned-scorer preset (none), each as
-# today (T = 32 steps cold, 8 warm) and at 8 cold / 2 warm steps, on held-out episodes:
+# today (T = 32 steps cold, 8 warm), at 8 cold / 2 warm steps and at 8 / 2 with K 12, on
+# held-out episodes:
 #   vdiff compare releases/cpu/umaze/vd/seed0.safetensors grid=cost_umaze_vd seed=1 \
 #     episodes=100 out=results/planning_cost/umaze_vd threads=1
 rows:
@@ -8,3 +9,5 @@ rows:
   - {label: "mppi preset, 8 cold / 2 warm steps (dynamics+map)", preset: mppi, eval: {sampling_steps: 8}}
   - {label: "learned preset (32 cold / 8 warm steps; none)", preset: learned}
   - {label: "learned preset, 8 cold / 2 warm steps (none)", preset: learned, eval: {sampling_steps: 8}}
+  - {label: "mppi preset, 8 cold / 2 warm steps, K 12 (dynamics+map)", preset: mppi, set: {k: 12}, eval: {sampling_steps: 8}}
+  - {label: "learned preset, 8 cold / 2 warm steps, K 12 (none)", preset: learned, set: {k: 12}, eval: {sampling_steps: 8}}

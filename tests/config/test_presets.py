@@ -33,7 +33,8 @@ FORMER = {
                    *_SIGHT, "eval.planner.cold_stall=0.5"],
         "large": [*_LEARNED, *_SIGHT]},
     "vdiff": {
-        "umaze": _VDIFF,
+        # U-Maze's denoising steps and K since the planning-cost study (its records re-made)
+        "umaze": [*_VDIFF, "eval.planner.sampling_steps=8", "eval.planner.k=12"],
         "medium": [*_VDIFF, "eval.planner.cold_stall=0.5"],
         "large": [*_VDIFF, "eval.planner.contact_level=0.1", *_SIGHT,
                   "eval.planner.cold_stall=0.5"]},
@@ -84,7 +85,10 @@ def _conf(tmp_path: Path) -> Path:
 def test_a_maze_without_an_entry_or_a_bad_name_is_one_line_exit_2(tmp_path, monkeypatch, capsys):
     conf = _conf(tmp_path)
     path = conf / "planner" / "vdiff.yaml"
-    path.write_text(path.read_text().replace("  umaze: {}\n", ""))
+    text = path.read_text()
+    umaze = "  umaze:\n    eval: {planner: {sampling_steps: 8, k: 12}}\n"
+    assert umaze in text
+    path.write_text(text.replace(umaze, ""))
     monkeypatch.setenv("VDIFF_CONF_DIR", str(conf))
     for words, says in (
             (["planner=vdiff"], "planner: vdiff has no per_maze entry for maze 'umaze' "

@@ -110,3 +110,29 @@ def test_every_grid_label_ends_with_what_its_scorer_declares_it_knows():
         assert tag and tag.group(1) == knows, (row.label, knows)
         seen.add(str(knows))
     assert seen == {"none", "dynamics+map", "simulator"}
+
+
+def test_a_planner_s_own_denoising_steps_win_over_eval_s_and_are_bounded_by_t(tmp_path):
+    from vdiff.compare import load_grid
+
+    both = load_config(["planner=mppi", "eval.planner.sampling_steps=8", "eval.sampling_steps=16"])
+    assert both.eval.cold_steps(32) == 8
+    assert both.eval.cold_steps(4) == 4  # a cost cap: a smaller model samples all its T
+    assert load_config(["planner=mppi", "eval.sampling_steps=16"]).eval.cold_steps(32) == 16
+    assert load_config(["planner=mppi"]).eval.cold_steps(32) is None  # all T
+    with pytest.raises(ConfigError, match=r"eval\.planner\.sampling_steps: must be >= 1"):
+        load_config(["planner=mppi", "eval.planner.sampling_steps=0"])
+    # the U-Maze vdiff preset plans at 8 cold steps; a grid row asking for 32 through eval.*
+    # would silently get 8, so it is refused, and set: {sampling_steps: ...} is what works
+    assert load_config(["planner=vdiff"]).eval.cold_steps(32) == 8
+    (tmp_path / "compare").mkdir()
+    (tmp_path / "compare" / "g.yaml").write_text(
+        "rows:\n  - {label: ok, preset: vdiff, set: {sampling_steps: 32}}\n"
+        "  - {label: bad, preset: vdiff, eval: {sampling_steps: 32}}\n")
+    with pytest.raises(ConfigError, match=r"g.yaml row 1 \(bad\): eval.sampling_steps=32 under "
+                                          r"a planner with its own eval.planner.sampling_steps=8"):
+        load_grid("g", root=tmp_path, maze="umaze")
+    (tmp_path / "compare" / "g.yaml").write_text(
+        "rows:\n  - {label: ok, preset: vdiff, set: {sampling_steps: 32}}\n")
+    (ok,) = load_grid("g", root=tmp_path, maze="umaze")
+    assert ok.planner.sampling_steps == 32 and ok.eval_config(ok.planner).cold_steps(32) == 32

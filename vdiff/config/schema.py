@@ -224,6 +224,11 @@ class PlannerConfig:
     replan_every: int | None = setting(
         None, help="steps between plans (default: horizon // num_segments)")
     num_segments: int = setting(4, help="the paper's segments of the horizon")
+    sampling_steps: int | None = setting(
+        None, neutral=None,
+        help="the planner's own denoising steps of a cold plan, at most T (a warm replan takes "
+             "warm_start x them), where a preset chose them for its cost; None: "
+             "eval.sampling_steps")
     warm_start: float = setting(
         0.0, help="replans re-noise the previous plan to this fraction of T (0: from noise)")
     keep_previous: bool = setting(
@@ -381,6 +386,13 @@ class EvalConfig:
     also: list[str] = setting(factory=list, role=MACHINE, neutral=[])
     also_episodes: int = setting(10, role=MACHINE, neutral=10)
 
+    def cold_steps(self, n_timesteps: int) -> int | None:
+        """The denoising steps of a cold plan: the planner's own where its preset set them
+        (at most the model's T: a preset's count is a cost cap, also for a model of fewer
+        steps), else ``sampling_steps``."""
+        own = self.planner.sampling_steps
+        return self.sampling_steps if own is None else min(own, n_timesteps)
+
     def validate(self, n_timesteps: int) -> EvalConfig:
         """Range checks; n_timesteps is the model's T (bounds sampling_steps)."""
         check_choices(self, "eval.")
@@ -390,6 +402,8 @@ class EvalConfig:
         _check(self.sampling_steps is None or 1 <= self.sampling_steps <= n_timesteps,
                "eval.sampling_steps", f"must be in [1, diffusion.n_timesteps={n_timesteps}]",
                self.sampling_steps)
+        _check(self.planner.sampling_steps is None or self.planner.sampling_steps >= 1,
+               "eval.planner.sampling_steps", "must be >= 1", self.planner.sampling_steps)
         _check(self.also_episodes >= 1, "eval.also_episodes", "must be >= 1", self.also_episodes)
         self.planner.validate()
         return self

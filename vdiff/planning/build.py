@@ -75,7 +75,8 @@ def build_planner(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None) -> 
     eval_cfg = eval_cfg or bundle.cfg.eval
     return Planner(bundle.diffusion, bundle.model, bundle.normalizer, horizon=bundle.horizon,
                    action_dim=bundle.action_dim, obs_dim=bundle.obs_dim,
-                   sampling_steps=eval_cfg.sampling_steps, sampler=eval_cfg.sampler,
+                   sampling_steps=eval_cfg.cold_steps(bundle.cfg.diffusion.n_timesteps),
+                   sampler=eval_cfg.sampler,
                    device=str(bundle.device))
 
 
@@ -166,7 +167,7 @@ def planner_meta(policy: PlannerPolicy, eval_cfg: EvalConfig) -> dict[str, Any]:
     ``knowledge``, their label, and ``privileged`` when that was the simulator."""
     return {"planner": eval_cfg.planner.name,
             "planner_settings": omit_neutral(asdict(eval_cfg.planner), "eval.planner"),
-            "sampling_steps": eval_cfg.sampling_steps, "sampler": eval_cfg.sampler,
+            "sampling_steps": policy.planner.sampling_steps, "sampler": eval_cfg.sampler,
             "replan_every": getattr(policy.replanning, "every", None),
             "reads": sorted(policy.reads), "knowledge": policy.knowledge,
             "privileged": policy.privileged}
