@@ -1,5 +1,5 @@
 """Score against planning cost: the rows of a cost grid (conf/compare/cost_<maze>.yaml) paired
-episode by episode with its first row (today's planner), and the Pareto figure.
+episode by episode with its preset's first row (that preset today), and the Pareto figure.
 
     .venv/bin/python benchmarks/planning_cost.py grid=cost_umaze out=results/planning_cost/umaze
 
@@ -38,9 +38,11 @@ def _results(out: Path, key: str) -> dict[int, dict]:
 def paired_rows(grid: str, out: Path) -> list[dict]:
     folder = out / grid
     rows = load_grid(grid, maze=grid_maze([], folder))  # the rows as built on the results' maze
-    base = _results(folder, rows[0].key)
+    firsts: dict[str, str] = {}  # a row pairs with its preset's first row (today's planner)
     table = []
     for row in rows:
+        first = firsts.setdefault(row.planner.name, row.label)
+        base = _results(folder, next(r.key for r in rows if r.label == first))
         mine = _results(folder, row.key)
         seeds = sorted(set(mine) & set(base))
         if not seeds:
@@ -53,7 +55,7 @@ def paired_rows(grid: str, out: Path) -> list[dict]:
         per_ep = [mine[s]["plan_stats"]["denoiser_rows"] / mine[s]["episodes"] for s in seeds]
         base_rows = [base[s]["plan_stats"]["denoiser_rows"] / base[s]["episodes"] for s in seeds]
         table.append({
-            "label": row.label, "seeds": seeds, "episodes": int(scores.size),
+            "label": row.label, "against": first, "seeds": seeds, "episodes": int(scores.size),
             "score": float(scores.mean()), "score_se": standard_error(scores),
             "paired": float(diffs.mean()), "paired_se": standard_error(diffs),
             "rows_per_episode": float(np.mean(per_ep)),
@@ -73,12 +75,13 @@ def write(grid: str, out: Path) -> list[Path]:
              ", ".join(map(str, r["seeds"])), ", ".join(r["commits"])] for r in table]
     text = "\n".join([
         f"# {grid}: score against planning cost", "",
-        f"Every row against the first, episode by episode (`benchmarks/planning_cost.py "
+        f"Every row against its preset's first row, episode by episode "
+        f"(`benchmarks/planning_cost.py "
         f"grid={grid} out={out}`; results in [{grid}/]({grid}/)). Score ± SE over episodes; "
-        "paired: the row's score less the first row's on the same episodes, ± the SE of "
+        "paired: the row's score less that row's on the same episodes, ± the SE of "
         "that difference. Denoiser rows per episode: episodes x candidates x denoising steps "
-        "x H summed over the episode's plans, the machine-free cost; its fraction of the "
-        "first row's; wall seconds per 100 episodes on the machine as it was (shared with a "
+        "x H summed over the episode's plans, the machine-free cost; its fraction of that "
+        "row's; wall seconds per 100 episodes on the machine as it was (shared with a "
         "training run and other jobs, so only rough).", "",
         *markdown.table(["planner", "score", "paired", "denoiser rows / ep", "cost", "s / 100 ep",
                          "train seeds", "commit"], body), ""])
@@ -90,15 +93,15 @@ def write(grid: str, out: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for i, r in enumerate(table):
+    for r in table:
         ax.errorbar(r["rows_per_episode"], r["score"], yerr=r["score_se"], fmt="o", capsize=3,
-                    color="C3" if i == 0 else "C0")
+                    color="C3" if r["label"] == r["against"] else "C0")
         ax.annotate(r["label"][:38], (r["rows_per_episode"], r["score"]), fontsize=7,
                     xytext=(4, 4), textcoords="offset points")
     ax.set_xscale("log")
     ax.set_xlabel("denoiser rows per episode (log)")
     ax.set_ylabel("normalized score (± SE over episodes)")
-    ax.set_title(f"{grid}: score against planning cost (red: today's planner)")
+    ax.set_title(f"{grid}: score against planning cost (red: each preset today)")
     fig.tight_layout()
     fig.savefig(paths[1], dpi=120)
     return paths

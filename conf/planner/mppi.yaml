@@ -7,8 +7,15 @@
 # row H-1 never arrive). The candidates arrive at different
 # rows: candidate j conditions the goal on row (1, 3/4, 1/2, 1/4)[j % 4] x (H - 1) and
 # holds it, so a start near the goal need not take the whole horizon to get there.
-# Its scores: results/planners/.
+# Its scores: results/planners/. per_maze: the denoising steps (eval.planner.sampling_steps,
+# a cold plan's; a warm replan takes warm_start x them) and K chosen for their cost on
+# held-out episodes (results/planning_cost/); the presets built on this one inherit them.
 eval:
   planner: {name: mppi, k: 16, scorer: model, combine: select, temperature: 1.0,
             replan: receding, replan_every: 32, num_segments: 4, warm_start: 0.25,
             keep_previous: true, arrival_fractions: [1.0, 0.75, 0.5, 0.25]}
+per_maze:
+  umaze:
+    eval: {planner: {sampling_steps: 8, k: 12}}
+  medium: {}
+  large: {}

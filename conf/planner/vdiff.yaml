@@ -8,8 +8,8 @@
 # another.
 # per_maze: what each maze sets differently, chosen on held-out episodes there
 # (results/vdiff_selection/; the denoising steps and K for their cost:
-# results/planning_cost/); a maze without an entry is refused. U-Maze plans with 8 cold
-# steps (2 warm) and K = 12, a fifth of the denoising of 32 / 8 steps and K = 16. Medium and Large replan
+# results/planning_cost/: inherited from the mppi preset); a maze without an entry is
+# refused. Medium and Large replan
 # from noise where the particle left its plan (cold_stall); Large also plans with the
 # learned-scorer preset's Large settings (level 0.1, waypoints in sight, geodesic ties).
 extends: mppi
@@ -17,8 +17,7 @@ eval:
   planner: {name: vdiff, scorer: learned, dynamics: "{dynamics}", tie_break: closest,
             contact: smooth}
 per_maze:
-  umaze:
-    eval: {planner: {sampling_steps: 8, k: 12}}
+  umaze: {}
   medium:
     eval: {planner: {cold_stall: 0.5}}
   large:

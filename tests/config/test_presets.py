@@ -26,15 +26,16 @@ _LEARNED = ["planner=mppi", "eval.planner.scorer=learned", 'eval.planner.dynamic
 _VDIFF = ["planner=mppi", "eval.planner.scorer=learned", 'eval.planner.dynamics="{dynamics}"',
           "eval.planner.tie_break=closest", "eval.planner.contact=smooth"]
 _SIGHT = ["eval.planner.waypoint=sight", "eval.planner.tie_break=geodesic"]
+# U-Maze's denoising steps and K since the planning-cost study (its records re-made)
+_UMAZE_COST = ["eval.planner.sampling_steps=8", "eval.planner.k=12"]
 FORMER = {
     "learned": {
-        "umaze": [*_LEARNED, "eval.planner.contact_sigma=2.0"],
+        "umaze": [*_LEARNED, "eval.planner.contact_sigma=2.0", *_UMAZE_COST],
         "medium": [*_LEARNED, "eval.planner.contact_level=0.5", "eval.planner.fill_holes=1.0",
                    *_SIGHT, "eval.planner.cold_stall=0.5"],
         "large": [*_LEARNED, *_SIGHT]},
     "vdiff": {
-        # U-Maze's denoising steps and K since the planning-cost study (its records re-made)
-        "umaze": [*_VDIFF, "eval.planner.sampling_steps=8", "eval.planner.k=12"],
+        "umaze": [*_VDIFF, *_UMAZE_COST],
         "medium": [*_VDIFF, "eval.planner.cold_stall=0.5"],
         "large": [*_VDIFF, "eval.planner.contact_level=0.1", *_SIGHT,
                   "eval.planner.cold_stall=0.5"]},
@@ -85,10 +86,11 @@ def _conf(tmp_path: Path) -> Path:
 def test_a_maze_without_an_entry_or_a_bad_name_is_one_line_exit_2(tmp_path, monkeypatch, capsys):
     conf = _conf(tmp_path)
     path = conf / "planner" / "vdiff.yaml"
-    text = path.read_text()
+    path.write_text(path.read_text().replace("  umaze: {}\n", ""))
+    mppi = conf / "planner" / "mppi.yaml"  # whose entries vdiff inherits
     umaze = "  umaze:\n    eval: {planner: {sampling_steps: 8, k: 12}}\n"
-    assert umaze in text
-    path.write_text(text.replace(umaze, ""))
+    assert umaze in mppi.read_text()
+    mppi.write_text(mppi.read_text().replace(umaze, ""))
     monkeypatch.setenv("VDIFF_CONF_DIR", str(conf))
     for words, says in (
             (["planner=vdiff"], "planner: vdiff has no per_maze entry for maze 'umaze' "

@@ -118,8 +118,10 @@ def test_a_planner_s_own_denoising_steps_win_over_eval_s_and_are_bounded_by_t(tm
     both = load_config(["planner=mppi", "eval.planner.sampling_steps=8", "eval.sampling_steps=16"])
     assert both.eval.cold_steps(32) == 8
     assert both.eval.cold_steps(4) == 4  # a cost cap: a smaller model samples all its T
-    assert load_config(["planner=mppi", "eval.sampling_steps=16"]).eval.cold_steps(32) == 16
-    assert load_config(["planner=mppi"]).eval.cold_steps(32) is None  # all T
+    # Medium's mppi preset has no steps of its own
+    assert load_config(["maze=medium", "planner=mppi", "eval.sampling_steps=16"]) \
+        .eval.cold_steps(32) == 16
+    assert load_config(["maze=medium", "planner=paper"]).eval.cold_steps(256) == 32  # cpu's
     with pytest.raises(ConfigError, match=r"eval\.planner\.sampling_steps: must be >= 1"):
         load_config(["planner=mppi", "eval.planner.sampling_steps=0"])
     # the U-Maze vdiff preset plans at 8 cold steps; a grid row asking for 32 through eval.*

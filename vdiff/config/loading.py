@@ -214,7 +214,23 @@ def _table_option(table: Mapping[str, Any], option: str, group: str) -> DictConf
     if parent not in table or parent == option:
         raise ConfigError(f"{group}.{option}.extends: no option {parent!r}, choose from "
                           f"{sorted(set(table) - {option})}")
-    return OmegaConf.merge(_table_option(table, parent, group), entry)
+    inherited = OmegaConf.to_container(_table_option(table, parent, group))
+    own = {k: v for k, v in entry.items() if k not in ("per_maze", "per_variant")}
+    for name in ("per_maze", "per_variant"):  # the option's own values beat its parent's
+        for key, layer in (inherited.get(name) or {}).items():  # per-maze ones too
+            inherited[name][key] = _without(layer or {}, own)
+    return OmegaConf.merge(OmegaConf.create(inherited), entry)
+
+
+def _without(layer: Mapping[str, Any], own: Mapping[str, Any]) -> dict[str, Any]:
+    """``layer`` less every leaf that ``own`` sets."""
+    out = {}
+    for key, value in layer.items():
+        if key in own and isinstance(value, Mapping) and isinstance(own[key], Mapping):
+            out[key] = _without(value, own[key])
+        elif key not in own:
+            out[key] = value
+    return out
 
 
 def compose(overrides: Iterable[str] = (), root: Path | None = None) -> DictConfig:
