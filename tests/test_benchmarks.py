@@ -144,3 +144,32 @@ def test_bench_planners_times_a_table_column_as_its_cell_evaluates_it(tmp_path, 
     assert row["s_per_100_episodes"] > 0 and row["decision_ms"] > 0 and data["matmul_gflops"] > 0
     assert bench.main(["columns=mppi"]) == 2  # a baseline is no planner column
     assert "not planner columns" in capsys.readouterr().err
+
+
+def test_time_to_arrival_refuses_bad_words_and_its_split_telescopes(capsys):
+    """Its words (one error line, exit 2), and on a made-up U-Maze episode (a straight walk
+    to the goal, replanned at step 32) plan + tracking + replans = arrival - oracle's."""
+    import numpy as np
+
+    tta = _load("time_to_arrival")
+    assert tta.main(["mazes=umaze,maze9"]) == 2
+    assert "unknown maze 'maze9'" in capsys.readouterr().err
+    assert tta.main(["episodes=3"]) == 2 and "mazes= is needed" in capsys.readouterr().err
+    assert tta.main(["mazes=umaze", "episodes=x"]) == 2
+    starts, goals = tta.episodes_of("umaze", 4, seed=1)
+    e = int(np.argmax(np.hypot(*(starts[:, :2] - goals).T)))  # the farthest start
+    start, goal = starts[e, :2], goals[e]
+    steps, a, h = 300, 2, 128
+    walk = start + np.linspace(0, 1, 61)[:, None] * (goal - start)  # in the disk by step 60
+    xy = np.concatenate([walk, np.repeat(goal[None], steps + 1 - len(walk), 0)])
+    paths = np.concatenate([xy, np.zeros_like(xy)], 1)[None]
+    plans = np.full((1, 2, h, a + 4), np.nan)
+    for p, s in enumerate((0, 32)):  # each plan: from where the agent is, 40 rows to the goal
+        rows = xy[s] + np.minimum(np.arange(h), 40)[:, None] / 40 * (goal - xy[s])
+        plans[0, p, :, a:a + 2] = rows
+    data = {"paths": paths, "plans": plans, "plan_steps": np.array([0, 32]),
+            "goals": goals[e:e + 1], "returns": np.array([1.0]), "action_dim": a}
+    (row,) = tta.split_episodes("umaze", data, 1, np.array([30]))
+    assert row["arrival"] is not None and row["decisions_before_arrival"] == 2
+    total = row["plan"] + row["tracking"] + row["replans"]
+    assert abs(total - (row["arrival"] - 30)) < 0.2  # rounded to 0.1 each
