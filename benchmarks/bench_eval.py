@@ -125,7 +125,8 @@ def describe(system: PlannerBundle) -> str:
 
 def planner_cfg(system: PlannerBundle, preset: PlannerConfig, k: int,
                 warm: float) -> EvalConfig:
-    return replace(system.cfg.eval, planner=replace(preset, k=k, warm_start=warm))
+    return replace(system.cfg.eval,
+                   planner=replace(preset, k=k, replan=replace(preset.replan, warm_start=warm)))
 
 
 def warm_up(system: PlannerBundle, batch: int) -> None:
@@ -159,9 +160,9 @@ def run(system: PlannerBundle, cfg: EvalConfig, episodes: int, num_envs: int) ->
 
 def decisions(systems: dict, preset: PlannerConfig, episodes: int, trained: bool) -> list[dict]:
     rows = []
-    plan = [("vdiff", 1, 0.0), ("vdiff", 1, preset.warm_start), ("vdiff", 16, 0.0),
-            ("vdiff", 16, preset.warm_start), ("diffuser", 1, 0.0), ("diffuser", 16, 0.0)]
-    print(f"decisions/s, receding replanning every {preset.replan_every}, {episodes} episode(s) one "
+    plan = [("vdiff", 1, 0.0), ("vdiff", 1, preset.replan.warm_start), ("vdiff", 16, 0.0),
+            ("vdiff", 16, preset.replan.warm_start), ("diffuser", 1, 0.0), ("diffuser", 16, 0.0)]
+    print(f"decisions/s, receding replanning every {preset.replan.every}, {episodes} episode(s) one "
           f"at a time ({get_maze(MAZE).max_episode_steps} decisions each)")
     print(f"  {'model':9s} {'K':>3s} {'warm':>5s} {'steps':>5s} {'ms/plan':>8s} {'plan Hz':>8s} "
           f"{'decisions/s':>12s} {'planning':>9s}" + (f" {'score':>6s}" if trained else ""))
@@ -180,18 +181,18 @@ def decisions(systems: dict, preset: PlannerConfig, episodes: int, trained: bool
 
 
 def throughput(system: PlannerBundle, preset: PlannerConfig, episodes: int) -> dict:
-    cfg = planner_cfg(system, preset, preset.k, preset.warm_start)
+    cfg = planner_cfg(system, preset, preset.k, preset.replan.warm_start)
     one = run(system, cfg, episodes, num_envs=1)
     batched = run(system, cfg, episodes, num_envs=episodes)
     print(f"evaluation throughput, {episodes} episodes, the mppi preset (K {preset.k}, warm "
-          f"{preset.warm_start}, receding every {preset.replan_every})")
+          f"{preset.replan.warm_start}, receding every {preset.replan.every})")
     for label, r in (("one at a time (num_envs 1)", one),
                      (f"batched (num_envs {episodes})", batched)):
         print(f"  {label:28s} {r['episodes_per_minute']:8.1f} episodes/min "
               f"{r['decisions_per_second']:9.1f} decisions/s  {r['wall_seconds']:7.1f} s")
     speedup = round(batched["episodes_per_minute"] / one["episodes_per_minute"], 2)
     print(f"  batching speed-up: {speedup:.2f}x")
-    return {"k": preset.k, "warm_start": preset.warm_start, "one_at_a_time": one,
+    return {"k": preset.k, "warm_start": preset.replan.warm_start, "one_at_a_time": one,
             "batched": batched, "speedup": speedup}
 
 
@@ -220,8 +221,8 @@ def bench(args: argparse.Namespace) -> int:
         args.decision_episodes, args.episodes, args.replan_every = 1, 2, 100
     torch.set_num_threads(args.threads)
     shrink = QUICK if args.quick else []
-    preset = replace(load_config(["planner=mppi"]).eval.planner, replan="receding",
-                     replan_every=args.replan_every)
+    mppi = load_config(["planner=mppi"]).eval.planner
+    preset = replace(mppi, replan=replace(mppi.replan, kind="receding", every=args.replan_every))
 
     if args.checkpoint:  # a missing or broken checkpoint, another maze's: one line
         vdiff = load_planner(args.checkpoint)
@@ -258,7 +259,7 @@ def bench(args: argparse.Namespace) -> int:
 
     out = {
         "bench": "bench_eval", "quick": args.quick, "maze": MAZE,
-        "replan_every": preset.replan_every,
+        "replan_every": preset.replan.every,
         "threads": torch.get_num_threads(), "torch": torch.__version__,
         "machine": platform.processor() or platform.machine(), "matmul_gflops": round(gflops),
         "checkpoint": args.checkpoint, "planner_preset": {**preset.__dict__},

@@ -89,7 +89,7 @@ def measure(column: str, maze: str, episodes: int, seed: int, words: list[str]) 
     return {
         "column": column, "maze": maze, "release": str(cell.release), "episodes": episodes,
         "eval_seed": seed, "planner": many.meta.get("planner"), "k": ev.planner.k,
-        "sampling_steps": ev.sampling_steps, "warm_start": ev.planner.warm_start,
+        "sampling_steps": ev.sampling_steps, "warm_start": ev.planner.replan.warm_start,
         "score_mean": many.summary["score_mean"], "score_se": many.summary["score_se"],
         "s_per_100_episodes": round(many.wall_seconds * 100 / episodes, 1),
         "decision_ms": round(1000 * (stats["sample_seconds"] + stats["score_seconds"])

@@ -69,7 +69,7 @@ def column_overrides(dynamics: str, maze: str) -> list[str]:
     """The learned-scorer column's evaluation settings on ``maze`` (conf/table/paper.yaml)
     with ``dynamics``."""
     column = load_table("paper").column(COLUMN)  # names its preset, whose entry is the maze's
-    return [*column.evaluate, f"eval.planner.dynamics={dynamics}"]
+    return [*column.evaluate, f"eval.planner.scorer.dynamics={dynamics}"]
 
 
 def audit(model: str, dynamics: str, episodes: int, seed: int, overrides: list[str]) -> dict:

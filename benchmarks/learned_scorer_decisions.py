@@ -17,12 +17,12 @@ mass's equations) with the learned map (axis contact). ``--dilations`` also scor
 smooth contact (its default blur) on the visited grid grown by discs of those radii (grid
 cells): is the map's wall too close, since the expert keeps off the real walls? No episode
 is played. ``--levels`` scores the smooth contact with the learned wall at other levels of
-the blurred grid (``eval.planner.contact_level``; lower is wider), with how often a candidate
+the blurred grid (``eval.planner.scorer.contact_level``; lower is wider), with how often a candidate
 the reference sees reach the goal does not under the learned scorer (``false_stuck``) and
 the reverse (``false_reach``); ``--level-sigmas`` scores those levels at other blurs too.
 ``--fill-holes`` scores the smooth contact on the map with its enclosed unvisited regions
-under those areas filled (``eval.planner.fill_holes``), and ``--ensemble`` the average over
-the walls at those levels (``eval.planner.contact_levels``), with each fill.
+under those areas filled (``eval.planner.scorer.fill_holes``), and ``--ensemble`` the average over
+the walls at those levels (``eval.planner.scorer.contact_levels``), with each fill.
 """
 
 from __future__ import annotations

@@ -107,8 +107,8 @@ def test_learned_scorer_audit_plays_the_episodes_unchanged_and_finds_no_regret_a
     audit = _load("learned_scorer_audit")
     fast = ["eval.planner.k=4", "eval.sampling_steps=4"]
     model, dynamics = str(root / "vd" / "seed0.safetensors"), str(root / "dynamics" / "seed0.safetensors")
-    itself = audit.audit(model, dynamics, 2, 0, [*fast, "eval.planner.scorer=model",
-                                                  "eval.planner.contact=axis", "eval.planner.contact_level=0.5"])
+    itself = audit.audit(model, dynamics, 2, 0, [*fast, "eval.planner.scorer.kind=model",
+                                                  "eval.planner.scorer.contact=axis", "eval.planner.scorer.contact_level=0.5"])
     assert len(itself["decisions"]) >= 2 * 9  # 300 steps, a replan every 32
     assert all(r["regret"] == 0 for r in itself["decisions"])
     learned = audit.audit(model, dynamics, 2, 0, fast)

@@ -103,7 +103,7 @@ def return_table_checks(tmp_path, out, first_md, first_csv, dirs, monkeypatch, c
     assert len(record["returns"]) == 2 and record["eval_seed"] == 0
     assert record["threads"]["cpu_count"] >= 1 and record["planner"] == "paper"
     # the record's config is what the result depends on: the planner's settings, not its label
-    assert record["config"]["eval"]["planner"]["scorer"] == "sim"
+    assert record["config"]["eval"]["planner"]["scorer"]["kind"] == "sim"
     assert "name" not in record["config"]["eval"]["planner"] and "budget" not in record["config"]
     meta = read_meta(releases / "vd" / "seed0.safetensors")
     assert meta["global_step"] == 20 and meta["config"]["seed"] == 0
@@ -177,7 +177,7 @@ def test_the_cache_key_ignores_where_and_how_fast_a_run_goes(tmp_path):
     mppi = resolve_cell(_column("vd_mppi"), "umaze", 0, _opts(tmp_path))
     assert mppi.folder == base.folder and mppi.config_hash != base.config_hash
     assert mppi.evaluated.eval.planner.name == "paper"  # the paper's procedure
-    assert mppi.evaluated.eval.planner.scorer == "sim" and mppi.column.heading.endswith("†")
+    assert mppi.evaluated.eval.planner.scorer.kind == "sim" and mppi.column.heading.endswith("†")
     ours = resolve_cell(_column("vd_mppi_model"), "umaze", 0, _opts(tmp_path))
     assert ours.evaluated.eval.planner.name == "mppi" and ours.folder == base.folder
     # the learned scorer's dynamics release, named from anywhere, is one cell: its path
@@ -185,13 +185,25 @@ def test_the_cache_key_ignores_where_and_how_fast_a_run_goes(tmp_path):
     learned = [resolve_cell(_column("vd_mppi_learned"), "umaze", 0, Options(
         budget="smoke", seeds=1, releases_dir=d, overrides=PLANNER)) for d in ("releases", str(ROOT / "releases"))]
     assert learned[0].config_hash == learned[1].config_hash
-    assert learned[0].config["eval"]["planner"]["dynamics"] == "releases/smoke/umaze/dynamics/seed0.safetensors"
-    assert learned[1].evaluated.eval.planner.dynamics == str(ROOT / "releases/smoke/umaze/dynamics/seed0.safetensors")
+    assert learned[0].config["eval"]["planner"]["scorer"]["dynamics"] == "releases/smoke/umaze/dynamics/seed0.safetensors"
+    assert learned[1].evaluated.eval.planner.scorer.dynamics == str(ROOT / "releases/smoke/umaze/dynamics/seed0.safetensors")
     # a setting its preset chooses per maze (per_maze) reaches that maze's cell alone
-    assert learned[0].evaluated.eval.planner.contact_sigma == 2.0
+    assert learned[0].evaluated.eval.planner.scorer.contact_sigma == 2.0
     medium = resolve_cell(_column("vd_mppi_learned"), "medium", 0, Options(
         budget="smoke", seeds=1, overrides=PLANNER))
-    assert medium.evaluated.eval.planner.contact_sigma == 1.5
+    assert medium.evaluated.eval.planner.scorer.contact_sigma == 1.5
+
+
+def _flat(planner: dict) -> dict:
+    """A planner's settings in parts as key version 2 kept them, flat (``planner.MOVED``)."""
+    from vdiff.config.planner import MOVED, PARTS
+
+    out = {k: v for k, v in planner.items() if k not in PARTS}
+    for old, new in MOVED.items():
+        part, name = new.split(".")
+        if name in planner.get(part, {}):
+            out[old] = planner[part][name]
+    return out
 
 
 def test_a_learned_cell_is_keyed_by_its_dynamics_release_content(tmp_path):
@@ -205,14 +217,15 @@ def test_a_learned_cell_is_keyed_by_its_dynamics_release_content(tmp_path):
     opts = _opts(tmp_path)
     path = tmp_path / "releases" / "smoke" / "umaze" / "dynamics" / "seed0.safetensors"
     missing = resolve_cell(_column("vd_mppi_learned"), "umaze", 0, opts)
-    assert missing.config["eval"]["planner"]["dynamics_sha256"] is None  # not trained yet
+    assert missing.config["eval"]["planner"]["scorer"]["dynamics_sha256"] is None  # not trained
     path.parent.mkdir(parents=True)
     path.write_bytes(b"first model")
     first = resolve_cell(_column("vd_mppi_learned"), "umaze", 0, opts)
     planner = first.config["eval"]["planner"]
-    assert planner["dynamics_sha256"] == hashlib.sha256(b"first model").hexdigest()
+    assert planner["scorer"]["dynamics_sha256"] == hashlib.sha256(b"first model").hexdigest()
     assert first.config_hash != missing.config_hash
-    old = {k: v for k, v in planner.items() if k != "dynamics_sha256"}
+    # as a record of version 2 kept it: the planner flat, no content of the dynamics file
+    old = {k: v for k, v in _flat(planner).items() if k != "dynamics_sha256"}
     old_config = {**first.config, "eval": {**first.config["eval"], "planner": old}}
     first.cache.parent.mkdir(parents=True)
     from vdiff.evaluation.scores import summarize
@@ -227,7 +240,7 @@ def test_a_learned_cell_is_keyed_by_its_dynamics_release_content(tmp_path):
     assert len(migrate([tmp_path / "records"])) == 1  # the content it was made with, pinned
     path.write_bytes(b"second model")
     second = resolve_cell(_column("vd_mppi_learned"), "umaze", 0, opts)
-    assert second.config["eval"]["planner"]["dynamics"] == planner["dynamics"]
+    assert second.config["eval"]["planner"]["scorer"]["dynamics"] == planner["scorer"]["dynamics"]
     assert second.config_hash != first.config_hash and cached_record(second) is None
 
 
@@ -381,7 +394,7 @@ def test_dry_run_names_the_dynamics_release_the_learned_column_evaluates_with(tm
     _dry_run(["umaze"], ["vd_mppi_learned"], _opts(tmp_path), force=False)
     plan = capsys.readouterr().out
     assert "{dynamics}" not in plan
-    assert f"eval.planner.dynamics={tmp_path / 'releases' / 'smoke' / 'umaze' / 'dynamics' / 'seed0.safetensors'}" \
+    assert f"eval.planner.scorer.dynamics={tmp_path / 'releases' / 'smoke' / 'umaze' / 'dynamics' / 'seed0.safetensors'}" \
         in plan
 
 

@@ -173,24 +173,37 @@ def _eval_config(overrides: Sequence[str] = (), model=None):
 
 def _planner_words() -> str:
     """``vdiff eval / plan --help``'s list of the planner's words, from the schema's help."""
-    from vdiff.config.schema import SAMPLERS, PlannerConfig, choice_fields
+    from vdiff.config.schema import SAMPLERS, PlannerConfig
 
-    kinds = choice_fields(PlannerConfig)
-    lines = ["planner settings (key=value words; planner=NAME picks a preset of conf/planner/):"]
-    for f in dataclasses.fields(PlannerConfig):
-        if f.name == "name":
-            continue
-        choices = f" {{{','.join(names(kinds[f.name]))}}}" if f.name in kinds else ""
-        lines.append(f"  eval.planner.{f.name}{choices}: {f.metadata.get('help', '')}".rstrip(": "))
+    lines = ["planner settings (key=value words; planner=NAME picks a preset of conf/planner/):",
+             *_section_words(PlannerConfig, "eval.planner.")]
     lines += ["  eval.sampling_steps: denoising steps (default: the model's T)",
               f"  eval.sampler {{{','.join(SAMPLERS)}}}: default {SAMPLERS[0]}"]
     return "\n".join(lines)
 
 
+def _section_words(cls: type, prefix: str) -> list[str]:
+    """One line per setting of a planner section and of its parts, with its choices."""
+    from vdiff.config.checks import choice_fields
+    from vdiff.config.roles import section_type
+
+    kinds = choice_fields(cls)
+    lines = []
+    for f in dataclasses.fields(cls):
+        if f.name == "name":
+            continue
+        if section_type(f) is not None:
+            lines += _section_words(section_type(f), f"{prefix}{f.name}.")
+            continue
+        choices = f" {{{','.join(names(kinds[f.name]))}}}" if f.name in kinds else ""
+        lines.append(f"  {prefix}{f.name}{choices}: {f.metadata.get('help', '')}".rstrip(": "))
+    return lines
+
+
 def _retired_flag(word: str) -> str | None:
     """The ``key=value`` word that replaces a planner setting given as a flag (``--scorer``:
-    ``eval.planner.scorer=...``), or None for a word that is no such flag."""
-    from vdiff.config.schema import PlannerConfig
+    ``eval.planner.scorer.kind=...``), or None for a word that is no such flag."""
+    from vdiff.config.planner import MOVED, PlannerConfig
 
     name = word[2:].split("=", 1)[0].replace("-", "_") if word.startswith("--") else ""
     if name.startswith("no_"):
@@ -199,6 +212,8 @@ def _retired_flag(word: str) -> str | None:
         return "planner=NAME"
     if name in ("sampling_steps", "sampler"):
         return f"eval.{name}=VALUE"
+    if name in MOVED:
+        return f"eval.planner.{MOVED[name]}=VALUE"
     if name in {f.name for f in dataclasses.fields(PlannerConfig)} - {"name"}:
         return f"eval.planner.{name}=VALUE"
     return None
@@ -287,7 +302,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     is_privileged = privileged(knowledge)
     a = bundle.action_dim
     p = eval_cfg.planner
-    title = (f"{p.name}: k={p.k}, scorer {p.scorer}{' (privileged)' if is_privileged else ''}, "
+    title = (f"{p.name}: k={p.k}, scorer {p.scorer.kind}{' (privileged)' if is_privileged else ''}, "
              f"{p.combine}, temperature {p.temperature:g}")
     fig = plot_decision(bundle.cfg.maze.name, decision.candidates[0, ..., a:], decision.plans[0, :, a:],
                         decision.weights[0], goal, scores=decision.scores[0], title=title)
@@ -396,7 +411,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
                         "are summarized together, the standard error taken between seeds), "
                         "and how to evaluate them: planner=NAME (a preset of conf/planner/, "
                         "default open_loop; planner=vdiff: the best), eval.KEY=VALUE (e.g. eval.planner.k=8 "
-                        "eval.planner.scorer=learned eval.sampling_steps=32)")
+                        "eval.planner.scorer.kind=learned eval.sampling_steps=32)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0, help="seed of the episodes' starts and goals")
     p.add_argument("--task", choices=TASKS, default="single")

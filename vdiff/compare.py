@@ -44,10 +44,12 @@ def planner_key(settings: dict[str, Any]) -> str:
     what its result depends on by the declared roles (``identity.result_config``; the
     preset's name is a label), hashed."""
     identity = result_config(settings, PlannerConfig)
-    if identity.get("arrival_fractions") is not None:  # [1, 0.5] and [1.0, 0.5]: one key
-        identity["arrival_fractions"] = [float(f) for f in identity["arrival_fractions"]]
-    return f"{settings.get('scorer', 'plan')}-{settings.get('combine', 'select')}-" \
-           f"{settings.get('replan', 'none')}-{digest(identity, 10)}"
+    goals = identity.get("goals") or {}
+    if goals.get("arrival_fractions") is not None:  # [1, 0.5] and [1.0, 0.5]: one key
+        goals["arrival_fractions"] = [float(f) for f in goals["arrival_fractions"]]
+    scorer, replan = settings.get("scorer") or {}, settings.get("replan") or {}
+    return f"{scorer.get('kind', 'plan')}-{settings.get('combine', 'select')}-" \
+           f"{replan.get('kind', 'none')}-{digest(identity, 10)}"
 
 
 #: The ``eval.*`` settings a grid row may give beside its planner: how plans are sampled.
@@ -78,10 +80,13 @@ class Row:
         return released_dynamics(self.planner, budget, maze, releases)
 
 
-def _override(key: str, value: Any) -> str:
+def _override(key: str, value: Any) -> list[str]:
     """``eval.planner.KEY=VALUE`` as the command line writes it, the value as JSON (which is
-    YAML: null, lists, and a quoted ``{dynamics}`` that stays a string)."""
-    return f"eval.planner.{key}={json.dumps(value)}"
+    YAML: null, lists, and a quoted ``{dynamics}`` that stays a string); a part's settings
+    (``replan: {every: 64}``) one word each (``eval.planner.replan.every=64``)."""
+    if isinstance(value, dict):
+        return [word for k, v in value.items() for word in _override(f"{key}.{k}", v)]
+    return [f"eval.planner.{key}={json.dumps(value)}"]
 
 
 def load_grid(name: str, root: Path | None = None, maze: str | None = None) -> list[Row]:
@@ -101,7 +106,7 @@ def load_grid(name: str, root: Path | None = None, maze: str | None = None) -> l
             raise ConfigError(f"{path.name} row {i}: unknown keys {sorted(unknown)}")
         words = [*([f"maze={maze}"] if maze else []),
                  *([f"planner={spec['preset']}"] if "preset" in spec else []),
-                 *(_override(k, v) for k, v in (spec.get("set") or {}).items()),
+                 *(w for k, v in (spec.get("set") or {}).items() for w in _override(k, v)),
                  # the largest T of any maze's model bounds the steps until a model is read
                  "diffusion.n_timesteps=256",
                  *(f"eval.{k}={json.dumps(v)}" for k, v in sampling.items())]
@@ -173,7 +178,7 @@ def run_grid(checkpoints: Sequence[str | Path], rows: Sequence[Row], out: Path,
                 data.update(sampling=dict(row.sampling))
             if planner is not row.planner:  # the settings as the row (and its key) has them
                 data.update(planner_settings=dataclasses.asdict(row.planner),
-                            dynamics=planner.dynamics)
+                            dynamics=planner.scorer.dynamics)
             write_result(path, data)
 
 

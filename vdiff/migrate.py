@@ -12,19 +12,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from collections.abc import Iterable
 from pathlib import Path
 
 from vdiff.atomic import existing_dir, write_text_atomic
+from vdiff.config.roles import KEY_VERSION
 
-#: Where the repository keeps keyed results (the planner grids under results/planners/MAZE/).
-DEFAULT_PATHS = ("results/records", "results/planners")
+#: Where the repository keeps keyed results (the planner grids under results/planners/MAZE/,
+#: the planning-cost grids under results/planning_cost/MAZE/).
+DEFAULT_PATHS = ("results/records", "results/planners", "results/planning_cost")
 
 
 def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
     """Migrate every keyed result under ``paths``; the changes made (or, with
     ``dry_run``, to be made), one line each."""
-    from vdiff.compare import planner_key, write_result
+    from vdiff.compare import planner_key
     from vdiff.reproduce.records import migrate_record, read_json_object
 
     changes: list[str] = []
@@ -49,16 +52,25 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
             if new is not data:
                 if not dry_run:
                     write_text_atomic(path, json.dumps(new, indent=2) + "\n")
-        elif {"planner_settings", "train_seed", "label"} <= set(data):  # a compared planner
-            # (a plain `vdiff eval` result has no label and keeps the name it was given)
-            key = planner_key(data["planner_settings"])
-            new = _described(path, data, labels.get(key))
+        elif not {"train_seed", "label"} <= set(data):  # a plain `vdiff eval` result: its
+            # planner's settings in parts, under the name it was given
+            new = _in_parts(path, data)
+            if new is not data:
+                changes.append(f"{path}: planner_settings in parts (key version {KEY_VERSION})")
+                if not dry_run:
+                    _rewrite(path, new)
+        else:  # a compared planner
+            moved = _in_parts(path, data)
+            key = planner_key(moved["planner_settings"]) + _sampling(path)  # its row's key
+            new = _described(path, moved, labels.get(key))
             if new is not data:
                 changes.append(f"{path}: " + ", ".join(
-                    f"{field} {data.get(field)!r} -> {new[field]!r}"
-                    for field in ("label", "knowledge") if new[field] != data.get(field)))
+                    [*([f"planner_settings in parts (key version {KEY_VERSION})"]
+                       if moved is not data else []),
+                     *(f"{field} {data.get(field)!r} -> {new[field]!r}"
+                       for field in ("label", "knowledge") if new[field] != data.get(field))]))
                 if not dry_run:
-                    write_result(path, new)
+                    _rewrite(path, new)
             target = path.with_name(f"{key}-seed{data['train_seed']}.json")
             if target != path:
                 if target.exists():
@@ -67,6 +79,43 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
                 if not dry_run:
                     path.rename(target)
     return changes
+
+
+#: A compared planner's file name: its planner key (``compare.planner_key``), the digest
+#: of its row's sampling settings when the row gives any (``compare.Row.key``), its seed.
+_NAME = re.compile(r"^.+?-[0-9a-f]{10}(?P<sampling>(?:-[0-9a-f]{8})?)-seed\d+\.json$")
+
+
+def _sampling(path: Path) -> str:
+    """The sampling part of a compared planner's file name (``-e556d0f2``), kept by a new
+    planner key; '' when it has none."""
+    match = _NAME.match(path.name)
+    return match.group("sampling") if match else ""
+
+
+def _rewrite(path: Path, data: dict) -> None:
+    """``data`` written over the result at ``path`` as it was laid out (its indent, its last
+    newline), so that a migration's diff is the settings it moved."""
+    text = path.read_text()
+    lines = text.splitlines()
+    indent = len(lines[1]) - len(lines[1].lstrip(" ")) if len(lines) > 1 else None
+    end = "\n" if text.endswith("\n") else ""
+    write_text_atomic(path, json.dumps(data, indent=indent) + end)
+
+
+def _in_parts(path: Path, data: dict) -> dict:
+    """A planner result with its ``planner_settings`` in parts (``config.planner.parts``: the
+    flat settings of key version 2 moved, their values as they were); ``data`` when they
+    are already."""
+    from vdiff.config.planner import parts
+    from vdiff.config.schema import ConfigError
+
+    try:
+        settings = parts(dict(data["planner_settings"]))
+    except ConfigError as err:  # a retired setting
+        raise ValueError(f"{path}: its planner's settings cannot be moved to parts "
+                         f"({err})") from None
+    return data if settings == data["planner_settings"] else dict(data, planner_settings=settings)
 
 
 def _is_record(data: dict) -> bool:
@@ -120,7 +169,8 @@ def _described(path: Path, data: dict, label: str | None) -> dict:
     measured) and, written before results declared it, the knowledge its planner's parts
     declare (``planning.build.declared_knowledge`` of its stored settings), which a result
     that says one must say; ``data`` when unchanged."""
-    from vdiff.config.schema import PlannerConfig
+    from vdiff.config.loading import to_validated
+    from vdiff.config.planner import PlannerConfig
     from vdiff.planning.build import declared_knowledge
 
     new = dict(data)
@@ -128,7 +178,7 @@ def _described(path: Path, data: dict, label: str | None) -> dict:
         new["label"] = label
     says = data.get("knowledge")
     try:
-        knows = str(declared_knowledge(PlannerConfig(**data["planner_settings"])))
+        knows = str(declared_knowledge(to_validated(data["planner_settings"], PlannerConfig)))
     except (TypeError, ValueError) as err:  # a retired setting
         raise ValueError(f"{path}: its planner's knowledge cannot be told from its settings "
                          f"({type(err).__name__}: {err})") from None

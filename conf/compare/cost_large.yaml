@@ -9,6 +9,6 @@
 rows:
   - {label: "vdiff planner (32 cold / 8 warm steps, replan every 32, K 16)", preset: vdiff, eval: {sampling_steps: 32}}
   - {label: "8 cold / 2 warm steps", preset: vdiff, eval: {sampling_steps: 8}}
-  - {label: "8 cold / 1 warm step (warm 0.125)", preset: vdiff, set: {warm_start: 0.125}, eval: {sampling_steps: 8}}
-  - {label: "8 cold / 2 warm steps, replan every 64", preset: vdiff, set: {replan_every: 64}, eval: {sampling_steps: 8}}
+  - {label: "8 cold / 1 warm step (warm 0.125)", preset: vdiff, set: {replan.warm_start: 0.125}, eval: {sampling_steps: 8}}
+  - {label: "8 cold / 2 warm steps, replan every 64", preset: vdiff, set: {replan.every: 64}, eval: {sampling_steps: 8}}
   - {label: "4 cold / 1 warm step", preset: vdiff, eval: {sampling_steps: 4}}

@@ -11,6 +11,6 @@ rows:
   - {label: "8 cold / 2 warm steps", preset: vdiff, eval: {sampling_steps: 8}}
   - {label: "4 cold / 1 warm steps", preset: vdiff, eval: {sampling_steps: 4}}
   - {label: "8 cold / 2 warm steps, DDIM", preset: vdiff, eval: {sampling_steps: 8, sampler: ddim}}
-  - {label: "8 cold / 1 warm step (warm 0.125)", preset: vdiff, set: {warm_start: 0.125}, eval: {sampling_steps: 8}}
-  - {label: "8 cold / 2 warm steps, replan every 64", preset: vdiff, set: {replan_every: 64}, eval: {sampling_steps: 8}}
+  - {label: "8 cold / 1 warm step (warm 0.125)", preset: vdiff, set: {replan.warm_start: 0.125}, eval: {sampling_steps: 8}}
+  - {label: "8 cold / 2 warm steps, replan every 64", preset: vdiff, set: {replan.every: 64}, eval: {sampling_steps: 8}}
   - {label: "8 cold / 2 warm steps, K 8", preset: vdiff, set: {k: 8}, eval: {sampling_steps: 8}}

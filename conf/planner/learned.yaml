@@ -3,7 +3,7 @@
 # knows none); the learned wall is the level-0.1 set of the blurred visited grid, along
 # which a simulated move slides (contact=smooth).
 # {dynamics}: the released dynamics model of the evaluated model's budget and maze
-# (releases/<budget>/<maze>/dynamics/seed0.safetensors); eval.planner.dynamics=PATH names
+# (releases/<budget>/<maze>/dynamics/seed0.safetensors); eval.planner.scorer.dynamics=PATH names
 # another.
 # per_maze: chosen per maze (docs/usage.md "Where the closed loop loses"); a maze without an
 # entry is refused. U-Maze's grid is blurred wider; Medium's open rooms are filled (their
@@ -13,13 +13,17 @@
 # (cold_stall); Large takes Medium's waypoints and ties.
 extends: mppi
 eval:
-  planner: {name: learned, scorer: learned, dynamics: "{dynamics}", contact: smooth,
-            contact_level: 0.1}
+  planner:
+    name: learned
+    scorer: {kind: learned, dynamics: "{dynamics}", contact: smooth, contact_level: 0.1}
 per_maze:
   umaze:
-    eval: {planner: {contact_sigma: 2.0}}
+    eval: {planner: {scorer: {contact_sigma: 2.0}}}
   medium:
-    eval: {planner: {contact_level: 0.5, fill_holes: 1.0, waypoint: sight,
-                     tie_break: geodesic, cold_stall: 0.5}}
+    eval:
+      planner:
+        scorer: {contact_level: 0.5, fill_holes: 1.0, tie_break: geodesic}
+        replan: {cold_stall: 0.5}
+        goals: {waypoint: sight}
   large:
-    eval: {planner: {waypoint: sight, tie_break: geodesic}}
+    eval: {planner: {scorer: {tie_break: geodesic}, goals: {waypoint: sight}}}

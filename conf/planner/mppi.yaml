@@ -9,6 +9,11 @@
 # holds it, so a start near the goal need not take the whole horizon to get there.
 # Its scores: results/planners/.
 eval:
-  planner: {name: mppi, k: 16, scorer: model, combine: select, temperature: 1.0,
-            replan: receding, replan_every: 32, num_segments: 4, warm_start: 0.25,
-            keep_previous: true, arrival_fractions: [1.0, 0.75, 0.5, 0.25]}
+  planner:
+    name: mppi
+    k: 16
+    combine: select
+    temperature: 1.0
+    scorer: {kind: model}
+    replan: {kind: receding, every: 32, num_segments: 4, warm_start: 0.25, keep_previous: true}
+    goals: {arrival_fractions: [1.0, 0.75, 0.5, 0.25]}

@@ -7,10 +7,14 @@
 # H / num_segments steps while t < H, on {0: first state, t: current state, H - 1: goal}.
 # One correction: a replan at t > 0 rolls each candidate out from row t, which holds the
 # current state; the seed's code tracks rows 1.. of every plan from the current state
-# (its behaviour: rollout_from: start). The cpu budget samples Medium and Large plans with 32
+# (its behaviour: scorer.rollout_from: start). The cpu budget samples Medium and Large plans with 32
 # of T = 128 denoising steps (eval.sampling_steps), where the seed samples all T. See
 # docs/usage.md.
 eval:
-  planner: {name: paper, k: 16, scorer: sim, combine: mean, temperature: 4.0,
-            score: normalized, rollout: horizon, rollout_from: current,
-            replan: anchored, replan_every: null, num_segments: 4, warm_start: 0.0}
+  planner:
+    name: paper
+    k: 16
+    combine: mean
+    temperature: 4.0
+    scorer: {kind: sim, score: normalized, rollout: horizon, rollout_from: current}
+    replan: {kind: anchored, every: null, num_segments: 4, warm_start: 0.0}

@@ -4,7 +4,7 @@
 # goal, and the learned wall as the level set of the blurred visited grid, along which a
 # simulated move slides (contact=smooth).
 # {dynamics}: the released dynamics model of the evaluated model's budget and maze
-# (releases/<budget>/<maze>/dynamics/seed0.safetensors); eval.planner.dynamics=PATH names
+# (releases/<budget>/<maze>/dynamics/seed0.safetensors); eval.planner.scorer.dynamics=PATH names
 # another.
 # per_maze: what each maze sets differently, chosen on held-out episodes there
 # (results/vdiff_selection/); a maze without an entry is refused. Medium and Large replan
@@ -12,12 +12,16 @@
 # learned-scorer preset's Large settings (level 0.1, waypoints in sight, geodesic ties).
 extends: mppi
 eval:
-  planner: {name: vdiff, scorer: learned, dynamics: "{dynamics}", tie_break: closest,
-            contact: smooth}
+  planner:
+    name: vdiff
+    scorer: {kind: learned, dynamics: "{dynamics}", tie_break: closest, contact: smooth}
 per_maze:
   umaze: {}
   medium:
-    eval: {planner: {cold_stall: 0.5}}
+    eval: {planner: {replan: {cold_stall: 0.5}}}
   large:
-    eval: {planner: {contact_level: 0.1, waypoint: sight, tie_break: geodesic,
-                     cold_stall: 0.5}}
+    eval:
+      planner:
+        scorer: {contact_level: 0.1, tie_break: geodesic}
+        replan: {cold_stall: 0.5}
+        goals: {waypoint: sight}

@@ -33,12 +33,12 @@ def test_eval_and_plan_compose_the_planner_from_key_value_words():
         # the planner's settings are key=value words of the config, not flags of their own
         assert not {a.dest for a in sub._actions} & {"k", "scorer", "planner", "sampler"}
         # ... and listed in its help, with the schema's choices
-        assert "eval.planner.scorer {plan,model,sim,learned}:" in sub.format_help()
+        assert "eval.planner.scorer.kind {plan,model,sim,learned}:" in sub.format_help()
     got = _eval_config(["planner=mppi", "eval.planner.k=8",
-                        "eval.planner.arrival_fractions=[1,0.5]", "eval.sampler=ddim"])
-    want = load_config(["planner=mppi", "eval.planner.k=8", "eval.planner.arrival_fractions=[1,0.5]",
+                        "eval.planner.goals.arrival_fractions=[1,0.5]", "eval.sampler=ddim"])
+    want = load_config(["planner=mppi", "eval.planner.k=8", "eval.planner.goals.arrival_fractions=[1,0.5]",
                         "eval.sampler=ddim"]).eval
-    assert got == want and got.planner.k == 8 and got.planner.arrival_fractions == [1.0, 0.5]
+    assert got == want and got.planner.k == 8 and got.planner.goals.arrival_fractions == [1.0, 0.5]
     # one default planner for both commands (and training): conf/config.yaml's
     assert _eval_config().planner == load_config([]).eval.planner
     assert load_config([]).eval.planner.name == "open_loop"

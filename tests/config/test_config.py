@@ -143,7 +143,7 @@ def test_schema_names_match_the_environment_and_the_command_line():
     choices = {a.dest: tuple(a.choices) for a in sub._actions if a.choices}
     assert choices["task"] == TASKS
     # the planner's names are checked by the config, which lists the schema's choices
-    for key, names in (("eval.planner.scorer", SCORERS), ("eval.sampler", SAMPLERS)):
+    for key, names in (("eval.planner.scorer.kind", SCORERS), ("eval.sampler", SAMPLERS)):
         with pytest.raises(ConfigError) as err:
             load_config([f"{key}=nope"])
         assert key in str(err.value) and all(n in str(err.value) for n in names)
@@ -156,18 +156,19 @@ def test_choices_are_enums_in_the_schema_and_plain_strings_in_a_config():
     strings (torch's weights-only loader reads no enum)."""
     from vdiff.cli import _planner_words
     from vdiff.config.choices import Contact, Parameterization, names
-    from vdiff.config.schema import PlannerConfig, check_choices
+    from vdiff.config.planner import ScorerConfig
+    from vdiff.config.schema import check_choices
 
-    cfg = load_config(["diffusion.parameterization=x0", "eval.planner.contact=axis"])
+    cfg = load_config(["diffusion.parameterization=x0", "eval.planner.scorer.contact=axis"])
     assert type(cfg.diffusion.parameterization) is str and cfg.diffusion.parameterization == "x0"
-    assert type(cfg.eval.planner.contact) is str and type(cfg.maze.name) is str
-    assert "eval.planner.contact {axis,smooth}" in _planner_words()
+    assert type(cfg.eval.planner.scorer.contact) is str and type(cfg.maze.name) is str
+    assert "eval.planner.scorer.contact {axis,smooth}" in _planner_words()
     assert names(Parameterization) == ("eps", "x0", "v") and names(Contact) == ("axis", "smooth")
-    with pytest.raises(ConfigError, match=r"^eval.planner.contact: must be one of \('axis', "
+    with pytest.raises(ConfigError, match=r"^eval.planner.scorer.contact: must be one of \('axis', "
                                           r"'smooth'\), got 'wall'"):
-        check_choices(PlannerConfig(contact="wall"), "eval.planner.")
-    check_choices(PlannerConfig(contact="smooth"), "eval.planner.")  # names or members alike
-    check_choices(PlannerConfig(contact=Contact.smooth), "eval.planner.")
+        check_choices(ScorerConfig(contact="wall"), "eval.planner.scorer.")
+    check_choices(ScorerConfig(contact="smooth"), "eval.planner.scorer.")  # names or members
+    check_choices(ScorerConfig(contact=Contact.smooth), "eval.planner.scorer.")
 
 
 def test_later_settings_at_their_neutral_values_stay_out_of_a_configs_plain_form():
@@ -179,19 +180,20 @@ def test_later_settings_at_their_neutral_values_stay_out_of_a_configs_plain_form
     from vdiff.config import config_to_yaml
 
     plain = config_to_dict(load_config([]))
-    assert "arrival_fractions" not in plain["eval"]["planner"]
-    assert "keep_previous" in plain["eval"]["planner"]  # the others stay, unset or not
-    cfg = load_config(["eval.planner.arrival_fractions=[1.0,0.5]"])
-    assert config_to_dict(cfg)["eval"]["planner"]["arrival_fractions"] == [1.0, 0.5]
+    assert "arrival_fractions" not in plain["eval"]["planner"]["goals"]
+    assert "keep_previous" in plain["eval"]["planner"]["replan"]  # the others stay, unset or not
+    cfg = load_config(["eval.planner.goals.arrival_fractions=[1.0,0.5]"])
+    assert config_to_dict(cfg)["eval"]["planner"]["goals"]["arrival_fractions"] == [1.0, 0.5]
     back = OmegaConf.create(config_to_yaml(cfg))
-    assert list(back.eval.planner.arrival_fractions) == [1.0, 0.5]
+    assert list(back.eval.planner.goals.arrival_fractions) == [1.0, 0.5]
     assert "accumulate_grad_batches" not in plain["train"]
     # the score scale and rollout settings: out of every config that leaves them alone (the
     # mppi preset of Table I's column), in the paper preset that sets them
-    mppi = config_to_dict(load_config(["planner=mppi"]))["eval"]["planner"]
-    paper = config_to_dict(load_config(["planner=paper"]))["eval"]["planner"]
+    mppi = config_to_dict(load_config(["planner=mppi"]))["eval"]["planner"]["scorer"]
+    paper = config_to_dict(load_config(["planner=paper"]))["eval"]["planner"]["scorer"]
     for key, value in (("score", "normalized"), ("rollout", "horizon")):
-        assert key not in plain["eval"]["planner"] and key not in mppi and paper[key] == value
+        assert key not in plain["eval"]["planner"]["scorer"] and key not in mppi
+        assert paper[key] == value
     assert "rollout_from" not in paper  # the default, our correction
     paper = load_config(["budget=paper"])
     assert config_to_dict(paper)["train"]["accumulate_grad_batches"] == 2

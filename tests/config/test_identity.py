@@ -149,9 +149,10 @@ def test_a_compared_planner_is_keyed_by_its_settings_not_its_name():
     renamed = dataclasses.replace(paper, name="the seed's MPPI")
     assert Row("a", paper).key == Row("b", renamed).key
     assert Row("a", paper).key != Row("a", dataclasses.replace(paper, k=8)).key
-    fractions = dataclasses.replace(paper, combine="select", arrival_fractions=[1, 0.5])
-    assert Row("a", fractions).key == Row(
-        "a", dataclasses.replace(fractions, arrival_fractions=[1.0, 0.5])).key
+    fractions = dataclasses.replace(paper, combine="select", goals=dataclasses.replace(
+        paper.goals, arrival_fractions=[1, 0.5]))
+    assert Row("a", fractions).key == Row("a", dataclasses.replace(fractions, goals=dataclasses.replace(
+        fractions.goals, arrival_fractions=[1.0, 0.5]))).key
 
 
 def test_planner_settings_are_evaluation_settings():
@@ -213,8 +214,8 @@ def test_compared_planner_results_get_their_rows_label_and_their_scorers_knowled
     from vdiff.compare import load_grid
     from vdiff.migrate import migrate
 
-    rows = {row.planner.scorer: row for row in load_grid("planners")
-            if row.planner.k > 1 and row.planner.scorer != "learned"}
+    rows = {row.planner.scorer.kind: row for row in load_grid("planners")
+            if row.planner.k > 1 and row.planner.scorer.kind != "learned"}
     for scorer, knows, privileged in (("sim", "simulator", True), ("plan", "dynamics+map", False),
                                       ("model", "dynamics+map", False)):
         row = rows[scorer]
@@ -245,12 +246,19 @@ def test_compared_planner_results_get_their_rows_label_and_their_scorers_knowled
 def test_a_result_whose_knowledge_cannot_be_told_is_one_line_naming_it(tmp_path, capsys):
     from vdiff.cli import main
 
-    grid = tmp_path / "grid.json"  # a setting this checkout does not have
+    grid = tmp_path / "grid.json"  # a flat setting this checkout does not have
     grid.write_text(json.dumps({"planner_settings": {"scorer": "sim", "k": 16, "retired": 1},
                                 "train_seed": 0, "label": "x"}))
+    parted = tmp_path / "parted.json"  # and one of a part
+    parted.write_text(json.dumps({"planner_settings": {"scorer": {"kind": "sim", "retired": 1},
+                                                       "k": 16},
+                                  "train_seed": 0, "label": "x"}))
     record = tmp_path / "record.json"
     record.write_text(json.dumps({"column": "gone", "config_hash": "abc", "knowledge": None}))
-    for path, says in ((grid, "its planner's knowledge cannot be told from its settings (TypeError"),
+    for path, says in ((grid, "its planner's settings cannot be moved to parts (eval.planner."
+                              "retired: not a planner setting of key version 2)"),
+                       (parted, "its planner's knowledge cannot be told from its settings "
+                                "(ConfigError: scorer.retired: Key 'retired' not in 'ScorerConfig')"),
                        (record, "its column 'gone' is not a column of the table")):
         assert main(["migrate", str(path), "check=true"]) == 2
         err = capsys.readouterr().err.strip().splitlines()

@@ -21,22 +21,22 @@ ROOT = Path(__file__).resolve().parents[2]
 # Table I's learned-scorer and vdiff columns as conf/table/paper.yaml listed them before
 # they named presets (`evaluate`, then `evaluate_on` of the maze): a preset resolving to
 # anything else would move the committed records' keys
-_LEARNED = ["planner=mppi", "eval.planner.scorer=learned", 'eval.planner.dynamics="{dynamics}"',
-            "eval.planner.contact=smooth", "eval.planner.contact_level=0.1"]
-_VDIFF = ["planner=mppi", "eval.planner.scorer=learned", 'eval.planner.dynamics="{dynamics}"',
-          "eval.planner.tie_break=closest", "eval.planner.contact=smooth"]
-_SIGHT = ["eval.planner.waypoint=sight", "eval.planner.tie_break=geodesic"]
+_LEARNED = ["planner=mppi", "eval.planner.scorer.kind=learned", 'eval.planner.scorer.dynamics="{dynamics}"',
+            "eval.planner.scorer.contact=smooth", "eval.planner.scorer.contact_level=0.1"]
+_VDIFF = ["planner=mppi", "eval.planner.scorer.kind=learned", 'eval.planner.scorer.dynamics="{dynamics}"',
+          "eval.planner.scorer.tie_break=closest", "eval.planner.scorer.contact=smooth"]
+_SIGHT = ["eval.planner.goals.waypoint=sight", "eval.planner.scorer.tie_break=geodesic"]
 FORMER = {
     "learned": {
-        "umaze": [*_LEARNED, "eval.planner.contact_sigma=2.0"],
-        "medium": [*_LEARNED, "eval.planner.contact_level=0.5", "eval.planner.fill_holes=1.0",
-                   *_SIGHT, "eval.planner.cold_stall=0.5"],
+        "umaze": [*_LEARNED, "eval.planner.scorer.contact_sigma=2.0"],
+        "medium": [*_LEARNED, "eval.planner.scorer.contact_level=0.5", "eval.planner.scorer.fill_holes=1.0",
+                   *_SIGHT, "eval.planner.replan.cold_stall=0.5"],
         "large": [*_LEARNED, *_SIGHT]},
     "vdiff": {
         "umaze": _VDIFF,
-        "medium": [*_VDIFF, "eval.planner.cold_stall=0.5"],
-        "large": [*_VDIFF, "eval.planner.contact_level=0.1", *_SIGHT,
-                  "eval.planner.cold_stall=0.5"]},
+        "medium": [*_VDIFF, "eval.planner.replan.cold_stall=0.5"],
+        "large": [*_VDIFF, "eval.planner.scorer.contact_level=0.1", *_SIGHT,
+                  "eval.planner.replan.cold_stall=0.5"]},
 }
 
 
@@ -51,8 +51,8 @@ def test_a_preset_resolves_on_each_maze_to_the_tables_former_overrides(preset, m
 
 def test_each_maze_gets_its_own_entry_and_the_table_names_the_presets():
     by_maze = {m: load_config([f"maze={m}", "planner=vdiff"]).eval.planner for m in MAZE_NAMES}
-    assert [by_maze[m].cold_stall for m in MAZE_NAMES] == [0.0, 0.5, 0.5]
-    assert [by_maze[m].tie_break for m in MAZE_NAMES] == ["closest", "closest", "geodesic"]
+    assert [by_maze[m].replan.cold_stall for m in MAZE_NAMES] == [0.0, 0.5, 0.5]
+    assert [by_maze[m].scorer.tie_break for m in MAZE_NAMES] == ["closest", "closest", "geodesic"]
     table = load_table("paper")
     assert table.column("vdiff").evaluate == ("planner=vdiff",)
     assert table.column("vd_mppi_learned").evaluate == ("planner=learned",)
@@ -69,8 +69,8 @@ def test_planner_vdiff_on_the_medium_release_evaluates_as_the_tables_medium_cell
     got = _eval_config(["planner=vdiff"], release.cfg)
     cell = resolve_cell(BY_KEY["vdiff"], "medium", 0, Options())
     assert got == cell.evaluated.eval
-    assert got.planner.cold_stall == 0.5 and got.sampling_steps == 32  # Medium's, cpu's
-    assert got.planner.dynamics == "releases/cpu/medium/dynamics/seed0.safetensors"
+    assert got.planner.replan.cold_stall == 0.5 and got.sampling_steps == 32  # Medium's, cpu's
+    assert got.planner.scorer.dynamics == "releases/cpu/medium/dynamics/seed0.safetensors"
     record = json.loads((ROOT / "results/records/cpu/medium/vdiff/seed0.json").read_text())
     assert cell.config_hash == record["config_hash"]
 
@@ -117,8 +117,8 @@ def test_training_watches_a_preset_on_its_own_maze():
     cfg = load_config(["maze=large", "eval.also=[vdiff,mppi]"])
     callback = PlanningEvalCallback.of_run(cfg)
     assert callback.also["vdiff"] == planner_preset("vdiff", cfg)
-    assert callback.also["vdiff"].waypoint == "sight"  # Large's entry
-    assert planner_preset("vdiff").waypoint == "none"  # not U-Maze's
+    assert callback.also["vdiff"].goals.waypoint == "sight"  # Large's entry
+    assert planner_preset("vdiff").goals.waypoint == "none"  # not U-Maze's
 
 
 def test_the_grid_and_the_sweep_compose_a_preset_on_their_maze(tmp_path, capsys):
@@ -128,9 +128,9 @@ def test_the_grid_and_the_sweep_compose_a_preset_on_their_maze(tmp_path, capsys)
     (tmp_path / "compare").mkdir()
     (tmp_path / "compare" / "g.yaml").write_text("rows:\n  - {label: v, preset: vdiff}\n")
     (umaze,), (medium,) = (load_grid("g", root=tmp_path, maze=m) for m in ("umaze", "medium"))
-    assert (umaze.planner.cold_stall, medium.planner.cold_stall) == (0.0, 0.5)
-    assert umaze.key != medium.key and medium.planner.dynamics == "{dynamics}"
-    assert medium.for_model("cpu", "medium").dynamics == \
+    assert (umaze.planner.replan.cold_stall, medium.planner.replan.cold_stall) == (0.0, 0.5)
+    assert umaze.key != medium.key and medium.planner.scorer.dynamics == "{dynamics}"
+    assert medium.for_model("cpu", "medium").scorer.dynamics == \
         "releases/cpu/medium/dynamics/seed0.safetensors"
     args = horizon.parse_args(["--maze", "large", "--budget", "smoke", "planner=vdiff"])
     values = {"parameterization": "v", "T": 4, "H": 16, "eta": 0.0, "sampling_fraction": 1.0}
@@ -141,5 +141,5 @@ def test_the_grid_and_the_sweep_compose_a_preset_on_their_maze(tmp_path, capsys)
                          "--models-dir", str(tmp_path / "m"), "planner=vdiff"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1, err
-    assert "eval.planner.dynamics: vdiff plans with the released dynamics model of budget " \
+    assert "eval.planner.scorer.dynamics: vdiff plans with the released dynamics model of budget " \
            "smoke, maze umaze: no releases/smoke/umaze/dynamics/seed0.safetensors" in err

@@ -13,7 +13,8 @@ import torch
 
 from vdiff.cli import main
 from vdiff.config import ConfigError, config_to_dict, load_config
-from vdiff.config.schema import EvalConfig, PlannerConfig
+from vdiff.config.planner import PlannerConfig, ReplanConfig, ScorerConfig
+from vdiff.config.schema import EvalConfig
 from vdiff.data.normalizers import LimitsNormalizer
 from vdiff.evaluation.report import evaluate_checkpoint, evaluate_planner
 from vdiff.planning import ScoreContext
@@ -44,10 +45,12 @@ def checkpoint(tmp_path_factory):
     return save_checkpoint(tiny_system(), tmp_path_factory.mktemp("ckpt") / "tiny.ckpt")
 
 
-def mppi_cfg(**kw) -> EvalConfig:
-    planner = PlannerConfig(name="mppi", k=3, scorer="sim", combine="select", replan="receding",
-                            replan_every=100, warm_start=0.5)
-    return EvalConfig(planner=replace(planner, **kw))
+def mppi_cfg(scorer: str = "sim", every: int = 100, combine: str = "select",
+             **scorer_settings) -> EvalConfig:
+    planner = PlannerConfig(name="mppi", k=3, combine=combine,
+                            scorer=ScorerConfig(kind=scorer, **scorer_settings),
+                            replan=ReplanConfig(kind="receding", every=every, warm_start=0.5))
+    return EvalConfig(planner=planner)
 
 
 def test_config_builds_the_policy_and_json_says_privileged():
@@ -57,7 +60,7 @@ def test_config_builds_the_policy_and_json_says_privileged():
     report = evaluate_planner(system, episodes=2, eval_cfg=mppi_cfg(), progress=False,
                              keep_paths=True)
     data = report.to_json()
-    assert data["privileged"] is True and data["planner_settings"]["scorer"] == "sim"
+    assert data["privileged"] is True and data["planner_settings"]["scorer"]["kind"] == "sim"
     assert data["decisions_per_second"] > 0 and data["plan_stats"]["sample_calls"] == 3  # t=0,100,200
     assert report.plans.shape == (2, 3, 16, 6) and report.plan_steps == [0, 100, 200]
     assert report.figure("t") is not None
@@ -85,25 +88,26 @@ def test_evaluation_repeats_with_its_seed_and_runs_episodes_one_at_a_time(checkp
 
 def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
     gif = tmp_path / "ep.gif"
-    rc = main(["eval", str(checkpoint), "planner=mppi", "eval.planner.k=2", "eval.planner.scorer=plan",
-               "eval.planner.combine=select", "eval.planner.replan=receding",
-               "eval.planner.replan_every=150", "--episodes", "2", "--json", "--video", str(gif),
+    rc = main(["eval", str(checkpoint), "planner=mppi", "eval.planner.k=2", "eval.planner.scorer.kind=plan",
+               "eval.planner.combine=select", "eval.planner.replan.kind=receding",
+               "eval.planner.replan.every=150", "--episodes", "2", "--json", "--video", str(gif),
                "--video-episodes", "1", "--video-backend", "matplotlib"])
     assert rc == 0
     data = json.loads(capsys.readouterr().out)
     assert data["planner"] == "mppi" and data["planner_settings"]["k"] == 2
-    assert data["planner_settings"]["replan_every"] == 150 and data["privileged"] is False
+    assert data["planner_settings"]["replan"]["every"] == 150 and data["privileged"] is False
     assert data["knowledge"] == "dynamics+map"  # the plan scorer: walls and point-mass limits
-    assert data["planner_settings"]["arrival_fractions"] == [1.0, 0.75, 0.5, 0.25]  # the preset's
+    # the preset's
+    assert data["planner_settings"]["goals"]["arrival_fractions"] == [1.0, 0.75, 0.5, 0.25]
     assert data["video"]["backend"] == "matplotlib" and gif.stat().st_size > 1000
     capsys.readouterr()
     for bad, says in ((["eval.planner.k=0"], "eval.planner.k"),
-                      (["eval.planner.arrival_fractions=[1,1.5]"], "eval.planner.arrival_fractions"),
+                      (["eval.planner.goals.arrival_fractions=[1,1.5]"], "eval.planner.goals.arrival_fractions"),
                       # a planner setting as a flag names the word that replaces it
                       (["--scorer", "sim"], "--scorer: the planner's settings are key=value words: "
-                                            "eval.planner.scorer=VALUE"),
+                                            "eval.planner.scorer.kind=VALUE"),
                       (["--planner=mppi"], "planner=NAME"),
-                      (["--no-keep-previous"], "eval.planner.keep_previous=VALUE"),
+                      (["--no-keep-previous"], "eval.planner.replan.keep_previous=VALUE"),
                       (["--sampling-steps", "4"], "eval.sampling_steps=VALUE"),
                       # the evaluations during training's settings are refused, not ignored
                       (["eval.episodes=3"], "eval.episodes: a setting of the evaluations during "
@@ -111,7 +115,7 @@ def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
                       (["eval.seed=2"], "vdiff eval takes seed=N  (-v"),
                       (["planner=nope"], "planner: unknown option 'nope', choose from"),
                       # a preset's released dynamics model of the model's budget and maze
-                      (["planner=vdiff"], "eval.planner.dynamics: vdiff plans with the released "
+                      (["planner=vdiff"], "eval.planner.scorer.dynamics: vdiff plans with the released "
                                           "dynamics model of budget smoke, maze umaze: no "
                                           "releases/smoke/umaze/dynamics/seed0.safetensors")):
         assert main(["eval", str(checkpoint), "--episodes", "1", *bad]) == 2, bad
@@ -125,7 +129,7 @@ def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
 
 def test_cli_eval_takes_key_value_overrides_after_the_options(checkpoint, capsys):
     rc = main(["eval", str(checkpoint), "--episodes", "2", "--json", "planner=mppi",
-               "eval.planner.k=3", "eval.planner.scorer=plan", "eval.sampling_steps=2",
+               "eval.planner.k=3", "eval.planner.scorer.kind=plan", "eval.sampling_steps=2",
                "eval.planner.temperature=0.5", "episodes=2"])  # an option as a word too
     assert rc == 0
     data = json.loads(capsys.readouterr().out)
@@ -150,14 +154,15 @@ def test_cli_eval_runs_the_vdiff_planner_by_name_on_its_models_maze(tmp_path, ca
     data = json.loads(capsys.readouterr().out)
     assert data["planner"] == "vdiff" and data["knowledge"] == "none"
     settings = data["planner_settings"]
-    assert settings["dynamics"] == "releases/cpu/umaze/dynamics/seed0.safetensors"
-    assert settings["tie_break"] == "closest" and "cold_stall" not in settings  # U-Maze's
+    assert settings["scorer"]["dynamics"] == "releases/cpu/umaze/dynamics/seed0.safetensors"
+    assert settings["scorer"]["tie_break"] == "closest"
+    assert "cold_stall" not in settings["replan"]  # U-Maze's
 
 
 def test_cli_plan_draws_candidates(checkpoint, tmp_path, capsys):
     out = tmp_path / "plan.png"
     rc = main(["plan", str(checkpoint), "--start", "3,1", "--goal", "1,1", "--out", str(out),
-               "eval.planner.k=4", "eval.planner.scorer=sim"])
+               "eval.planner.k=4", "eval.planner.scorer.kind=sim"])
     assert rc == 0 and out.stat().st_size > 1000
     data = json.loads(capsys.readouterr().out)
     assert len(data["weights"]) == 4 and data["privileged"] is True
@@ -181,7 +186,7 @@ def test_compare_grid_caches_each_result_and_renders_a_table(checkpoint, tmp_pat
         return main(["compare", *argv])
 
     rows = load_grid("planners")
-    assert rows[0].planner.k == 1 and rows[1].planner.scorer == "sim"  # open loop, the paper
+    assert rows[0].planner.k == 1 and rows[1].planner.scorer.kind == "sim"  # open loop, the paper
     assert len({r.key for r in rows}) == len(rows)  # one result file per setting
     argv = [str(checkpoint), "--episodes", "2", "--rows", "0,6", "--out", str(tmp_path),
             "--no-progress"]
@@ -217,8 +222,8 @@ def test_paper_preset_weights_are_exp_of_normalized_returns_over_4_and_it_follow
     sim = policy.mppi.scorer.scorer  # inside the D4RL normalization
     assert (sim.knowledge, sim.rollout_steps, sim.from_start) == ("simulator", 15, False)
     assert policy.knowledge == "simulator" and policy.privileged
-    seed = build_policy(system, replace(paper, planner=replace(paper.planner,
-                                                               rollout_from="start")))
+    seed = build_policy(system, replace(paper, planner=replace(paper.planner, scorer=replace(
+        paper.planner.scorer, rollout_from="start"))))
     assert seed.mppi.scorer.scorer.from_start
 
     returns = np.linspace(0.0, 150.0, 16)[None]  # [N = 1, K = 16] reward steps
@@ -248,7 +253,7 @@ def test_results_say_what_the_planner_knows():
     expect = {"sim": "simulator", "model": "dynamics+map", "plan": "dynamics+map"}
     for scorer, knowledge in expect.items():
         report = evaluate_planner(system, episodes=1, progress=False,
-                                 eval_cfg=mppi_cfg(scorer=scorer, replan_every=150))
+                                 eval_cfg=mppi_cfg(scorer=scorer, every=150))
         assert report.knowledge == report.to_json()["knowledge"] == knowledge
         assert report.to_json()["privileged"] is (knowledge == "simulator")
         # what its parts read, item by item: the scorer's beside the policy's own

@@ -99,7 +99,7 @@ def plans(maze: str, preset: str, dynamics, block=None):
     of two episodes, the planner built and asked under ``block`` (a context manager yielding the
     simulator's stand-in, or None), the episodes stepped by the simulator outside it."""
     bundle = tiny_bundle(maze)
-    extra = [f"eval.planner.dynamics={dynamics}"] if dynamics else []
+    extra = [f"eval.planner.scorer.dynamics={dynamics}"] if dynamics else []
     eval_cfg = load_config([*TINY, f"maze={maze}", f"planner={preset}", *extra]).eval
     batch = EnvBatch(maze, n=2)
     obs, goal = batch.reset([0, 1])

@@ -10,7 +10,7 @@ import torch
 
 from vdiff.cli import main
 from vdiff.config import ConfigError
-from vdiff.config.schema import PlannerConfig
+from vdiff.config.planner import PlannerConfig, ScorerConfig
 from vdiff.dynamics import save_dynamics
 from vdiff.envs.maps import get_maze, is_free
 from vdiff.models.dynamics import DynamicsEnsemble
@@ -106,8 +106,9 @@ def test_closest_tie_break_ranks_equal_returns_by_the_nearest_approach_only():
     tied = LearnedScorer(step, dtype=torch.float64, tie_break="closest")(plans, ctx)
     np.testing.assert_allclose(tied, [[0.5 * np.exp(-2.0), 0.5 * np.exp(-1.0), 3.5]])
     assert tied[0].argmax() == 2 and tied[0, 1] > tied[0, 0]
-    with pytest.raises(ConfigError, match="^eval.planner.tie_break: applies to the learned"):
-        PlannerConfig(scorer="model", tie_break="closest").validate()
+    with pytest.raises(ConfigError, match=r"^eval.planner.scorer.tie_break: applies to "
+                       r"eval.planner.scorer.kind=learned only, not eval.planner.scorer.kind=model"):
+        ScorerConfig(kind="model", tie_break="closest").validate()
 
 
 def test_the_geodesic_terminal_ranks_unfinished_rollouts_by_the_path_left_round_the_walls():
@@ -151,8 +152,10 @@ def test_the_geodesic_terminal_ranks_unfinished_rollouts_by_the_path_left_round_
     tie = scores["geodesic_tie"]
     assert tie[0] > tie[1] and reached < tie[2] < reached + 1  # a return is never outranked
     assert abs(tie[0] - 0.5 * np.exp(-2.0)) < 0.01
-    with pytest.raises(ConfigError, match="^eval.planner.terminal: needs scorer=learned and rollout=horizon"):
-        PlannerConfig(scorer="learned", dynamics="d.safetensors", terminal="geodesic").validate()
+    with pytest.raises(ConfigError, match="^eval.planner.scorer.terminal: applies to "
+                       "eval.planner.scorer.rollout=horizon only, not "
+                       "eval.planner.scorer.rollout=episode"):
+        ScorerConfig(kind="learned", dynamics="d.safetensors", terminal="geodesic").validate()
     with pytest.raises(ValueError, match="terminal='geodesic' needs a dynamics model"):
         LearnedScorer(teleport, terminal="geodesic")
     with pytest.raises(ValueError, match="tie_break='geodesic' needs a dynamics model"):
@@ -181,19 +184,21 @@ def test_contact_levels_average_each_candidates_scores_over_its_learned_walls():
         LearnedScorer(model, contact="axis", contact_levels=(0.5,))
     with pytest.raises(ValueError, match="fill_holes needs a dynamics model with contact='smooth'"):
         LearnedScorer(model, contact="axis", fill_holes=1.0)
-    with pytest.raises(ConfigError, match="^eval.planner.contact_levels: replaces contact_level"):
-        PlannerConfig(scorer="learned", dynamics="d.safetensors", contact="smooth",
-                      contact_level=0.1, contact_levels=[0.2, 0.4]).validate()
+    with pytest.raises(ConfigError, match="^eval.planner.scorer.contact_levels: replaces contact_level"):
+        ScorerConfig(kind="learned", dynamics="d.safetensors", contact="smooth",
+                     contact_level=0.1, contact_levels=[0.2, 0.4]).validate()
     with pytest.raises(ValueError, match=r"contact_levels must be in \(0, 1\)"):
         LearnedScorer(model, contact="smooth", contact_levels=(0.5, 1.0))
-    for key, value, why in (("contact_levels", [0.5], "applies to contact=smooth only"),
-                            ("contact_levels", [], "must be a non-empty list"),
-                            ("fill_holes", -1.0, "must be >= 0"),
-                            ("fill_holes", 0.5, "applies to contact=smooth only")):
-        with pytest.raises(ConfigError, match=f"^eval.planner.{key}: {why}"):
-            PlannerConfig(scorer="learned", dynamics="d.safetensors", **{key: value}).validate()
-    PlannerConfig(scorer="learned", dynamics="d.safetensors", contact="smooth",
-                  contact_levels=[0.1, 0.5], fill_holes=1.0).validate()
+    axis = "applies to eval.planner.scorer.contact=smooth only, not eval.planner.scorer.contact=axis"
+    for key, value, contact, why in (("contact_levels", [0.5], "axis", axis),
+                                     ("contact_levels", [], "smooth", "must be a non-empty list"),
+                                     ("fill_holes", -1.0, "smooth", "must be >= 0"),
+                                     ("fill_holes", 0.5, "axis", axis)):
+        with pytest.raises(ConfigError, match=f"^eval.planner.scorer.{key}: {why}"):
+            ScorerConfig(kind="learned", dynamics="d.safetensors", contact=contact,
+                         **{key: value}).validate()
+    ScorerConfig(kind="learned", dynamics="d.safetensors", contact="smooth",
+                 contact_levels=[0.1, 0.5], fill_holes=1.0).validate()
 
 
 @pytest.fixture(scope="module")
@@ -213,10 +218,11 @@ def test_registered_unprivileged_knowing_nothing_and_refusing_another_maze(dynam
     assert scores.shape == (3, 6) and np.isfinite(scores).all()
     from vdiff.planning.build import _scorer
 
-    limited = PlannerConfig(scorer="learned", dynamics=str(dynamics_file), rollout="horizon")
+    limited = PlannerConfig(scorer=ScorerConfig(kind="learned", dynamics=str(dynamics_file),
+                                                rollout="horizon"))
     assert _scorer(limited, "umaze", horizon=32).rollout_steps == 31
-    assert _scorer(PlannerConfig(scorer="learned", dynamics=str(dynamics_file)), "umaze",
-                   horizon=32).rollout_steps is None
+    unlimited = PlannerConfig(scorer=ScorerConfig(kind="learned", dynamics=str(dynamics_file)))
+    assert _scorer(unlimited, "umaze", horizon=32).rollout_steps is None
     smooth = build_scorer("learned", "umaze", dynamics=str(dynamics_file), contact="smooth",
                           contact_sigma=1.0)
     assert smooth.step.keywords == {"contact": "smooth", "contact_sigma": 1.0, "contact_level": 0.5,
@@ -238,27 +244,31 @@ def test_registered_unprivileged_knowing_nothing_and_refusing_another_maze(dynam
 
 
 def test_config_needs_the_model_file_and_a_non_negative_weight():
-    with pytest.raises(ConfigError, match="^eval.planner.dynamics: the learned scorer needs"):
-        PlannerConfig(scorer="learned").validate()
-    with pytest.raises(ConfigError, match="^eval.planner.uncertainty_weight"):
-        PlannerConfig(scorer="learned", dynamics="m.safetensors", uncertainty_weight=-1).validate()
-    assert PlannerConfig(scorer="learned", dynamics="m.safetensors").validate().dynamics
-    with pytest.raises(ConfigError, match="^eval.planner.contact: applies to the learned scorer"):
-        PlannerConfig(scorer="model", contact="smooth").validate()
+    with pytest.raises(ConfigError, match="^eval.planner.scorer.dynamics: the learned scorer needs"):
+        PlannerConfig(scorer=ScorerConfig(kind="learned")).validate()
+    with pytest.raises(ConfigError, match="^eval.planner.scorer.uncertainty_weight"):
+        ScorerConfig(kind="learned", dynamics="m.safetensors", uncertainty_weight=-1).validate()
+    assert ScorerConfig(kind="learned", dynamics="m.safetensors").validate().dynamics
+    with pytest.raises(ConfigError, match="^eval.planner.scorer.contact: applies to "
+                                          "eval.planner.scorer.kind=learned only"):
+        ScorerConfig(kind="model", contact="smooth").validate()
     # it rolls out like the model scorer, so it may stop after H - 1 steps (rollout=horizon);
     # from row 0 of every plan (the seed's defect) is the model / sim scorers' only
-    horizon = PlannerConfig(scorer="learned", dynamics="m.safetensors", rollout="horizon")
+    horizon = ScorerConfig(kind="learned", dynamics="m.safetensors", rollout="horizon")
     assert horizon.validate().rollout == "horizon"
-    with pytest.raises(ConfigError, match="^eval.planner.rollout_from: applies to the scorers"):
-        PlannerConfig(scorer="learned", dynamics="m.safetensors", rollout_from="start").validate()
-    with pytest.raises(ConfigError, match="^eval.planner.contact_level: applies to contact=smooth"):
-        PlannerConfig(scorer="learned", dynamics="m.safetensors", contact_level=0.1).validate()
-    with pytest.raises(ConfigError, match=r"^eval.planner.contact_level: must be in \(0, 1\)"):
-        PlannerConfig(scorer="learned", dynamics="m.safetensors", contact="smooth",
-                      contact_level=0).validate()
-    with pytest.raises(ConfigError, match="^eval.planner.contact_sigma: must be > 0"):
-        PlannerConfig(scorer="learned", dynamics="m.safetensors", contact="smooth",
-                      contact_sigma=0).validate()
+    with pytest.raises(ConfigError, match=r"^eval.planner.scorer.rollout_from: applies to "
+                                          r"eval.planner.scorer.kind=model\|sim only, not "
+                                          r"eval.planner.scorer.kind=learned"):
+        ScorerConfig(kind="learned", dynamics="m.safetensors", rollout_from="start").validate()
+    with pytest.raises(ConfigError, match="^eval.planner.scorer.contact_level: applies to "
+                                          "eval.planner.scorer.contact=smooth only"):
+        ScorerConfig(kind="learned", dynamics="m.safetensors", contact_level=0.1).validate()
+    with pytest.raises(ConfigError, match=r"^eval.planner.scorer.contact_level: must be in \(0, 1\)"):
+        ScorerConfig(kind="learned", dynamics="m.safetensors", contact="smooth",
+                     contact_level=0).validate()
+    with pytest.raises(ConfigError, match="^eval.planner.scorer.contact_sigma: must be > 0"):
+        ScorerConfig(kind="learned", dynamics="m.safetensors", contact="smooth",
+                     contact_sigma=0).validate()
 
 
 def test_mppi_preset_plans_with_the_learned_scorer(dynamics_file, tmp_path, capsys):
@@ -276,15 +286,15 @@ def test_mppi_preset_plans_with_the_learned_scorer(dynamics_file, tmp_path, caps
                 "vdiff": {"config": config_to_dict(cfg), "action_dim": 2, "obs_dim": 4,
                           "normalizer": "limits", "commit": "test"}}, ckpt)
     common = ["eval", str(ckpt), "planner=mppi", "--episodes", "1", "eval.planner.k=2", "--json"]
-    assert main([*common, "eval.planner.scorer=learned", f"eval.planner.dynamics={dynamics_file}"]) == 0
+    assert main([*common, "eval.planner.scorer.kind=learned", f"eval.planner.scorer.dynamics={dynamics_file}"]) == 0
     import json
 
     out = json.loads(capsys.readouterr().out)
-    assert out["privileged"] is False and out["planner_settings"]["scorer"] == "learned"
-    assert out["planner_settings"]["dynamics"] == str(dynamics_file)
+    assert out["privileged"] is False and out["planner_settings"]["scorer"]["kind"] == "learned"
+    assert out["planner_settings"]["scorer"]["dynamics"] == str(dynamics_file)
     assert out["plan_stats"]["episode_plans"] >= 2  # it replanned, so it scored
-    for extra, message in (([f"eval.planner.dynamics={tmp_path / 'gone.safetensors'}"], "no such dynamics"),
-                           ([], "eval.planner.dynamics: the learned scorer needs")):
-        assert main([*common, "eval.planner.scorer=learned", *extra]) == 2
+    for extra, message in (([f"eval.planner.scorer.dynamics={tmp_path / 'gone.safetensors'}"], "no such dynamics"),
+                           ([], "eval.planner.scorer.dynamics: the learned scorer needs")):
+        assert main([*common, "eval.planner.scorer.kind=learned", *extra]) == 2
         err = capsys.readouterr().err.strip()
         assert message in err and "\n" not in err

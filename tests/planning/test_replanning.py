@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from vdiff.config.schema import ConfigError, PlannerConfig
+from vdiff.config.planner import PlannerConfig, ReplanConfig
+from vdiff.config.schema import ConfigError
 from vdiff.diffusion import GaussianDiffusion
 from vdiff.planning import (
     MPPI,
@@ -339,6 +340,9 @@ def test_cold_stall_samples_from_noise_only_where_the_particle_left_its_plan():
     np.testing.assert_allclose(warm["states"][0][0], [5.0, 0.0, 1.0, 0.0])
     with pytest.raises(ValueError, match="cold_stall"):
         PlannerPolicy(planner, cold_stall=1.0)
-    with pytest.raises(ConfigError, match="^eval.planner.cold_stall: needs eval.planner.warm_start"):
-        PlannerConfig(cold_stall=0.5).validate()
-    PlannerConfig(cold_stall=0.5, warm_start=0.25).validate()
+    with pytest.raises(ConfigError, match="^eval.planner.replan.cold_stall: needs eval.planner.replan.warm_start"):
+        ReplanConfig(kind="receding", cold_stall=0.5).validate()
+    ReplanConfig(kind="receding", cold_stall=0.5, warm_start=0.25).validate()
+    with pytest.raises(ConfigError, match="^eval.planner.replan.cold_stall: applies to "
+                                          r"eval.planner.replan.kind=anchored\|receding only"):
+        PlannerConfig(replan=ReplanConfig(cold_stall=0.5)).validate()

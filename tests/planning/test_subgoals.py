@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from vdiff.config import ConfigError
-from vdiff.config.schema import PlannerConfig
+from vdiff.config.planner import GoalsConfig, PlannerConfig, ScorerConfig
 from vdiff.dynamics import save_dynamics
 from vdiff.models.dynamics import DynamicsEnsemble
 from vdiff.planning import MPPI, PlannerPolicy
@@ -105,25 +105,28 @@ def test_plans_are_conditioned_on_the_subgoal_and_scored_against_the_goal():
 
 
 def test_config_needs_a_learned_map_and_reach_only_with_subgoals(tmp_path):
-    with pytest.raises(ConfigError, match="^eval.planner.subgoal: needs a learned map"):
-        PlannerConfig(subgoal="geodesic").validate()
-    with pytest.raises(ConfigError, match="^eval.planner.subgoal_reach: applies to subgoal=geodesic"):
-        PlannerConfig(subgoal_reach=0.5).validate()
-    with pytest.raises(ConfigError, match="^eval.planner.subgoal_reach: must be > 0"):
-        PlannerConfig(subgoal="geodesic", dynamics="d.safetensors", subgoal_reach=0).validate()
+    needs = "walks the learned scorer's map: needs eval.planner.scorer.kind=learned"
+    with pytest.raises(ConfigError, match=f"^eval.planner.goals.subgoal: {needs}"):
+        PlannerConfig(goals=GoalsConfig(subgoal="geodesic")).validate()
+    with pytest.raises(ConfigError, match="^eval.planner.goals.reach: applies to subgoal=geodesic"):
+        GoalsConfig(reach=0.5).validate()
+    with pytest.raises(ConfigError, match="^eval.planner.goals.reach: must be > 0"):
+        GoalsConfig(subgoal="geodesic", reach=0).validate()
     from vdiff.planning.build import _subgoals
 
     path = save_dynamics(tmp_path / "u.safetensors", u_map().float(), {"maze": "umaze"})
-    p = PlannerConfig(scorer="learned", dynamics=str(path), subgoal="geodesic",
-                      subgoal_reach=0.75, contact="smooth", contact_level=0.1).validate()
+    p = PlannerConfig(scorer=ScorerConfig(kind="learned", dynamics=str(path), contact="smooth",
+                                          contact_level=0.1),
+                      goals=GoalsConfig(subgoal="geodesic", reach=0.75)).validate()
     built = _subgoals(p, "umaze")
     assert isinstance(built, GeodesicSubgoals) and built.knowledge == "none"
     assert (built.reach, built.sigma, built.level) == (0.75, 1.5, 0.1)
     assert _subgoals(PlannerConfig(), "umaze") is None
-    with pytest.raises(ConfigError, match="^eval.planner.waypoint: needs a learned map"):
-        PlannerConfig(waypoint="sight").validate()
-    alone = _subgoals(PlannerConfig(scorer="learned", dynamics=str(path), waypoint="sight",
-                                    contact="smooth").validate(), "umaze")
+    with pytest.raises(ConfigError, match=f"^eval.planner.goals.waypoint: {needs}"):
+        PlannerConfig(goals=GoalsConfig(waypoint="sight")).validate()
+    alone = _subgoals(PlannerConfig(scorer=ScorerConfig(kind="learned", dynamics=str(path),
+                                                        contact="smooth"),
+                                    goals=GoalsConfig(waypoint="sight")).validate(), "umaze")
     assert alone.sight and not alone.heading  # waypoints only: the plan keeps its goal
     far = np.array([[2.5, 2.5]])
     assert alone(far, np.array([[0.5, 2.5]]), rows_left=10).tolist() == [[0.5, 2.5]]

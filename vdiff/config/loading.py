@@ -22,6 +22,7 @@ from typing import Any, TypeVar
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from vdiff.config.planner import moved_keys, parts
 from vdiff.config.schema import ConfigError, RunConfig, omit_neutral
 
 GROUPS = ("variant", "maze", "param", "budget", "planner")  # merge order: later override earlier
@@ -226,7 +227,8 @@ def compose(overrides: Iterable[str] = (), root: Path | None = None) -> DictConf
     except OmegaConfBaseException as err:
         raise ConfigError(one_line(err)) from None
     return compose_layers(RunConfig, base, {g: root / g for g in GROUPS}, overrides,
-                          variant_key="variant.name", every_maze=("planner",))
+                          variant_key="variant.name", every_maze=("planner",),
+                          refuse=moved_keys())
 
 
 def from_dotlist(dotted: Iterable[str]) -> DictConfig:
@@ -273,8 +275,19 @@ def _plain_choices(obj: Any) -> Any:
 
 
 def to_run_config(cfg: DictConfig | Mapping[str, Any]) -> RunConfig:
-    """Resolve interpolations, build the dataclasses and validate ranges."""
-    return to_validated(cfg, RunConfig)
+    """Resolve interpolations, build the dataclasses and validate ranges; a stored config
+    (a checkpoint's, a release's) with its planner in the flat form of key version 2 is
+    read in parts (``planner.parts``)."""
+    return to_validated(cfg if isinstance(cfg, DictConfig) else stored(cfg), RunConfig)
+
+
+def stored(config: Mapping[str, Any]) -> dict[str, Any]:
+    """A stored run config (plain dicts) with ``eval.planner`` in parts: a new dict when
+    it was flat, else ``config``."""
+    planner = (config.get("eval") or {}).get("planner")
+    if not isinstance(planner, Mapping) or parts(dict(planner)) == planner:
+        return dict(config)
+    return {**config, "eval": {**config["eval"], "planner": parts(dict(planner))}}
 
 
 def load_config(overrides: Iterable[str] = (), root: Path | None = None) -> RunConfig:

@@ -35,17 +35,21 @@ ROLES = (MODEL, EVALUATION, MACHINE, LABEL)
 
 #: The version of the keys these declarations derive. A change of any declaration that
 #: changes a committed key bumps it, and ``vdiff migrate`` rewrites the committed results.
-#: 1: each module's own key lists; 2: every key from the schema's declarations.
-KEY_VERSION = 2
+#: 1: each module's own key lists; 2: every key from the schema's declarations; 3: the
+#: planner's settings in parts (``eval.planner.scorer`` / ``replan`` / ``goals``).
+KEY_VERSION = 3
 
 _UNSET = object()
 
 
 def setting(default: Any = dataclasses.MISSING, *, factory: Any = dataclasses.MISSING,
             role: str | None = None, neutral: Any = _UNSET, resumable: bool = False,
-            model_if: str | None = None, help: str | None = None) -> Any:
+            model_if: str | None = None, help: str | None = None,
+            applies: dict[str, tuple[str, ...]] | None = None) -> Any:
     """A dataclass field with its declaration (see the module's doc), and for the command
-    line, its ``help`` (its choices are its type's, vdiff.config.choices)."""
+    line, its ``help`` (its choices are its type's, vdiff.config.choices). ``applies``: the
+    setting may leave its default only while each named sibling field holds one of its
+    values (``{"kind": ("learned",)}``; ``checks.check_applies``)."""
     if role is not None and role not in ROLES:
         raise ValueError(f"role must be one of {ROLES}, got {role!r}")
     meta: dict[str, Any] = {}
@@ -59,6 +63,8 @@ def setting(default: Any = dataclasses.MISSING, *, factory: Any = dataclasses.MI
         meta["model_if"] = model_if
     if help:
         meta["help"] = help
+    if applies:
+        meta["applies"] = applies
     return dataclasses.field(default=default, default_factory=factory, metadata=meta)
 
 

@@ -8,13 +8,15 @@ failures surface as one :class:`ConfigError` line naming the key, before any wor
 
 from __future__ import annotations
 
-import enum
-import functools
-import typing
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from vdiff.config import roles
+
+# ConfigError as every config module has imported it: from here
+from vdiff.config.checks import ConfigError as ConfigError
+from vdiff.config.checks import check as _check
+from vdiff.config.checks import check_choices
 from vdiff.config.choices import (
     Arrival,
     Combiner,
@@ -25,20 +27,14 @@ from vdiff.config.choices import (
     Normalizer,
     Parameterization,
     Replanning,
-    Rollout,
-    RolloutFrom,
     Sampler,
     Scorer,
-    ScoreScale,
     Segmentation,
-    Subgoal,
     Task,
-    Terminal,
-    TieBreak,
     TimestepWeighting,
-    Waypoint,
     names,
 )
+from vdiff.config.planner import PlannerConfig
 from vdiff.config.roles import EVALUATION, LABEL, MACHINE, setting
 
 PARAMETERIZATIONS = names(Parameterization)
@@ -50,41 +46,8 @@ SCORERS = names(Scorer)
 COMBINERS = names(Combiner)
 REPLANNING = names(Replanning)
 CONTACTS = names(Contact)
-ROLLOUT_SCORERS = ("model", "sim")  # the scorers that roll candidates out and return a return
 SAMPLERS = names(Sampler)
 TASKS = names(Task)
-
-
-class ConfigError(ValueError):
-    """A configuration problem, reported as one line that names the offending key."""
-
-
-def _check(ok: bool, key: str, message: str, value: Any) -> None:
-    if not ok:
-        raise ConfigError(f"{key}: {message}, got {value!r}")
-
-
-@functools.cache
-def choice_fields(cls: type) -> dict[str, type[enum.StrEnum]]:
-    """The fields of a schema dataclass that take a choice, with its enum
-    (vdiff.config.choices)."""
-    hints = typing.get_type_hints(cls)
-    return {f.name: hints[f.name] for f in fields(cls)
-            if isinstance(hints[f.name], type) and issubclass(hints[f.name], enum.StrEnum)}
-
-
-def check_choices(obj: Any, prefix: str = "") -> None:
-    """Every choice of ``obj`` and of its sections is one of its enum's names: OmegaConf
-    checks the composed configs, this a dataclass built in Python (``PlannerConfig(combine=
-    ...)``). A section with a ``validate`` of its own checks its choices there."""
-    kinds = choice_fields(type(obj))
-    for f in fields(obj):
-        value = getattr(obj, f.name)
-        if f.name in kinds:
-            allowed = names(kinds[f.name])
-            _check(value in allowed, f"{prefix}{f.name}", f"must be one of {allowed}", value)
-        elif is_dataclass(value) and not hasattr(value, "validate"):
-            check_choices(value, f"{prefix}{f.name}.")
 
 
 def omit_neutral(plain: dict[str, Any], root: str = "") -> dict[str, Any]:
@@ -187,183 +150,6 @@ class TrainConfig:
     # torch intra-op threads on CPU; None: torch's default
     num_threads: int | None = setting(None, role=MACHINE)
     progress: bool = setting(True, role=MACHINE)
-
-
-@dataclass
-class PlannerConfig:
-    """How evaluation plans (``eval.planner``); ``conf/planner/*.yaml`` are named presets.
-
-    The defaults are Diffuser's open loop: one plan (k = 1) per episode, never replanned.
-    """
-
-    # Each field's help and choices describe its eval.planner.* word (vdiff eval / plan / train).
-    name: str = setting("open_loop", role=LABEL, help="the preset's label, recorded with the results")
-    k: int = setting(1, help="candidate plans per decision (MPPI); 1 = plain Diffuser")
-    scorer: Scorer = setting(
-        Scorer.plan,
-        help="plan: from the plan itself (knows dynamics+map); model: tracked on the point "
-             "mass's equations and the wall map (dynamics+map); sim: tracked in the true "
-             "simulator (simulator, privileged); learned: tracked on dynamics learned from the "
-             "dataset alone (none; needs dynamics)")
-    combine: Combiner = setting(Combiner.select,
-                           help="mean: the paper's weighted mean; select: best; sample: by weight")
-    temperature: float = setting(1.0, help="softmax(score / temperature), in the units of score")
-    score: ScoreScale = setting(ScoreScale.steps, neutral="steps",
-                         help="model / sim scorers: the return in reward steps, or D4RL's "
-                              "normalized score of it, (R - ref_min) / (ref_max - ref_min), "
-                              "the seed paper's scale")
-    rollout: Rollout = setting(Rollout.episode, neutral="episode",
-                           help="model / sim / learned rollouts: to the episode's end, or H - 1 "
-                                "steps (the seed's)")
-    rollout_from: RolloutFrom = setting(RolloutFrom.current, neutral="current",
-                                help="model / sim rollouts track from the row holding the "
-                                     "current state, or from row 0 of every plan, also when "
-                                     "re-sampled at t > 0 (the seed's code; a defect)")
-    replan: Replanning = setting(Replanning.none,
-                          help="none | anchored (the paper's code) | receding")
-    replan_every: int | None = setting(
-        None, help="steps between plans (default: horizon // num_segments)")
-    num_segments: int = setting(4, help="the paper's segments of the horizon")
-    warm_start: float = setting(
-        0.0, help="replans re-noise the previous plan to this fraction of T (0: from noise)")
-    keep_previous: bool = setting(
-        False, help="a replan scores the plan being followed beside the new ones")
-    cold_stall: float = setting(
-        0.0, neutral=0.0,
-        help="with warm_start: a replan samples from noise instead where the particle covered "
-             "less than this fraction of the distance its plan covered since the last plan "
-             "(pinned on a wall, the plan it follows and its re-noised copies have failed); 0: "
-             "never")
-    arrival_fractions: list[float] | None = setting(
-        None, neutral=None,
-        help="candidates that arrive early: with the current state on row r, candidate j "
-             "puts the goal on row r + round(f (H - 1 - r)), f = arrival_fractions[j % len], "
-             "and stays there (default: all on row H - 1, Diffuser)")
-    dynamics: str | None = setting(
-        None, neutral=None, help="the learned scorer's model file (vdiff dynamics train)")
-    uncertainty_weight: float = setting(
-        0.0, neutral=0.0, help="learned scorer: reward steps taken off per unit of the "
-                               "ensemble's disagreement, summed over the rollout")
-    tie_break: TieBreak = setting(
-        TieBreak.none, neutral="none",
-        help="learned scorer: closest ranks candidates that earn the same return by how near "
-             "their rollout comes to the goal (+ 0.5 exp(-d_min), under one reward step); "
-             "geodesic measures d along the shortest path on the learned map")
-    terminal: Terminal = setting(
-        Terminal.none, neutral="none",
-        help="learned scorer with rollout=horizon: geodesic adds the return the learned map "
-             "promises after the rollout (the steps left less the shortest path on the map "
-             "to the goal at the dataset's speed)")
-    subgoal: Subgoal = setting(
-        Subgoal.none, neutral="none",
-        help="geodesic: when the goal is farther along the learned map's shortest path than "
-             "subgoal_reach plans' travel, plans are conditioned on the point that far along "
-             "that path instead (needs dynamics); the scorer still scores the goal")
-    subgoal_reach: float = setting(
-        1.0, neutral=1.0, help="subgoal=geodesic, waypoint=sight: how far along the path, as a "
-                               "fraction of the distance the dataset's RMS speed covers in "
-                               "the plan's rows")
-    waypoint: Waypoint = setting(
-        Waypoint.none, neutral="none",
-        help="sight: where the plan's goal (or subgoal) is out of straight sight on the "
-             "learned map, the farthest point of the shortest path to it that is in sight is "
-             "conditioned, its position alone, on the row the dataset's RMS speed reaches it "
-             "(needs dynamics): the model, conditioned on a goal across a wall, plans through it")
-    contact: Contact = setting(
-        Contact.axis, neutral="axis",
-        help="learned scorer: a step leaving the learned map is cancelled axis by axis (axis) "
-             "or slides along the map's blurred edge (smooth), as along a wall")
-    contact_sigma: float = setting(
-        1.5, neutral=1.5, help="learned scorer, smooth contact: the blur of the map's grid, "
-                               "in grid cells")
-    contact_level: float = setting(
-        0.5, neutral=0.5, help="learned scorer, smooth contact: the blurred grid's level that "
-                               "is the learned wall (0.5: a straight edge of the visited grid; "
-                               "lower: wider, toward the free space the dataset rarely visits)")
-    contact_levels: list[float] | None = setting(
-        None, neutral=None,
-        help="learned scorer, smooth contact: every candidate rolled out against the learned "
-             "wall at each of these levels and its scores averaged (the wall's place is "
-             "uncertain: the expert keeps off the true walls); default: contact_level alone")
-    fill_holes: float = setting(
-        0.0, neutral=0.0,
-        help="learned scorer, smooth contact: unvisited regions of the map enclosed by visited "
-             "ones and smaller than this area (square maze units) count as free (an open "
-             "room's centre the expert steers round); 0: none")
-
-    def validate(self) -> PlannerConfig:
-        check_choices(self, "eval.planner.")
-        _check(self.k >= 1, "eval.planner.k", "must be >= 1", self.k)
-        _check(self.scorer != Scorer.learned or bool(self.dynamics), "eval.planner.dynamics",
-               "the learned scorer needs a model file (vdiff dynamics train writes one)",
-               self.dynamics)
-        _check(self.uncertainty_weight >= 0, "eval.planner.uncertainty_weight", "must be >= 0",
-               self.uncertainty_weight)
-        _check(self.tie_break == TieBreak.none or self.scorer == Scorer.learned, "eval.planner.tie_break",
-               "applies to the learned scorer only", self.tie_break)
-        _check(self.terminal == Terminal.none or (self.scorer == Scorer.learned and self.rollout == Rollout.horizon),
-               "eval.planner.terminal", "needs scorer=learned and rollout=horizon (a rollout "
-               "that ends before the episode)", self.terminal)
-        _check(self.subgoal == Subgoal.none or bool(self.dynamics), "eval.planner.subgoal",
-               "needs a learned map: eval.planner.dynamics=PATH", self.subgoal)
-        _check(self.subgoal_reach > 0, "eval.planner.subgoal_reach", "must be > 0",
-               self.subgoal_reach)
-        _check(self.subgoal_reach == 1.0 or self.subgoal != Subgoal.none or self.waypoint != Waypoint.none,
-               "eval.planner.subgoal_reach", "applies to subgoal=geodesic or waypoint=sight only",
-               self.subgoal_reach)
-        _check(self.waypoint == Waypoint.none or bool(self.dynamics), "eval.planner.waypoint",
-               "needs a learned map: eval.planner.dynamics=PATH", self.waypoint)
-        _check(self.contact == Contact.axis or self.scorer == Scorer.learned, "eval.planner.contact",
-               "applies to the learned scorer only", self.contact)
-        _check(self.contact_sigma > 0, "eval.planner.contact_sigma", "must be > 0",
-               self.contact_sigma)
-        _check(0 < self.contact_level < 1, "eval.planner.contact_level", "must be in (0, 1)",
-               self.contact_level)
-        _check(self.contact_level == 0.5 or self.contact == Contact.smooth, "eval.planner.contact_level",
-               "applies to contact=smooth only", self.contact_level)
-        levels = self.contact_levels
-        _check(levels is None or (len(levels) >= 1 and all(0 < v < 1 for v in levels)),
-               "eval.planner.contact_levels", "must be a non-empty list of levels in (0, 1)",
-               levels)
-        _check(levels is None or self.contact == Contact.smooth, "eval.planner.contact_levels",
-               "applies to contact=smooth only", levels)
-        # the rollouts take contact_levels, paths along the map contact_level: one of the two
-        _check(levels is None or self.contact_level == 0.5, "eval.planner.contact_levels",
-               "replaces contact_level for the rollouts; leave contact_level at 0.5", levels)
-        _check(self.fill_holes >= 0, "eval.planner.fill_holes", "must be >= 0", self.fill_holes)
-        _check(self.fill_holes == 0 or self.contact == Contact.smooth, "eval.planner.fill_holes",
-               "applies to contact=smooth only", self.fill_holes)
-        _check(self.temperature >= 0, "eval.planner.temperature", "must be >= 0 (0: argmax)",
-               self.temperature)
-        for key, value, neutral, scorers in (
-                ("score", self.score, "steps", ROLLOUT_SCORERS),
-                ("rollout", self.rollout, "episode", (*ROLLOUT_SCORERS, "learned")),
-                ("rollout_from", self.rollout_from, "current", ROLLOUT_SCORERS)):
-            # the plan scorer neither rolls out nor returns a return
-            _check(value == neutral or self.scorer in scorers, f"eval.planner.{key}",
-                   f"applies to the scorers {scorers}, not {self.scorer!r}", value)
-        _check(self.replan_every is None or self.replan_every >= 1, "eval.planner.replan_every",
-               "must be >= 1 or null", self.replan_every)
-        _check(self.num_segments >= 1, "eval.planner.num_segments", "must be >= 1",
-               self.num_segments)
-        _check(0 <= self.warm_start <= 1, "eval.planner.warm_start", "must be in [0, 1]",
-               self.warm_start)
-        _check(0 <= self.cold_stall < 1, "eval.planner.cold_stall", "must be in [0, 1)",
-               self.cold_stall)
-        _check(self.cold_stall == 0 or self.warm_start > 0, "eval.planner.cold_stall",
-               "needs eval.planner.warm_start > 0 (replans are cold already)", self.cold_stall)
-        if self.arrival_fractions is not None:
-            fractions = self.arrival_fractions
-            _check(isinstance(fractions, list | tuple) and len(fractions) > 0
-                   and all(isinstance(f, int | float) and not isinstance(f, bool) and 0 < f <= 1
-                           for f in fractions),
-                   "eval.planner.arrival_fractions", "must be a non-empty list of fractions in "
-                   "(0, 1], or null", fractions)
-            # a weighted mean of plans that arrive on different rows neither arrives nor holds
-            _check(self.combine != Combiner.mean, "eval.planner.combine",
-                   "mean averages plans that arrive on different rows: use select or sample "
-                   "with eval.planner.arrival_fractions", self.combine)
-        return self
 
 
 @dataclass

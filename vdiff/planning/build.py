@@ -18,13 +18,8 @@ from vdiff.checkpoints import RELEASES, dynamics_release
 from vdiff.config.choices import Replanning, Rollout, RolloutFrom, ScoreScale, Subgoal, Waypoint
 from vdiff.config.choices import Scorer as ScorerName
 from vdiff.config.knowledge import Read, knowledge, union
-from vdiff.config.schema import (
-    ROLLOUT_SCORERS,
-    ConfigError,
-    EvalConfig,
-    PlannerConfig,
-    omit_neutral,
-)
+from vdiff.config.planner import ROLLOUT_SCORERS, PlannerConfig
+from vdiff.config.schema import ConfigError, EvalConfig, omit_neutral
 from vdiff.envs.maps import get_maze
 from vdiff.planning.bundle import PlannerBundle
 from vdiff.planning.learned import GeodesicSubgoals, LearnedScorer, load_learned_dynamics
@@ -42,7 +37,7 @@ from vdiff.planning.scorers import (
     build_scorer,
 )
 
-#: ``eval.planner.dynamics`` as a preset writes it (conf/planner/vdiff.yaml, learned.yaml)
+#: ``eval.planner.scorer.dynamics`` as a preset writes it (conf/planner/vdiff.yaml, learned.yaml)
 #: and the planner grid's rows: no file but the released dynamics model of the evaluated
 #: model's budget and maze, so that one preset serves every maze and budget. Filled in where
 #: that model is known (``on_model``; the table and the grid with their own releases folder).
@@ -54,14 +49,14 @@ def released_dynamics(planner: PlannerConfig, budget: str, maze: str,
     """``planner`` with ``RELEASED_DYNAMICS`` replaced by ``releases/<budget>/<maze>/``'s
     dynamics model (``checkpoints.dynamics_release``); any other planner unchanged.
     ``present``: a file that is not there is refused in one line (before any work)."""
-    if planner.dynamics != RELEASED_DYNAMICS:
+    if planner.scorer.dynamics != RELEASED_DYNAMICS:
         return planner
     path = dynamics_release(budget, maze, releases)
     if present and not path.is_file():
-        raise ConfigError(f"eval.planner.dynamics: {planner.name} plans with the released "
+        raise ConfigError(f"eval.planner.scorer.dynamics: {planner.name} plans with the released "
                           f"dynamics model of budget {budget}, maze {maze}: no {path} here (run "
-                          "from the repository's root, or give eval.planner.dynamics=PATH)")
-    return replace(planner, dynamics=str(path))
+                          "from the repository's root, or give eval.planner.scorer.dynamics=PATH)")
+    return replace(planner, scorer=replace(planner.scorer, dynamics=str(path)))
 
 
 def on_model(eval_cfg: EvalConfig, bundle: PlannerBundle) -> EvalConfig:
@@ -89,22 +84,23 @@ def build_policy(bundle: PlannerBundle, eval_cfg: EvalConfig | None = None, seed
     scored = _scored(p)
     scorer = _scorer(p, bundle.cfg.maze.name, bundle.horizon) if scored else None
     mppi = MPPI(scorer, k=p.k, temperature=p.temperature, combine=p.combine, seed=seed)
-    replanning = build_replanning(p.replan, bundle.horizon, p.replan_every, p.num_segments)
-    warm = WarmStart(p.warm_start) if p.warm_start > 0 and p.replan != Replanning.none else None
+    r = p.replan
+    replanning = build_replanning(r.kind, bundle.horizon, r.every, r.num_segments)
+    warm = WarmStart(r.warm_start) if r.warm_start > 0 and r.kind != Replanning.none else None
     generator = torch.Generator(device=planner.device).manual_seed(seed)
     # the task's time limit (Read.episode_length): the dataset cannot tell it, its expert
     # reaches every goal well within it
     return PlannerPolicy(planner, mppi, replanning, warm, generator=generator,
                          keep_history=keep_history,
                          episode_steps=get_maze(bundle.cfg.maze.name).max_episode_steps,
-                         keep_previous=scored and p.keep_previous, cold_stall=p.cold_stall,
-                         arrival_fractions=p.arrival_fractions,
+                         keep_previous=scored and r.keep_previous, cold_stall=r.cold_stall,
+                         arrival_fractions=p.goals.arrival_fractions,
                          subgoals=_subgoals(p, bundle.cfg.maze.name))
 
 
 def _scored(p: PlannerConfig) -> bool:
     """Whether plans are scored: several candidates, or the followed plan kept beside a new one."""
-    return p.k > 1 or (p.keep_previous and p.replan != Replanning.none)
+    return p.k > 1 or (p.replan.keep_previous and p.replan.kind != Replanning.none)
 
 
 #: The class each scorer name builds (``build_scorer``), whose ``reads`` it declares.
@@ -116,9 +112,10 @@ def declared_reads(p: PlannerConfig) -> frozenset[Read]:
     """What a policy built from ``p`` reads (its ``PlannerPolicy.reads``), from the
     declarations of the parts ``build_policy`` gives it, without building them (no model
     file is read): the table's columns and stored results are checked against it."""
-    scorer = SCORER_TYPES[p.scorer] if _scored(p) else None
-    normalized = D4RLNormalized if scorer is not None and p.score == ScoreScale.normalized else None
-    subgoals = GeodesicSubgoals if _has_subgoals(p) else None
+    scorer = SCORER_TYPES[p.scorer.kind] if _scored(p) else None
+    normalized = D4RLNormalized if scorer is not None and p.scorer.score == ScoreScale.normalized \
+        else None
+    subgoals = GeodesicSubgoals if p.goals.on_map else None
     # build_policy always gives the policy the episode's length, which its scorer sees
     length = {Read.episode_length} if scorer is not None else set()
     return PlannerPolicy.READS | length | union(scorer, normalized, subgoals)
@@ -129,36 +126,34 @@ def declared_knowledge(p: PlannerConfig) -> Knowledge:
     return knowledge(declared_reads(p))
 
 
-def _has_subgoals(p: PlannerConfig) -> bool:
-    return p.subgoal != Subgoal.none or p.waypoint != Waypoint.none
-
-
 def _subgoals(p: PlannerConfig, maze: str) -> GeodesicSubgoals | None:
-    """The subgoals ``p.subgoal`` and waypoints ``p.waypoint`` name, on the learned map the
-    scorer walls with."""
-    if not _has_subgoals(p):
+    """The subgoals ``p.goals.subgoal`` and waypoints ``p.goals.waypoint`` name, on the
+    learned map the scorer walls with."""
+    g, s = p.goals, p.scorer
+    if not g.on_map:
         return None
-    who = f"subgoal={p.subgoal}" if p.subgoal != Subgoal.none else f"waypoint={p.waypoint}"
-    model = load_learned_dynamics(maze, p.dynamics, who=who)
-    return GeodesicSubgoals(model, reach=p.subgoal_reach, sigma=p.contact_sigma,
-                            level=p.contact_level, holes=p.fill_holes,
-                            heading=p.subgoal == Subgoal.geodesic, sight=p.waypoint == Waypoint.sight)
+    who = f"subgoal={g.subgoal}" if g.subgoal != Subgoal.none else f"waypoint={g.waypoint}"
+    model = load_learned_dynamics(maze, s.dynamics, who=who)
+    return GeodesicSubgoals(model, reach=g.reach, sigma=s.contact_sigma,
+                            level=s.contact_level, holes=s.fill_holes,
+                            heading=g.subgoal == Subgoal.geodesic, sight=g.waypoint == Waypoint.sight)
 
 
 def _scorer(p: PlannerConfig, maze: str, horizon: int) -> Scorer:
-    """The scorer ``p`` names, with its rollout settings (model / sim) and score scale."""
+    """The scorer ``p.scorer`` names, with its rollout settings and score scale."""
+    s = p.scorer
     kwargs: dict[str, Any] = {}
-    if p.scorer == ScorerName.learned:
-        kwargs = {"dynamics": p.dynamics, "uncertainty_weight": p.uncertainty_weight,
-                  "tie_break": p.tie_break, "terminal": p.terminal, "contact": p.contact,
-                  "contact_sigma": p.contact_sigma, "contact_level": p.contact_level,
-                  "contact_levels": p.contact_levels, "fill_holes": p.fill_holes,
-                  "rollout_steps": horizon - 1 if p.rollout == Rollout.horizon else None}
-    if p.scorer in ROLLOUT_SCORERS:
-        kwargs = {"rollout_steps": horizon - 1 if p.rollout == Rollout.horizon else None,
-                  "from_start": p.rollout_from == RolloutFrom.start}
-    scorer = build_scorer(p.scorer, maze, **kwargs)
-    return D4RLNormalized(scorer, maze) if p.score == ScoreScale.normalized else scorer
+    if s.kind == ScorerName.learned:
+        kwargs = {"dynamics": s.dynamics, "uncertainty_weight": s.uncertainty_weight,
+                  "tie_break": s.tie_break, "terminal": s.terminal, "contact": s.contact,
+                  "contact_sigma": s.contact_sigma, "contact_level": s.contact_level,
+                  "contact_levels": s.contact_levels, "fill_holes": s.fill_holes,
+                  "rollout_steps": horizon - 1 if s.rollout == Rollout.horizon else None}
+    if s.kind in ROLLOUT_SCORERS:
+        kwargs = {"rollout_steps": horizon - 1 if s.rollout == Rollout.horizon else None,
+                  "from_start": s.rollout_from == RolloutFrom.start}
+    scorer = build_scorer(s.kind, maze, **kwargs)
+    return D4RLNormalized(scorer, maze) if s.score == ScoreScale.normalized else scorer
 
 
 def planner_meta(policy: PlannerPolicy, eval_cfg: EvalConfig) -> dict[str, Any]:

@@ -284,7 +284,7 @@ class GeodesicSubgoals(Declares):
 def load_learned_dynamics(maze: str, dynamics: str | Path | None, who: str = "the learned scorer"):
     """The dynamics model file for ``maze``; a file for another maze is refused."""
     if not dynamics:
-        raise ValueError(f"{who} needs a dynamics model: eval.planner.dynamics=PATH "
+        raise ValueError(f"{who} needs a dynamics model: eval.planner.scorer.dynamics=PATH "
                          "(vdiff dynamics train writes one)")
     from vdiff.dynamics.io import load_dynamics
 

@@ -32,8 +32,9 @@ RECORDS = Path("results") / "records"
 #: declared roles (key version 2; ``vdiff migrate`` rewrites version 1 records); 3: a learned
 #: scorer's cell is keyed by its dynamics release's content (``dynamics_sha256``), not only
 #: its path; 4: ``config_hash`` is ``identity.digest`` (canonical JSON: no spaces), the one
-#: hash of every key.
-RECORD_VERSION = 4
+#: hash of every key; 5: the planner in parts (key version 3: ``eval.planner.scorer`` /
+#: ``replan`` / ``goals``, the dynamics release's sha256 under ``scorer``).
+RECORD_VERSION = 5
 
 
 @dataclasses.dataclass
@@ -98,10 +99,10 @@ def comparable(config: Mapping[str, Any], kind: str) -> dict[str, Any]:
 
         return baseline_comparable(json.loads(json.dumps(config)))
     out = result_config(json.loads(json.dumps(config)))
-    planner = out.get("eval", {}).get("planner", {})
-    if planner.get("dynamics"):
-        planner["dynamics_sha256"] = _release_digest(planner["dynamics"])
-        planner["dynamics"] = repo_relative(planner["dynamics"])
+    scorer = out.get("eval", {}).get("planner", {}).get("scorer", {})
+    if scorer.get("dynamics"):
+        scorer["dynamics_sha256"] = _release_digest(scorer["dynamics"])
+        scorer["dynamics"] = repo_relative(scorer["dynamics"])
     return out
 
 
@@ -162,7 +163,7 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
                                          evaluate=(), depends=None)
             return resolve_cell(column, maze, seed, opts)
         planner = evaluated.eval.planner
-        if planner.dynamics == RELEASED_DYNAMICS:  # a preset's: this table's release of it
+        if planner.scorer.dynamics == RELEASED_DYNAMICS:  # a preset's: this table's release of it
             dynamics = dynamics_path(opts, maze)
             if not dynamics.is_file():
                 from vdiff.dynamics.config import load_dynamics_config
@@ -172,7 +173,7 @@ def resolve_cell(column: Column, maze: str, seed: int, opts: Options) -> Cell:
                 load_dynamics_config([f"maze={maze}", f"budget={opts.budget}"])
             evaluated.eval.planner = released_dynamics(planner, opts.budget, maze,
                                                        opts.releases_dir)
-            evaluate.append(f"eval.planner.dynamics={dynamics}")
+            evaluate.append(f"eval.planner.scorer.dynamics={dynamics}")
     check_knows(column, maze, (evaluated or cfg).eval.planner)
     config = comparable(config_to_dict(evaluated or cfg), "planner")
     return Cell(column, maze, seed, cfg, config, config_hash(config),

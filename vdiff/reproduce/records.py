@@ -129,13 +129,20 @@ def migrate_record(record: dict[str, Any]) -> dict[str, Any]:
     returns, times and provenance untouched). Version 1 kept its config less a hand-kept
     list of machine keys; version 2 keys it by the schema's declared roles, which also
     leave out labels (``budget``, ``variant``, ``param``, a preset's name),
-    ``train.val_batches`` and the other baselines' sections: the hash is made again from
-    the stored config, nothing is evaluated."""
-    if record.get("record_version", 1) >= RECORD_VERSION:
+    ``train.val_batches`` and the other baselines' sections; version 5 holds the planner in
+    parts (``config.planner.parts``: each flat setting moved to its part, the recorded
+    dynamics sha256 with it, nothing read again). The hash is made again from the stored
+    config, nothing is evaluated."""
+    from vdiff.config.loading import stored
+
+    version = record.get("record_version", 1)
+    if version >= RECORD_VERSION:
         return record
     column = BY_KEY.get(str(record.get("column")))
     kind = "baseline" if column is not None and column.is_baseline else "planner"
-    config = comparable(record.get("config") or {}, kind)
+    config = stored(record.get("config") or {}) if kind == "planner" else record.get("config") or {}
+    # a version-4 config is comparable already: its keys move, its values stay
+    config = config if version == 4 else comparable(config, kind)
     out = dict(record, record_version=RECORD_VERSION, config_hash=config_hash(config))
     out["config"] = config  # last, as make_record writes it
     return out

@@ -96,7 +96,7 @@ def _train_cell(cell: Cell) -> dict[str, Any]:
 def _evaluate_cell(cell: Cell, dependency: Cell, opts: Options) -> dict[str, Any]:
     """The dependency's trained model (its checkpoint where it trained, else its release)
     evaluated with the column's overrides (planner, eta)."""
-    if cell.evaluated is not None and cell.evaluated.eval.planner.scorer == Scorer.learned:
+    if cell.evaluated is not None and cell.evaluated.eval.planner.scorer.kind == Scorer.learned:
         ensure_dynamics(opts, cell.maze)
         # keyed by the dynamics model's content, which exists only now when it was just trained
         from vdiff.config import config_to_dict
