@@ -41,7 +41,7 @@ import json
 import platform
 import sys
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -262,7 +262,7 @@ def bench(args: argparse.Namespace) -> int:
         "replan_every": preset.replan.every,
         "threads": torch.get_num_threads(), "torch": torch.__version__,
         "machine": platform.processor() or platform.machine(), "matmul_gflops": round(gflops),
-        "checkpoint": args.checkpoint, "planner_preset": {**preset.__dict__},
+        "checkpoint": args.checkpoint, "planner_preset": asdict(preset),
         "models": {name: describe(s) for name, s in systems.items()},
         "target": {"decisions_per_second_k16": TARGET_DPS, "best_k16": best16, "met": met,
                    "setting_differs": off},

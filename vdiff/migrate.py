@@ -19,9 +19,15 @@ from pathlib import Path
 from vdiff.atomic import existing_dir, write_text_atomic
 from vdiff.config.roles import KEY_VERSION
 
-#: Where the repository keeps keyed results (the planner grids under results/planners/MAZE/,
-#: the planning-cost grids under results/planning_cost/MAZE/).
-DEFAULT_PATHS = ("results/records", "results/planners", "results/planning_cost")
+#: Where the repository keeps results: the table's records (results/records/), the planner
+#: grids' (results/planners/MAZE/, results/planning_cost/MAZE/), the studies' `vdiff eval`
+#: results and records beside their READMEs, and the benchmarks' evaluations.
+DEFAULT_PATHS = ("results", "benchmarks/results")
+
+#: A JSON file found in a folder is a result when it has one of these keys; one with none
+#: (an audit's output, a baseline's eval.json, the table) is another output and is left
+#: alone. A file named on the command line must be a result.
+RESULT_KEYS = frozenset({"column", "config_hash", "record_version", "planner_settings"})
 
 
 def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
@@ -32,12 +38,17 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
 
     changes: list[str] = []
     labels = grid_labels()
-    files = []
+    files: list[tuple[Path, bool]] = []  # each with whether it was named
     for root in map(Path, paths):
-        files += [root] if root.is_file() else sorted(existing_dir(root, "migrate").rglob("*.json"))
-    # every file read before any is rewritten; one that is not a result is named, never
-    # skipped (it may be a damaged one)
-    read = [(path, _result(path, read_json_object(path, "result"))) for path in files]
+        files += [(root, True)] if root.is_file() else [
+            (path, False) for path in sorted(existing_dir(root, "migrate").rglob("*.json"))]
+    # every file read before any is rewritten; a named one that is not a result, or a found
+    # one that looks like one but is not (it may be a damaged one), is named, never skipped
+    read = []
+    for path, named in files:
+        data = read_json_object(path, "result") if named else _found(path)
+        if data is not None:
+            read.append((path, _result(path, data)))
     for path, data in read:
         if _is_record(data):  # a table record, whole, of a version this checkout knows
             # recorded before records said what the planner knew
@@ -56,7 +67,7 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
             # planner's settings in parts, under the name it was given
             new = _in_parts(path, data)
             if new is not data:
-                changes.append(f"{path}: planner_settings in parts (key version {KEY_VERSION})")
+                changes.append(f"{path}: its planner in parts (key version {KEY_VERSION})")
                 if not dry_run:
                     _rewrite(path, new)
         else:  # a compared planner
@@ -65,7 +76,7 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
             new = _described(path, moved, labels.get(key))
             if new is not data:
                 changes.append(f"{path}: " + ", ".join(
-                    [*([f"planner_settings in parts (key version {KEY_VERSION})"]
+                    [*([f"its planner in parts (key version {KEY_VERSION})"]
                        if moved is not data else []),
                      *(f"{field} {data.get(field)!r} -> {new[field]!r}"
                        for field in ("label", "knowledge") if new[field] != data.get(field))]))
@@ -104,18 +115,37 @@ def _rewrite(path: Path, data: dict) -> None:
 
 
 def _in_parts(path: Path, data: dict) -> dict:
-    """A planner result with its ``planner_settings`` in parts (``config.planner.parts``: the
-    flat settings of key version 2 moved, their values as they were); ``data`` when they
-    are already."""
+    """A planner result with its ``planner_settings`` and the run config it stores (the
+    model's, ``config``) in parts (``config.planner.parts``: the flat settings of key
+    version 2 moved, their values as they were); ``data`` when they are already."""
+    from vdiff.config.loading import stored
     from vdiff.config.planner import parts
     from vdiff.config.schema import ConfigError
 
+    new = dict(data)
     try:
-        settings = parts(dict(data["planner_settings"]))
+        new["planner_settings"] = parts(dict(data["planner_settings"]))
+        if isinstance(data.get("config"), dict):
+            new["config"] = stored(data["config"])
     except ConfigError as err:  # a retired setting
         raise ValueError(f"{path}: its planner's settings cannot be moved to parts "
                          f"({err})") from None
-    return data if settings == data["planner_settings"] else dict(data, planner_settings=settings)
+    return data if new == data else new
+
+
+def _found(path: Path) -> dict | None:
+    """A JSON file found in a folder: its object when it may be a result (``RESULT_KEYS``),
+    None when it is another output (a list, an object with none of them); an empty or
+    invalid file is named (``read_json_object``)."""
+    from vdiff.reproduce.records import read_json_object
+
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        data = None
+    if isinstance(data, list) or (isinstance(data, dict) and not RESULT_KEYS & set(data)):
+        return None
+    return read_json_object(path, "result")
 
 
 def _is_record(data: dict) -> bool:

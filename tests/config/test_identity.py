@@ -200,12 +200,44 @@ def test_compared_planner_results_are_renamed_to_their_new_key(tmp_path):
     old = tmp_path / "model-select-receding-0123456789-seed1.json"
     old.write_text(json.dumps({"planner_settings": settings, "train_seed": 1, "label": "x",
                                "maze": "umaze", "knowledge": "dynamics+map"}))
-    # a plain `vdiff eval` result (no grid row, no label) keeps the name it was given
-    (tmp_path / "my_eval.json").write_text(json.dumps({"planner_settings": settings, "train_seed": 1}))
+    # a plain `vdiff eval` result (no grid row, no label) keeps the name it was given; its
+    # planner and its model's stored config, flat as key version 2 wrote them, move to parts
+    flat = {"name": "mppi", "k": 16, "scorer": "model", "replan": "receding", "replan_every": 32,
+            "warm_start": 0.25, "arrival_fractions": [1.0, 0.5]}
+    (tmp_path / "my_eval.json").write_text(json.dumps({
+        "planner_settings": flat, "train_seed": 1, "config": {"seed": 1, "eval": {
+            "sampler": "ddpm", "planner": flat}}}))
     assert migrate([tmp_path], dry_run=True) and old.is_file()
     migrate([tmp_path])
     assert (tmp_path / f"{Row('x', planner).key}-seed1.json").is_file() and not old.exists()
-    assert (tmp_path / "my_eval.json").is_file()
+    mine = json.loads((tmp_path / "my_eval.json").read_text())
+    in_parts = {"name": "mppi", "k": 16, "scorer": {"kind": "model"},
+                "replan": {"kind": "receding", "every": 32, "warm_start": 0.25},
+                "goals": {"arrival_fractions": [1.0, 0.5]}}
+    assert mine["planner_settings"] == in_parts and mine["train_seed"] == 1
+    assert mine["config"] == {"seed": 1, "eval": {"sampler": "ddpm", "planner": in_parts}}
+    assert migrate([tmp_path]) == []  # once
+
+
+def test_migrate_walks_a_folder_past_other_outputs(tmp_path):
+    """In a folder, a JSON file with none of a result's keys (an audit's output, the table, a
+    list of reference scores) is another output, left alone; one with one of them must be a
+    result, and an unreadable one is named."""
+    from vdiff.migrate import migrate
+
+    (tmp_path / "audit.json").write_text(json.dumps({"maze": "umaze", "decisions": []}))
+    (tmp_path / "scores.json").write_text("[1, 2]")
+    assert migrate([tmp_path]) == []
+    broken = tmp_path / "broken.json"
+    broken.write_text(json.dumps({"planner_settings": {"scorer": "sim", "retired": 1}}))
+    with pytest.raises(ValueError, match="broken.json: its planner's settings cannot be moved "
+                                         "to parts"):
+        migrate([tmp_path])
+    for text, says in (("{", r"not a result \(invalid JSON"), ("", r"not a result \(an empty")):
+        broken.write_text(text)
+        with pytest.raises(ValueError, match=f"broken.json: {says}"):
+            migrate([tmp_path])
+    assert json.loads((tmp_path / "audit.json").read_text()) == {"maze": "umaze", "decisions": []}
 
 
 def test_compared_planner_results_get_their_rows_label_and_their_scorers_knowledge(tmp_path):

@@ -138,8 +138,10 @@ class Costs:
 
 
 def _planner(config: dict[str, Any]) -> tuple[Any, Any]:
+    """A config's planner name and scorer kind (a record of key version 2 names it flat)."""
     planner = (config.get("eval") or {}).get("planner") or {}
-    return planner.get("name"), planner.get("scorer")
+    scorer = planner.get("scorer")
+    return planner.get("name"), scorer.get("kind") if isinstance(scorer, dict) else scorer
 
 
 def _dry_run(mazes: Sequence[str], columns: Sequence[str], opts: Options, force: bool) -> int:
