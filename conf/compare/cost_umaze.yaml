@@ -14,6 +14,6 @@ rows:
   - {label: "8 cold / 1 warm step (warm 0.125)", preset: vdiff, set: {replan.warm_start: 0.125}, eval: {sampling_steps: 8}}
   - {label: "8 cold / 2 warm steps, replan every 64", preset: vdiff, set: {replan.every: 64}, eval: {sampling_steps: 8}}
   - {label: "8 cold / 2 warm steps, K 8", preset: vdiff, set: {k: 8}, eval: {sampling_steps: 8}}
-  - {label: "8 cold / 2 warm steps, replan every 48", preset: vdiff, set: {replan_every: 48}, eval: {sampling_steps: 8}}
-  - {label: "8 cold / 2 warm steps, replan every 40", preset: vdiff, set: {replan_every: 40}, eval: {sampling_steps: 8}}
+  - {label: "8 cold / 2 warm steps, replan every 48", preset: vdiff, set: {replan.every: 48}, eval: {sampling_steps: 8}}
+  - {label: "8 cold / 2 warm steps, replan every 40", preset: vdiff, set: {replan.every: 40}, eval: {sampling_steps: 8}}
   - {label: "8 cold / 2 warm steps, K 12", preset: vdiff, set: {k: 12}, eval: {sampling_steps: 8}}
