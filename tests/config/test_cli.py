@@ -23,7 +23,8 @@ def test_train_overrides_reach_the_config():
 def test_eval_and_plan_compose_the_planner_from_key_value_words():
     """vdiff eval / plan take the planner as the config's own words (planner=NAME,
     eval.planner.*), each command with its default preset."""
-    from vdiff.cli import _eval_config, build_parser
+    from vdiff.cli import build_parser
+    from vdiff.cli.planner import eval_config
     from vdiff.config import load_config
 
     parser = build_parser()
@@ -34,27 +35,27 @@ def test_eval_and_plan_compose_the_planner_from_key_value_words():
         assert not {a.dest for a in sub._actions} & {"k", "scorer", "planner", "sampler"}
         # ... and listed in its help, with the schema's choices
         assert "eval.planner.scorer.kind {plan,model,sim,learned}:" in sub.format_help()
-    got = _eval_config(["planner=mppi", "eval.planner.k=8",
+    got = eval_config(["planner=mppi", "eval.planner.k=8",
                         "eval.planner.goals.arrival_fractions=[1,0.5]", "eval.sampler=ddim"])
     want = load_config(["planner=mppi", "eval.planner.k=8", "eval.planner.goals.arrival_fractions=[1,0.5]",
                         "eval.sampler=ddim"]).eval
     assert got == want and got.planner.k == 8 and got.planner.goals.arrival_fractions == [1.0, 0.5]
     # one default planner for both commands (and training): conf/config.yaml's
-    assert _eval_config().planner == load_config([]).eval.planner
+    assert eval_config().planner == load_config([]).eval.planner
     assert load_config([]).eval.planner.name == "open_loop"
 
 
 def test_the_sampling_steps_are_bounded_by_the_evaluated_models_T_not_the_default_mazes():
     """A Medium model of T = 128 samples with all 128 steps; the default maze's T (U-Maze: 32)
     does not refuse it, and more steps than the model's T are refused naming the key."""
-    from vdiff.cli import _eval_config
+    from vdiff.cli.planner import eval_config
     from vdiff.config import ConfigError, load_config
 
     medium = load_config(["maze=medium"])  # a Medium model of T = 128
-    assert _eval_config(["eval.sampling_steps=128"], medium).sampling_steps == 128
-    assert _eval_config(["eval.sampling_steps=7"], load_config(["diffusion.n_timesteps=8"])).sampling_steps == 7
+    assert eval_config(["eval.sampling_steps=128"], medium).sampling_steps == 128
+    assert eval_config(["eval.sampling_steps=7"], load_config(["diffusion.n_timesteps=8"])).sampling_steps == 7
     with pytest.raises(ConfigError, match=r"eval.sampling_steps: must be in \[1, diffusion.n_timesteps=64\]"):
-        _eval_config(["eval.sampling_steps=128"], load_config(["maze=medium", "diffusion.n_timesteps=64"]))
+        eval_config(["eval.sampling_steps=128"], load_config(["maze=medium", "diffusion.n_timesteps=64"]))
 
 
 def test_a_command_line_builds_only_its_own_package_command_with_the_same_help():
@@ -85,13 +86,13 @@ def test_a_command_line_builds_only_its_own_package_command_with_the_same_help()
 
 
 def test_the_printed_result_says_what_the_planner_knew_even_when_nothing(capsys):
-    from vdiff.cli import _print_eval
+    from vdiff.cli.planner import print_eval
 
     report = {"env_id": "maze2d-umaze-v1", "task": "single", "episodes": 2, "planner": "mppi",
               "return_mean": 150.0, "return_se": 1.0, "score_mean": 1.2, "score_se": 0.01,
               "success_rate": 1.0, "wall_seconds": 3.0}
     for knows, says in (("none", "knows none beyond"), ("dynamics+map", "knows dynamics+map"),
                         ("simulator", "knows simulator")):
-        _print_eval({**report, "knowledge": knows, "privileged": knows == "simulator"})
+        print_eval({**report, "knowledge": knows, "privileged": knows == "simulator"})
         line = capsys.readouterr().out
         assert says in line and ("PRIVILEGED" in line) == (knows == "simulator"), line

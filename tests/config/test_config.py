@@ -154,7 +154,7 @@ def test_choices_are_enums_in_the_schema_and_plain_strings_in_a_config():
     with the enum, the help lists its names, a composed config and a dataclass built in
     Python are checked against it, and the values the code and the checkpoints get are plain
     strings (torch's weights-only loader reads no enum)."""
-    from vdiff.cli import _planner_words
+    from vdiff.cli.planner import planner_words
     from vdiff.config.choices import Contact, Parameterization, names
     from vdiff.config.planner import ScorerConfig
     from vdiff.config.schema import check_choices
@@ -162,7 +162,7 @@ def test_choices_are_enums_in_the_schema_and_plain_strings_in_a_config():
     cfg = load_config(["diffusion.parameterization=x0", "eval.planner.scorer.contact=axis"])
     assert type(cfg.diffusion.parameterization) is str and cfg.diffusion.parameterization == "x0"
     assert type(cfg.eval.planner.scorer.contact) is str and type(cfg.maze.name) is str
-    assert "eval.planner.scorer.contact {axis,smooth}" in _planner_words()
+    assert "eval.planner.scorer.contact {axis,smooth}" in planner_words()
     assert names(Parameterization) == ("eps", "x0", "v") and names(Contact) == ("axis", "smooth")
     with pytest.raises(ConfigError, match=r"^eval.planner.scorer.contact: must be one of \('axis', "
                                           r"'smooth'\), got 'wall'"):

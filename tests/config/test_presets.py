@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from vdiff.cli import _eval_config, main
+from vdiff.cli import main
+from vdiff.cli.planner import eval_config
 from vdiff.config import ConfigError, load_config
 from vdiff.config.loading import planner_preset
 from vdiff.config.schema import MAZE_NAMES
@@ -66,7 +67,7 @@ def test_planner_vdiff_on_the_medium_release_evaluates_as_the_tables_medium_cell
 
     monkeypatch.chdir(ROOT)
     release = load_planner("releases/cpu/medium/arrive/seed0.safetensors")
-    got = _eval_config(["planner=vdiff"], release.cfg)
+    got = eval_config(["planner=vdiff"], release.cfg)
     cell = resolve_cell(BY_KEY["vdiff"], "medium", 0, Options())
     assert got == cell.evaluated.eval
     assert got.planner.replan.cold_stall == 0.5 and got.sampling_steps == 32  # Medium's, cpu's

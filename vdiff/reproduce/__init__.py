@@ -57,7 +57,8 @@ from vdiff.reproduce.cells import (
 )
 from vdiff.reproduce.format import build_table, format_markdown, write_table
 from vdiff.reproduce.records import adoptable, cached_record, make_record
-from vdiff.reproduce.run import from_released, obtain, reproduce_table
+from vdiff.reproduce.released import from_released
+from vdiff.reproduce.run import obtain, reproduce_table
 
 __all__ = [
     "COLUMNS",

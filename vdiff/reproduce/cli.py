@@ -13,7 +13,8 @@ from vdiff.reproduce import __doc__ as _DOC
 from vdiff.reproduce.cells import COLUMN_KEYS, RECORDS, Options
 from vdiff.reproduce.dryrun import _dry_run
 from vdiff.reproduce.format import TABLE_FILES, default_out_dir, format_markdown
-from vdiff.reproduce.run import from_released, reproduce_table
+from vdiff.reproduce.released import from_released
+from vdiff.reproduce.run import reproduce_table
 
 
 def add_parser(sub: argparse._SubParsersAction, help: str) -> None:

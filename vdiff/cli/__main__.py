@@ -1,0 +1,5 @@
+import sys
+
+from vdiff.cli import main
+
+sys.exit(main())
