@@ -3,6 +3,7 @@ in one line naming the key."""
 
 import re
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -234,3 +235,45 @@ def test_every_grid_label_ends_with_what_its_scorer_declares_it_knows():
         assert tag and tag.group(1) == knows, (row.label, knows)
         seen.add(str(knows))
     assert seen == {"none", "dynamics+map", "simulator"}
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("words,says", [
+    (["eval.planner.scorer.kind=plan", "eval.planner.scorer.contact=smooth"],
+     "eval.planner.scorer.contact: applies to eval.planner.scorer.kind=learned only, not "
+     "eval.planner.scorer.kind=plan, got 'smooth'"),
+    (["planner=mppi", "eval.planner.scorer.tie_break=closest"],
+     "eval.planner.scorer.tie_break: applies to eval.planner.scorer.kind=learned only, not "
+     "eval.planner.scorer.kind=model, got 'closest'"),
+    (["planner=mppi", "eval.planner.scorer.kind=plan", "eval.planner.scorer.rollout=horizon"],
+     "eval.planner.scorer.rollout: applies to eval.planner.scorer.kind=model|sim|learned only, "
+     "not eval.planner.scorer.kind=plan, got 'horizon'"),
+    (["eval.planner.replan.every=16"],
+     "eval.planner.replan.every: applies to eval.planner.replan.kind=anchored|receding only, not "
+     "eval.planner.replan.kind=none, got 16"),
+    (["planner=mppi", "eval.planner.replan.kind=none"],
+     "eval.planner.replan.every: applies to eval.planner.replan.kind=anchored|receding only, not "
+     "eval.planner.replan.kind=none, got 32"),
+    (["planner=mppi", "eval.planner.goals.waypoint=sight"],
+     "eval.planner.goals.waypoint: walks the learned scorer's map: needs "
+     "eval.planner.scorer.kind=learned, got 'sight'"),
+    (["eval.planner.goals.reach=0.5"],
+     "eval.planner.goals.reach: applies to subgoal=geodesic or waypoint=sight only, got 0.5"),
+    (["eval.planner.replan_every=16"], "eval.planner.replan_every: now eval.planner.replan.every=..."),
+])
+def test_vdiff_eval_refuses_a_setting_its_part_does_not_take_before_any_episode(
+        words, says, capsys, monkeypatch):
+    """A setting given to a part it does not apply to: exit code 2, one line naming the key
+    (and the part's kind it applies to), no episode played."""
+    from vdiff.cli import main
+
+    def played(*args, **kwargs):
+        raise AssertionError("an episode was played")
+
+    monkeypatch.setattr("vdiff.evaluation.report.evaluate_checkpoint", played)
+    monkeypatch.chdir(ROOT)
+    assert main(["eval", "releases/cpu/umaze/vd/seed0.safetensors", *words, "episodes=1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"vdiff: error: {says}  (-v shows the traceback)"], err
