@@ -107,15 +107,18 @@ def test_learned_scorer_audit_plays_the_episodes_unchanged_and_finds_no_regret_a
     audit = _load("learned_scorer_audit")
     fast = ["eval.planner.k=4", "eval.sampling_steps=4"]
     model, dynamics = str(root / "vd" / "seed0.safetensors"), str(root / "dynamics" / "seed0.safetensors")
-    itself = audit.audit(model, dynamics, 2, 0, [*fast, "eval.planner.scorer.kind=model",
-                                                  "eval.planner.scorer.contact=axis", "eval.planner.scorer.contact_level=0.5"])
+    # the model scorer takes none of the learned scorer's settings: each back at its default
+    itself = audit.audit(model, dynamics, 2, 0, [
+        *fast, "eval.planner.scorer.kind=model", "eval.planner.scorer.dynamics=null",
+        "eval.planner.scorer.contact=axis", "eval.planner.scorer.contact_level=0.5",
+        "eval.planner.scorer.contact_sigma=1.5"])
     assert len(itself["decisions"]) >= 2 * 9  # 300 steps, a replan every 32
     assert all(r["regret"] == 0 for r in itself["decisions"])
     learned = audit.audit(model, dynamics, 2, 0, fast)
     cfg = load_config(["maze=umaze", "budget=cpu", *audit.column_overrides(dynamics, "umaze"),
                        *fast]).eval
-    assert cfg.planner.scorer == "learned" and cfg.planner.dynamics == dynamics
-    assert cfg.planner.contact_sigma == 2.0  # U-Maze's own blur (conf/table/paper.yaml)
+    assert cfg.planner.scorer.kind == "learned" and cfg.planner.scorer.dynamics == dynamics
+    assert cfg.planner.scorer.contact_sigma == 2.0  # U-Maze's own blur (conf/table/paper.yaml)
     plain = evaluate(build_policy(load_planner(model), cfg, seed=0), "umaze", episodes=2, seed=0,
                      progress=False)
     assert learned["returns"] == plain.returns.tolist()
