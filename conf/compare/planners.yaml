@@ -9,7 +9,7 @@
 # copy of the true simulator (simulator: privileged, marked in the table); `model` tracks
 # them on the point mass's equations and the wall map, and `plan` penalises walls and
 # steps the point mass cannot make (both dynamics+map).
-# K = 16 candidates everywhere MPPI is on; replan_every = H / num_segments = 32 on U-Maze.
+# K = 16 candidates everywhere MPPI is on; replan.every = H / replan.num_segments = 32 on U-Maze.
 # Receding rows keep the plan being followed as a candidate (keep_previous): every receding
 # plan puts the goal on row H - 1, so without it each replan pushes the arrival ~100 steps
 # further out and the agent never arrives.
