@@ -9,7 +9,9 @@ from typing import Any
 import numpy as np
 import torch
 
-_SKIP = {"planner", "generator", "rng", "model", "step", "history", "envs", "_envs"}
+# weights, random state and the episodes' own state; and ``walls``, a maze's layout as an
+# array that the first caller fills in (the layout itself is described)
+_SKIP = {"planner", "generator", "rng", "model", "step", "history", "envs", "_envs", "walls"}
 
 
 def describe(obj: Any, depth: int = 0) -> Any:

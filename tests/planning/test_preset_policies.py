@@ -33,4 +33,13 @@ def test_a_preset_builds_the_policy_the_flat_planner_built(preset, maze, monkeyp
     normalizer = LimitsNormalizer(6).fit(np.stack([lo, -lo + np.array([0, 0, 3.6, 3.7, 0, 0])]))
     bundle = PlannerBundle(config_to_dict(cfg), 2, 4, normalizer).eval()
     policy = build_policy(bundle, on_model(cfg.eval, bundle), seed=0)
-    assert json.loads(json.dumps(describe(policy))) == EXPECTED[preset][maze]
+    got = json.loads(json.dumps(describe(policy)))
+    assert got == EXPECTED[preset][maze], _differences(got, EXPECTED[preset][maze])
+
+
+def _differences(got, want, at: str = "") -> list[str]:
+    """Where two described policies differ, each path with both values."""
+    if isinstance(got, dict) and isinstance(want, dict):
+        return [d for k in sorted(set(got) | set(want))
+                for d in _differences(got.get(k), want.get(k), f"{at}/{k}")]
+    return [] if got == want else [f"{at}: {got!r} != {want!r}"]
