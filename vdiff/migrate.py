@@ -73,7 +73,7 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
         else:  # a compared planner
             moved = _in_parts(path, data)
             key = planner_key(moved["planner_settings"]) + _sampling(path)  # its row's key
-            new = _described(path, moved, labels.get(key))
+            new = _described(path, moved, _label(labels, path, key))
             if new is not data:
                 changes.append(f"{path}: " + ", ".join(
                     [*([f"its planner in parts (key version {KEY_VERSION})"]
@@ -185,13 +185,32 @@ def _agreeing(path: Path, knows: str, whose: str, result: dict) -> str:
     return knows
 
 
-def grid_labels() -> dict[str, str]:
-    """The label of every row of the planner grids (conf/compare/*.yaml), by its key."""
+def grid_labels() -> dict[str, dict[str, str]]:
+    """The label of every row of each planner grid (conf/compare/NAME.yaml), by grid and key,
+    as composed on each maze (a preset's per-maze settings are part of the key); a grid that
+    does not compose on a maze has no rows there."""
     from vdiff.compare import load_grid
+    from vdiff.config import ConfigError
     from vdiff.config.loading import conf_dir
+    from vdiff.config.schema import MAZE_NAMES
 
-    return {row.key: row.label for grid in sorted((conf_dir() / "compare").glob("*.yaml"))
-            for row in load_grid(grid.stem)}
+    labels: dict[str, dict[str, str]] = {}
+    for grid in sorted((conf_dir() / "compare").glob("*.yaml")):
+        for maze in MAZE_NAMES:
+            try:
+                labels.setdefault(grid.stem, {}).update(
+                    (row.key, row.label) for row in load_grid(grid.stem, maze=maze))
+            except ConfigError:
+                continue
+    return labels
+
+
+def _label(labels: dict[str, dict[str, str]], path: Path, key: str) -> str | None:
+    """The label of the row ``key`` of the grid a compared result was written for: ``vdiff
+    compare`` writes a grid's results to a folder of its name; elsewhere any grid's row."""
+    if path.parent.name in labels:
+        return labels[path.parent.name].get(key)
+    return next((rows[key] for rows in labels.values() if key in rows), None)
 
 
 def _described(path: Path, data: dict, label: str | None) -> dict:

@@ -7,7 +7,9 @@
 # (releases/<budget>/<maze>/dynamics/seed0.safetensors); eval.planner.scorer.dynamics=PATH names
 # another.
 # per_maze: what each maze sets differently, chosen on held-out episodes there
-# (results/vdiff_selection/); a maze without an entry is refused. Medium and Large replan
+# (results/vdiff_selection/; the denoising steps and K for their cost:
+# results/planning_cost/: inherited from the mppi preset); a maze without an entry is
+# refused. Medium and Large replan
 # from noise where the particle left its plan (cold_stall); Large also plans with the
 # learned-scorer preset's Large settings (level 0.1, waypoints in sight, geodesic ties).
 extends: mppi

@@ -27,14 +27,16 @@ _LEARNED = ["planner=mppi", "eval.planner.scorer.kind=learned", 'eval.planner.sc
 _VDIFF = ["planner=mppi", "eval.planner.scorer.kind=learned", 'eval.planner.scorer.dynamics="{dynamics}"',
           "eval.planner.scorer.tie_break=closest", "eval.planner.scorer.contact=smooth"]
 _SIGHT = ["eval.planner.goals.waypoint=sight", "eval.planner.scorer.tie_break=geodesic"]
+# U-Maze's denoising steps and K since the planning-cost study (its records re-made)
+_UMAZE_COST = ["eval.planner.sampling_steps=8", "eval.planner.k=12"]
 FORMER = {
     "learned": {
-        "umaze": [*_LEARNED, "eval.planner.scorer.contact_sigma=2.0"],
+        "umaze": [*_LEARNED, "eval.planner.scorer.contact_sigma=2.0", *_UMAZE_COST],
         "medium": [*_LEARNED, "eval.planner.scorer.contact_level=0.5", "eval.planner.scorer.fill_holes=1.0",
                    *_SIGHT, "eval.planner.replan.cold_stall=0.5"],
         "large": [*_LEARNED, *_SIGHT]},
     "vdiff": {
-        "umaze": _VDIFF,
+        "umaze": [*_VDIFF, *_UMAZE_COST],
         "medium": [*_VDIFF, "eval.planner.replan.cold_stall=0.5"],
         "large": [*_VDIFF, "eval.planner.scorer.contact_level=0.1", *_SIGHT,
                   "eval.planner.replan.cold_stall=0.5"]},
@@ -86,6 +88,10 @@ def test_a_maze_without_an_entry_or_a_bad_name_is_one_line_exit_2(tmp_path, monk
     conf = _conf(tmp_path)
     path = conf / "planner" / "vdiff.yaml"
     path.write_text(path.read_text().replace("  umaze: {}\n", ""))
+    mppi = conf / "planner" / "mppi.yaml"  # whose entries vdiff inherits
+    umaze = "  umaze:\n    eval: {planner: {sampling_steps: 8, k: 12}}\n"
+    assert umaze in mppi.read_text()
+    mppi.write_text(mppi.read_text().replace(umaze, ""))
     monkeypatch.setenv("VDIFF_CONF_DIR", str(conf))
     for words, says in (
             (["planner=vdiff"], "planner: vdiff has no per_maze entry for maze 'umaze' "

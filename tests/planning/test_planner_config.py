@@ -277,3 +277,31 @@ def test_vdiff_eval_refuses_a_setting_its_part_does_not_take_before_any_episode(
     assert main(["eval", "releases/cpu/umaze/vd/seed0.safetensors", *words, "episodes=1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"vdiff: error: {says}  (-v shows the traceback)"], err
+
+
+def test_a_planner_s_own_denoising_steps_win_over_eval_s_and_are_bounded_by_t(tmp_path):
+    from vdiff.compare import load_grid
+
+    both = load_config(["planner=mppi", "eval.planner.sampling_steps=8", "eval.sampling_steps=16"])
+    assert both.eval.cold_steps(32) == 8
+    assert both.eval.cold_steps(4) == 4  # a cost cap: a smaller model samples all its T
+    # Medium's mppi preset has no steps of its own
+    assert load_config(["maze=medium", "planner=mppi", "eval.sampling_steps=16"]) \
+        .eval.cold_steps(32) == 16
+    assert load_config(["maze=medium", "planner=paper"]).eval.cold_steps(256) == 32  # cpu's
+    with pytest.raises(ConfigError, match=r"eval\.planner\.sampling_steps: must be >= 1"):
+        load_config(["planner=mppi", "eval.planner.sampling_steps=0"])
+    # the U-Maze vdiff preset plans at 8 cold steps; a grid row asking for 32 through eval.*
+    # would silently get 8, so it is refused, and set: {sampling_steps: ...} is what works
+    assert load_config(["planner=vdiff"]).eval.cold_steps(32) == 8
+    (tmp_path / "compare").mkdir()
+    (tmp_path / "compare" / "g.yaml").write_text(
+        "rows:\n  - {label: ok, preset: vdiff, set: {sampling_steps: 32}}\n"
+        "  - {label: bad, preset: vdiff, eval: {sampling_steps: 32}}\n")
+    with pytest.raises(ConfigError, match=r"g.yaml row 1 \(bad\): eval.sampling_steps=32 under "
+                                          r"a planner with its own eval.planner.sampling_steps=8"):
+        load_grid("g", root=tmp_path, maze="umaze")
+    (tmp_path / "compare" / "g.yaml").write_text(
+        "rows:\n  - {label: ok, preset: vdiff, set: {sampling_steps: 32}}\n")
+    (ok,) = load_grid("g", root=tmp_path, maze="umaze")
+    assert ok.planner.sampling_steps == 32 and ok.eval_config(ok.planner).cold_steps(32) == 32

@@ -216,6 +216,11 @@ class PlannerConfig:
     combine: Combiner = setting(Combiner.select,
                                 help="mean: the paper's weighted mean; select: best; sample: by weight")
     temperature: float = setting(1.0, help="softmax(score / temperature), in the units of score")
+    sampling_steps: int | None = setting(
+        None, neutral=None,
+        help="the planner's own denoising steps of a cold plan, at most T (a warm replan takes "
+             "replan.warm_start x them), where a preset chose them for its cost; None: "
+             "eval.sampling_steps")
     scorer: ScorerConfig = field(default_factory=ScorerConfig)
     replan: ReplanConfig = field(default_factory=ReplanConfig)
     goals: GoalsConfig = field(default_factory=GoalsConfig)
@@ -255,7 +260,7 @@ MOVED: dict[str, str] = {
     "keep_previous": "replan.keep_previous", "cold_stall": "replan.cold_stall",
     "subgoal": "goals.subgoal", "subgoal_reach": "goals.reach", "waypoint": "goals.waypoint",
     "arrival_fractions": "goals.arrival_fractions"}
-_STAYED = ("name", "k", "combine", "temperature")
+_STAYED = ("name", "k", "combine", "temperature", "sampling_steps")
 PARTS = ("scorer", "replan", "goals")
 
 

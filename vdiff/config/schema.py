@@ -167,6 +167,13 @@ class EvalConfig:
     also: list[str] = setting(factory=list, role=MACHINE, neutral=[])
     also_episodes: int = setting(10, role=MACHINE, neutral=10)
 
+    def cold_steps(self, n_timesteps: int) -> int | None:
+        """The denoising steps of a cold plan: the planner's own where its preset set them
+        (at most the model's T: a preset's count is a cost cap, also for a model of fewer
+        steps), else ``sampling_steps``."""
+        own = self.planner.sampling_steps
+        return self.sampling_steps if own is None else min(own, n_timesteps)
+
     def validate(self, n_timesteps: int) -> EvalConfig:
         """Range checks; n_timesteps is the model's T (bounds sampling_steps)."""
         check_choices(self, "eval.")
@@ -176,6 +183,8 @@ class EvalConfig:
         _check(self.sampling_steps is None or 1 <= self.sampling_steps <= n_timesteps,
                "eval.sampling_steps", f"must be in [1, diffusion.n_timesteps={n_timesteps}]",
                self.sampling_steps)
+        _check(self.planner.sampling_steps is None or self.planner.sampling_steps >= 1,
+               "eval.planner.sampling_steps", "must be >= 1", self.planner.sampling_steps)
         _check(self.also_episodes >= 1, "eval.also_episodes", "must be >= 1", self.also_episodes)
         self.planner.validate()
         return self
