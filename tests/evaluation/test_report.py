@@ -128,9 +128,11 @@ def test_cli_eval_flags_json_and_video(checkpoint, tmp_path, capsys):
 
 
 def test_cli_eval_takes_key_value_overrides_after_the_options(checkpoint, capsys):
+    # the mppi preset's own U-Maze steps (8) would win over eval.sampling_steps: left out
     rc = main(["eval", str(checkpoint), "--episodes", "2", "--json", "planner=mppi",
                "eval.planner.k=3", "eval.planner.scorer.kind=plan", "eval.sampling_steps=2",
-               "eval.planner.temperature=0.5", "episodes=2"])  # an option as a word too
+               "eval.planner.sampling_steps=null", "eval.planner.temperature=0.5",
+               "episodes=2"])  # an option as a word too
     assert rc == 0
     data = json.loads(capsys.readouterr().out)
     assert data["planner"] == "mppi" and data["planner_settings"]["k"] == 3

@@ -1,7 +1,8 @@
 """Every preset on every maze builds the policy it built before the planner was in parts:
 preset_policies.json holds each built policy's settings (``policy_settings.describe``) as
-the flat planner (commit 5eaa10d) built them, on a tiny untrained model of the cpu budget's
-horizons, T = 32."""
+the flat planner built them (commit d0fc3c7, main as it was merged: U-Maze's presets with
+their own 8 cold steps and K = 12), on a tiny untrained model of the cpu budget's horizons,
+T = 32."""
 
 import json
 from pathlib import Path
