@@ -6,7 +6,7 @@
 
 For each (column, maze): the planner exactly as the table's cell evaluates it (its resolved
 config, `vdiff.reproduce.cells.resolve_cell`, seed 0's release; `eval.*` words on the
-command line change it for every row, e.g. `eval.sampling_steps=8`), on held-out episodes
+command line change it for every row, e.g. `eval.planner.sampling_steps=8`), on held-out episodes
 (evaluation seed 1):
 
 - `s_per_100_episodes`: the wall seconds of `episodes` episodes stepped and planned together
@@ -89,7 +89,8 @@ def measure(column: str, maze: str, episodes: int, seed: int, words: list[str]) 
     return {
         "column": column, "maze": maze, "release": str(cell.release), "episodes": episodes,
         "eval_seed": seed, "planner": many.meta.get("planner"), "k": ev.planner.k,
-        "sampling_steps": ev.sampling_steps, "warm_start": ev.planner.warm_start,
+        "sampling_steps": ev.cold_steps(bundle.cfg.diffusion.n_timesteps),
+        "warm_start": ev.planner.replan.warm_start,
         "score_mean": many.summary["score_mean"], "score_se": many.summary["score_se"],
         "s_per_100_episodes": round(many.wall_seconds * 100 / episodes, 1),
         "decision_ms": round(1000 * (stats["sample_seconds"] + stats["score_seconds"])

@@ -215,11 +215,14 @@ def release_of(maze: str) -> Path:
 def rerun_config(maze: str, eval_seed: int):
     """(bundle, eval config) of the re-run: the released seed-0 model under ``planner=vdiff``
     as the preset is now, at `eval_seed` (the table's vdiff cell's evaluation)."""
-    from vdiff.cli import _eval_config
     from vdiff.planning.bundle import load_planner
 
+    try:
+        from vdiff.cli.planner import eval_config
+    except ImportError:  # before vdiff.cli was a package
+        from vdiff.cli import _eval_config as eval_config
     bundle = load_planner(release_of(maze))
-    return bundle, _eval_config(["planner=vdiff", f"eval.seed={eval_seed}"], bundle.cfg)
+    return bundle, eval_config(["planner=vdiff", f"eval.seed={eval_seed}"], bundle.cfg)
 
 
 def plain(value):

@@ -107,15 +107,18 @@ def test_learned_scorer_audit_plays_the_episodes_unchanged_and_finds_no_regret_a
     audit = _load("learned_scorer_audit")
     fast = ["eval.planner.k=4", "eval.sampling_steps=4"]
     model, dynamics = str(root / "vd" / "seed0.safetensors"), str(root / "dynamics" / "seed0.safetensors")
-    itself = audit.audit(model, dynamics, 2, 0, [*fast, "eval.planner.scorer=model",
-                                                  "eval.planner.contact=axis", "eval.planner.contact_level=0.5"])
+    # the model scorer takes none of the learned scorer's settings: each back at its default
+    itself = audit.audit(model, dynamics, 2, 0, [
+        *fast, "eval.planner.scorer.kind=model", "eval.planner.scorer.dynamics=null",
+        "eval.planner.scorer.contact=axis", "eval.planner.scorer.contact_level=0.5",
+        "eval.planner.scorer.contact_sigma=1.5"])
     assert len(itself["decisions"]) >= 2 * 9  # 300 steps, a replan every 32
     assert all(r["regret"] == 0 for r in itself["decisions"])
     learned = audit.audit(model, dynamics, 2, 0, fast)
     cfg = load_config(["maze=umaze", "budget=cpu", *audit.column_overrides(dynamics, "umaze"),
                        *fast]).eval
-    assert cfg.planner.scorer == "learned" and cfg.planner.dynamics == dynamics
-    assert cfg.planner.contact_sigma == 2.0  # U-Maze's own blur (conf/table/paper.yaml)
+    assert cfg.planner.scorer.kind == "learned" and cfg.planner.scorer.dynamics == dynamics
+    assert cfg.planner.scorer.contact_sigma == 2.0  # U-Maze's own blur (conf/table/paper.yaml)
     plain = evaluate(build_policy(load_planner(model), cfg, seed=0), "umaze", episodes=2, seed=0,
                      progress=False)
     assert learned["returns"] == plain.returns.tolist()
@@ -135,10 +138,11 @@ def test_bench_planners_times_a_table_column_as_its_cell_evaluates_it(tmp_path, 
     bench = _load("bench_planners")
     out = tmp_path / "bench.json"
     assert bench.main(["mazes=umaze", "columns=vd_mppi_model", "episodes=1", f"out={out}",
-                       "eval.sampling_steps=2", "eval.planner.k=2"]) == 0
+                       "eval.planner.sampling_steps=2", "eval.planner.k=2"]) == 0
     data = json.loads(out.read_text())
     (row,) = data["rows"]
     assert row["release"] == "releases/cpu/umaze/vd/seed0.safetensors" and row["k"] == 2
+    assert row["sampling_steps"] == 2  # the planner's own steps, as the preset sets them
     assert row["planning_calls_per_episode"] == 10
     assert row["denoiser_rows_per_episode"] == 2 * 128 * (2 + 9 * 1)
     assert row["s_per_100_episodes"] > 0 and row["decision_ms"] > 0 and data["matmul_gflops"] > 0

@@ -12,29 +12,43 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from collections.abc import Iterable
 from pathlib import Path
 
 from vdiff.atomic import existing_dir, write_text_atomic
+from vdiff.config.roles import KEY_VERSION
 
-#: Where the repository keeps keyed results (the planner grids under results/planners/MAZE/).
-DEFAULT_PATHS = ("results/records", "results/planners")
+#: Where the repository keeps results: the table's records (results/records/), the planner
+#: grids' (results/planners/MAZE/, results/planning_cost/MAZE/), the studies' `vdiff eval`
+#: results and records beside their READMEs, and the benchmarks' evaluations.
+DEFAULT_PATHS = ("results", "benchmarks/results")
+
+#: A JSON file found in a folder is a result when it has one of these keys; one with none
+#: (an audit's output, a baseline's eval.json, the table) is another output and is left
+#: alone. A file named on the command line must be a result.
+RESULT_KEYS = frozenset({"column", "config_hash", "record_version", "planner_settings"})
 
 
 def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
     """Migrate every keyed result under ``paths``; the changes made (or, with
     ``dry_run``, to be made), one line each."""
-    from vdiff.compare import planner_key, write_result
+    from vdiff.compare import planner_key
     from vdiff.reproduce.records import migrate_record, read_json_object
 
     changes: list[str] = []
     labels = grid_labels()
-    files = []
+    files: list[tuple[Path, bool]] = []  # each with whether it was named
     for root in map(Path, paths):
-        files += [root] if root.is_file() else sorted(existing_dir(root, "migrate").rglob("*.json"))
-    # every file read before any is rewritten; one that is not a result is named, never
-    # skipped (it may be a damaged one)
-    read = [(path, _result(path, read_json_object(path, "result"))) for path in files]
+        files += [(root, True)] if root.is_file() else [
+            (path, False) for path in sorted(existing_dir(root, "migrate").rglob("*.json"))]
+    # every file read before any is rewritten; a named one that is not a result, or a found
+    # one that looks like one but is not (it may be a damaged one), is named, never skipped
+    read = []
+    for path, named in files:
+        data = read_json_object(path, "result") if named else _found(path)
+        if data is not None:
+            read.append((path, _result(path, data)))
     for path, data in read:
         if _is_record(data):  # a table record, whole, of a version this checkout knows
             # recorded before records said what the planner knew
@@ -49,16 +63,25 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
             if new is not data:
                 if not dry_run:
                     write_text_atomic(path, json.dumps(new, indent=2) + "\n")
-        elif {"planner_settings", "train_seed", "label"} <= set(data):  # a compared planner
-            # (a plain `vdiff eval` result has no label and keeps the name it was given)
-            key = planner_key(data["planner_settings"])
-            new = _described(path, data, labels.get(key))
+        elif not {"train_seed", "label"} <= set(data):  # a plain `vdiff eval` result: its
+            # planner's settings in parts, under the name it was given
+            new = _in_parts(path, data)
+            if new is not data:
+                changes.append(f"{path}: its planner in parts (key version {KEY_VERSION})")
+                if not dry_run:
+                    _rewrite(path, new)
+        else:  # a compared planner
+            moved = _in_parts(path, data)
+            key = planner_key(moved["planner_settings"]) + _sampling(path)  # its row's key
+            new = _described(path, moved, _label(labels, path, key))
             if new is not data:
                 changes.append(f"{path}: " + ", ".join(
-                    f"{field} {data.get(field)!r} -> {new[field]!r}"
-                    for field in ("label", "knowledge") if new[field] != data.get(field)))
+                    [*([f"its planner in parts (key version {KEY_VERSION})"]
+                       if moved is not data else []),
+                     *(f"{field} {data.get(field)!r} -> {new[field]!r}"
+                       for field in ("label", "knowledge") if new[field] != data.get(field))]))
                 if not dry_run:
-                    write_result(path, new)
+                    _rewrite(path, new)
             target = path.with_name(f"{key}-seed{data['train_seed']}.json")
             if target != path:
                 if target.exists():
@@ -67,6 +90,62 @@ def migrate(paths: Iterable[str | Path], dry_run: bool = False) -> list[str]:
                 if not dry_run:
                     path.rename(target)
     return changes
+
+
+#: A compared planner's file name: its planner key (``compare.planner_key``), the digest
+#: of its row's sampling settings when the row gives any (``compare.Row.key``), its seed.
+_NAME = re.compile(r"^.+?-[0-9a-f]{10}(?P<sampling>(?:-[0-9a-f]{8})?)-seed\d+\.json$")
+
+
+def _sampling(path: Path) -> str:
+    """The sampling part of a compared planner's file name (``-e556d0f2``), kept by a new
+    planner key; '' when it has none."""
+    match = _NAME.match(path.name)
+    return match.group("sampling") if match else ""
+
+
+def _rewrite(path: Path, data: dict) -> None:
+    """``data`` written over the result at ``path`` as it was laid out (its indent, its last
+    newline), so that a migration's diff is the settings it moved."""
+    text = path.read_text()
+    lines = text.splitlines()
+    indent = len(lines[1]) - len(lines[1].lstrip(" ")) if len(lines) > 1 else None
+    end = "\n" if text.endswith("\n") else ""
+    write_text_atomic(path, json.dumps(data, indent=indent) + end)
+
+
+def _in_parts(path: Path, data: dict) -> dict:
+    """A planner result with its ``planner_settings`` and the run config it stores (the
+    model's, ``config``) in parts (``config.planner.parts``: the flat settings of key
+    version 2 moved, their values as they were); ``data`` when they are already."""
+    from vdiff.config.loading import stored
+    from vdiff.config.planner import parts
+    from vdiff.config.schema import ConfigError
+
+    new = dict(data)
+    try:
+        new["planner_settings"] = parts(dict(data["planner_settings"]))
+        if isinstance(data.get("config"), dict):
+            new["config"] = stored(data["config"])
+    except ConfigError as err:  # a retired setting
+        raise ValueError(f"{path}: its planner's settings cannot be moved to parts "
+                         f"({err})") from None
+    return data if new == data else new
+
+
+def _found(path: Path) -> dict | None:
+    """A JSON file found in a folder: its object when it may be a result (``RESULT_KEYS``),
+    None when it is another output (a list, an object with none of them); an empty or
+    invalid file is named (``read_json_object``)."""
+    from vdiff.reproduce.records import read_json_object
+
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        data = None
+    if isinstance(data, list) or (isinstance(data, dict) and not RESULT_KEYS & set(data)):
+        return None
+    return read_json_object(path, "result")
 
 
 def _is_record(data: dict) -> bool:
@@ -106,23 +185,32 @@ def _agreeing(path: Path, knows: str, whose: str, result: dict) -> str:
     return knows
 
 
-def grid_labels() -> dict[str, str]:
-    """The label of every row of the planner grids (conf/compare/*.yaml), by its key, as
-    composed on each maze (a preset's per-maze settings are part of the key); a grid that
+def grid_labels() -> dict[str, dict[str, str]]:
+    """The label of every row of each planner grid (conf/compare/NAME.yaml), by grid and key,
+    as composed on each maze (a preset's per-maze settings are part of the key); a grid that
     does not compose on a maze has no rows there."""
     from vdiff.compare import load_grid
     from vdiff.config import ConfigError
     from vdiff.config.loading import conf_dir
     from vdiff.config.schema import MAZE_NAMES
 
-    labels: dict[str, str] = {}
+    labels: dict[str, dict[str, str]] = {}
     for grid in sorted((conf_dir() / "compare").glob("*.yaml")):
         for maze in MAZE_NAMES:
             try:
-                labels.update((row.key, row.label) for row in load_grid(grid.stem, maze=maze))
+                labels.setdefault(grid.stem, {}).update(
+                    (row.key, row.label) for row in load_grid(grid.stem, maze=maze))
             except ConfigError:
                 continue
     return labels
+
+
+def _label(labels: dict[str, dict[str, str]], path: Path, key: str) -> str | None:
+    """The label of the row ``key`` of the grid a compared result was written for: ``vdiff
+    compare`` writes a grid's results to a folder of its name; elsewhere any grid's row."""
+    if path.parent.name in labels:
+        return labels[path.parent.name].get(key)
+    return next((rows[key] for rows in labels.values() if key in rows), None)
 
 
 def _described(path: Path, data: dict, label: str | None) -> dict:
@@ -130,7 +218,8 @@ def _described(path: Path, data: dict, label: str | None) -> dict:
     measured) and, written before results declared it, the knowledge its planner's parts
     declare (``planning.build.declared_knowledge`` of its stored settings), which a result
     that says one must say; ``data`` when unchanged."""
-    from vdiff.config.schema import PlannerConfig
+    from vdiff.config.loading import to_validated
+    from vdiff.config.planner import PlannerConfig
     from vdiff.planning.build import declared_knowledge
 
     new = dict(data)
@@ -138,7 +227,7 @@ def _described(path: Path, data: dict, label: str | None) -> dict:
         new["label"] = label
     says = data.get("knowledge")
     try:
-        knows = str(declared_knowledge(PlannerConfig(**data["planner_settings"])))
+        knows = str(declared_knowledge(to_validated(data["planner_settings"], PlannerConfig)))
     except (TypeError, ValueError) as err:  # a retired setting
         raise ValueError(f"{path}: its planner's knowledge cannot be told from its settings "
                          f"({type(err).__name__}: {err})") from None

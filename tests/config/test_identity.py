@@ -149,9 +149,10 @@ def test_a_compared_planner_is_keyed_by_its_settings_not_its_name():
     renamed = dataclasses.replace(paper, name="the seed's MPPI")
     assert Row("a", paper).key == Row("b", renamed).key
     assert Row("a", paper).key != Row("a", dataclasses.replace(paper, k=8)).key
-    fractions = dataclasses.replace(paper, combine="select", arrival_fractions=[1, 0.5])
-    assert Row("a", fractions).key == Row(
-        "a", dataclasses.replace(fractions, arrival_fractions=[1.0, 0.5])).key
+    fractions = dataclasses.replace(paper, combine="select", goals=dataclasses.replace(
+        paper.goals, arrival_fractions=[1, 0.5]))
+    assert Row("a", fractions).key == Row("a", dataclasses.replace(fractions, goals=dataclasses.replace(
+        fractions.goals, arrival_fractions=[1.0, 0.5]))).key
 
 
 def test_planner_settings_are_evaluation_settings():
@@ -199,12 +200,44 @@ def test_compared_planner_results_are_renamed_to_their_new_key(tmp_path):
     old = tmp_path / "model-select-receding-0123456789-seed1.json"
     old.write_text(json.dumps({"planner_settings": settings, "train_seed": 1, "label": "x",
                                "maze": "umaze", "knowledge": "dynamics+map"}))
-    # a plain `vdiff eval` result (no grid row, no label) keeps the name it was given
-    (tmp_path / "my_eval.json").write_text(json.dumps({"planner_settings": settings, "train_seed": 1}))
+    # a plain `vdiff eval` result (no grid row, no label) keeps the name it was given; its
+    # planner and its model's stored config, flat as key version 2 wrote them, move to parts
+    flat = {"name": "mppi", "k": 16, "scorer": "model", "replan": "receding", "replan_every": 32,
+            "warm_start": 0.25, "arrival_fractions": [1.0, 0.5]}
+    (tmp_path / "my_eval.json").write_text(json.dumps({
+        "planner_settings": flat, "train_seed": 1, "config": {"seed": 1, "eval": {
+            "sampler": "ddpm", "planner": flat}}}))
     assert migrate([tmp_path], dry_run=True) and old.is_file()
     migrate([tmp_path])
     assert (tmp_path / f"{Row('x', planner).key}-seed1.json").is_file() and not old.exists()
-    assert (tmp_path / "my_eval.json").is_file()
+    mine = json.loads((tmp_path / "my_eval.json").read_text())
+    in_parts = {"name": "mppi", "k": 16, "scorer": {"kind": "model"},
+                "replan": {"kind": "receding", "every": 32, "warm_start": 0.25},
+                "goals": {"arrival_fractions": [1.0, 0.5]}}
+    assert mine["planner_settings"] == in_parts and mine["train_seed"] == 1
+    assert mine["config"] == {"seed": 1, "eval": {"sampler": "ddpm", "planner": in_parts}}
+    assert migrate([tmp_path]) == []  # once
+
+
+def test_migrate_walks_a_folder_past_other_outputs(tmp_path):
+    """In a folder, a JSON file with none of a result's keys (an audit's output, the table, a
+    list of reference scores) is another output, left alone; one with one of them must be a
+    result, and an unreadable one is named."""
+    from vdiff.migrate import migrate
+
+    (tmp_path / "audit.json").write_text(json.dumps({"maze": "umaze", "decisions": []}))
+    (tmp_path / "scores.json").write_text("[1, 2]")
+    assert migrate([tmp_path]) == []
+    broken = tmp_path / "broken.json"
+    broken.write_text(json.dumps({"planner_settings": {"scorer": "sim", "retired": 1}}))
+    with pytest.raises(ValueError, match="broken.json: its planner's settings cannot be moved "
+                                         "to parts"):
+        migrate([tmp_path])
+    for text, says in (("{", r"not a result \(invalid JSON"), ("", r"not a result \(an empty")):
+        broken.write_text(text)
+        with pytest.raises(ValueError, match=f"broken.json: {says}"):
+            migrate([tmp_path])
+    assert json.loads((tmp_path / "audit.json").read_text()) == {"maze": "umaze", "decisions": []}
 
 
 def test_compared_planner_results_get_their_rows_label_and_their_scorers_knowledge(tmp_path):
@@ -213,8 +246,8 @@ def test_compared_planner_results_get_their_rows_label_and_their_scorers_knowled
     from vdiff.compare import load_grid
     from vdiff.migrate import migrate
 
-    rows = {row.planner.scorer: row for row in load_grid("planners")
-            if row.planner.k > 1 and row.planner.scorer != "learned"}
+    rows = {row.planner.scorer.kind: row for row in load_grid("planners")
+            if row.planner.k > 1 and row.planner.scorer.kind != "learned"}
     for scorer, knows, privileged in (("sim", "simulator", True), ("plan", "dynamics+map", False),
                                       ("model", "dynamics+map", False)):
         row = rows[scorer]
@@ -245,12 +278,19 @@ def test_compared_planner_results_get_their_rows_label_and_their_scorers_knowled
 def test_a_result_whose_knowledge_cannot_be_told_is_one_line_naming_it(tmp_path, capsys):
     from vdiff.cli import main
 
-    grid = tmp_path / "grid.json"  # a setting this checkout does not have
+    grid = tmp_path / "grid.json"  # a flat setting this checkout does not have
     grid.write_text(json.dumps({"planner_settings": {"scorer": "sim", "k": 16, "retired": 1},
                                 "train_seed": 0, "label": "x"}))
+    parted = tmp_path / "parted.json"  # and one of a part
+    parted.write_text(json.dumps({"planner_settings": {"scorer": {"kind": "sim", "retired": 1},
+                                                       "k": 16},
+                                  "train_seed": 0, "label": "x"}))
     record = tmp_path / "record.json"
     record.write_text(json.dumps({"column": "gone", "config_hash": "abc", "knowledge": None}))
-    for path, says in ((grid, "its planner's knowledge cannot be told from its settings (TypeError"),
+    for path, says in ((grid, "its planner's settings cannot be moved to parts (eval.planner."
+                              "retired: not a planner setting of key version 2)"),
+                       (parted, "its planner's knowledge cannot be told from its settings "
+                                "(ConfigError: scorer.retired: Key 'retired' not in 'ScorerConfig')"),
                        (record, "its column 'gone' is not a column of the table")):
         assert main(["migrate", str(path), "check=true"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
