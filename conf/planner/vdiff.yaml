@@ -8,8 +8,8 @@
 # another.
 # per_maze: what each maze sets differently, chosen on held-out episodes there
 # (results/vdiff_selection/; the denoising steps and K for their cost:
-# results/planning_cost/: inherited from the mppi preset); a maze without an entry is
-# refused. Medium and Large replan
+# results/planning_cost/: U-Maze's inherited from the mppi preset, Medium's 8 / 12 its
+# own); a maze without an entry is refused. Medium and Large replan
 # from noise where the particle left its plan (cold_stall); Large also plans with the
 # learned-scorer preset's Large settings (level 0.1, waypoints in sight, geodesic ties).
 extends: mppi
@@ -20,7 +20,7 @@ eval:
 per_maze:
   umaze: {}
   medium:
-    eval: {planner: {replan: {cold_stall: 0.5}}}
+    eval: {planner: {sampling_steps: 8, k: 12, replan: {cold_stall: 0.5}}}
   large:
     eval:
       planner:

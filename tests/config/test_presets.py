@@ -27,17 +27,18 @@ _LEARNED = ["planner=mppi", "eval.planner.scorer.kind=learned", 'eval.planner.sc
 _VDIFF = ["planner=mppi", "eval.planner.scorer.kind=learned", 'eval.planner.scorer.dynamics="{dynamics}"',
           "eval.planner.scorer.tie_break=closest", "eval.planner.scorer.contact=smooth"]
 _SIGHT = ["eval.planner.goals.waypoint=sight", "eval.planner.scorer.tie_break=geodesic"]
-# U-Maze's denoising steps and K since the planning-cost study (its records re-made)
-_UMAZE_COST = ["eval.planner.sampling_steps=8", "eval.planner.k=12"]
+# the denoising steps and K since the planning-cost study (U-Maze's presets, Medium's vdiff
+# planner; their records re-made)
+_COST = ["eval.planner.sampling_steps=8", "eval.planner.k=12"]
 FORMER = {
     "learned": {
-        "umaze": [*_LEARNED, "eval.planner.scorer.contact_sigma=2.0", *_UMAZE_COST],
+        "umaze": [*_LEARNED, "eval.planner.scorer.contact_sigma=2.0", *_COST],
         "medium": [*_LEARNED, "eval.planner.scorer.contact_level=0.5", "eval.planner.scorer.fill_holes=1.0",
                    *_SIGHT, "eval.planner.replan.cold_stall=0.5"],
         "large": [*_LEARNED, *_SIGHT]},
     "vdiff": {
-        "umaze": [*_VDIFF, *_UMAZE_COST],
-        "medium": [*_VDIFF, "eval.planner.replan.cold_stall=0.5"],
+        "umaze": [*_VDIFF, *_COST],
+        "medium": [*_VDIFF, "eval.planner.replan.cold_stall=0.5", *_COST],
         "large": [*_VDIFF, "eval.planner.scorer.contact_level=0.1", *_SIGHT,
                   "eval.planner.replan.cold_stall=0.5"]},
 }
