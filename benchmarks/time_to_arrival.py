@@ -248,10 +248,11 @@ def rerun(maze: str, episodes: int, eval_seed: int) -> dict:
     key = hashlib.sha256(json.dumps([plain(cfg), model_sha], sort_keys=True).encode()).hexdigest()
     cache = CACHE / f"{maze}_seed0_eval{eval_seed}_{episodes}_{key[:12]}.npz"
     if not cache.exists():
+        commit = git_commit()  # the code the re-run starts with
         start = time.time()
         r = evaluate_planner(bundle, episodes=episodes, seed=eval_seed, eval_cfg=cfg,
                              keep_paths=True, progress=False)
-        meta = {"commit": git_commit(), "wall_seconds": round(time.time() - start, 1),
+        meta = {"commit": commit, "wall_seconds": round(time.time() - start, 1),
                 "model": rel(release_of(maze)), "model_sha256": model_sha,
                 "planner": planner, "sampling_steps": cfg.sampling_steps, "sampler": cfg.sampler,
                 "eval_seed": eval_seed, "episodes": episodes, "eval_config_digest": key,
