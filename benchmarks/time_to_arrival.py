@@ -383,6 +383,8 @@ def table_rows(maze: str, result: dict) -> list[dict]:
             continue
         ok = planner[m] > 0
         gap = (arr[m] - oracle[m, None])[ok]
+        # SE over episodes: each episode's gap is the mean over its training seeds that arrive
+        per_ep = [(a - o)[k].mean() for a, o, k in zip(arr[m], oracle[m], ok, strict=True) if k.any()]
         expert = [e["expert_arrival"] for e, keep in zip(result["episodes"], m, strict=True) if keep]
         out.append({
             "cells": bin_label(lo, hi), "all": (lo, hi) == (0, int(dist.max())),
@@ -390,7 +392,7 @@ def table_rows(maze: str, result: dict) -> list[dict]:
             "planner": float(arr[m][ok].mean()) if ok.any() else None,
             "oracle": float(oracle[m].mean()),
             "expert": float(np.mean(expert)) if result["expert"] and None not in expert else None,
-            "gap": float(gap.mean()) if gap.size else None, "gap_se": se(gap),
+            "gap": float(gap.mean()) if gap.size else None, "gap_se": se(per_ep),
             "lost_per_episode": float(lost[m].mean()), "lost_se": se(lost[m].mean(1)),
             "share": float(lost[m].sum() / total) if total else 0.0,
         })
