@@ -2,7 +2,8 @@
 preset_policies.json holds each built policy's settings (``policy_settings.describe``) as
 the flat planner built them (commit d0fc3c7, main as it was merged: U-Maze's presets with
 their own 8 cold steps and K = 12), on a tiny untrained model of the cpu budget's horizons,
-T = 32."""
+T = 32; Medium's vdiff entry since its own 8 cold steps and K = 12 (commit a3b3efc): those
+two settings, and nothing else, moved in it."""
 
 import json
 from pathlib import Path
