@@ -228,6 +228,8 @@ class PlannerConfig:
     def validate(self) -> PlannerConfig:
         check_choices(self, "eval.planner.")
         check(self.k >= 1, "eval.planner.k", "must be >= 1", self.k)
+        check(self.sampling_steps is None or self.sampling_steps >= 1,
+              "eval.planner.sampling_steps", "must be >= 1", self.sampling_steps)
         check(self.temperature >= 0, "eval.planner.temperature", "must be >= 0 (0: argmax)",
               self.temperature)
         self.scorer.validate()

@@ -183,8 +183,6 @@ class EvalConfig:
         _check(self.sampling_steps is None or 1 <= self.sampling_steps <= n_timesteps,
                "eval.sampling_steps", f"must be in [1, diffusion.n_timesteps={n_timesteps}]",
                self.sampling_steps)
-        _check(self.planner.sampling_steps is None or self.planner.sampling_steps >= 1,
-               "eval.planner.sampling_steps", "must be >= 1", self.planner.sampling_steps)
         _check(self.also_episodes >= 1, "eval.also_episodes", "must be >= 1", self.also_episodes)
         self.planner.validate()
         return self
